@@ -1,0 +1,273 @@
+"""The Plan: what a scheme decided, per slot, and its JSON file (docs/plan-format.md).
+
+A :class:`Plan` stores the raw per-slot arrays (positions, beam covariances, extracted
+beams, sensing assignment); every figure of merit is derived from them with
+:mod:`planner.model`, so a plan read back from JSON reports exactly what the model
+gives on the file's own positions and beams.
+
+Which beams are "transmitted": the extracted rank-one beams ``w_a``/``w_j`` (as the
+MAVLink beamformer tables carry them) and the sensing covariance ``R_r`` (sent as its
+``M_s`` eigen-beams).  ``W_a``/``W_j`` are the SDR solutions kept for diagnosis; for
+the MRT benchmarks they equal ``w w^H``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+
+from .beams import covariance
+from .errors import PlanFormatError
+from .model import SlotMetrics, TrajectoryReport, constraint_violations, evaluate_slots, trajectory_report
+from .scenario import Scenario, scenario_from_dict
+from .units import ratio_to_db
+
+__all__ = ["Plan", "FORMAT", "VERSION", "load_plan"]
+
+FORMAT = "a2g-isac-plan"
+VERSION = 1
+
+
+@dataclass(frozen=True, eq=False)
+class Plan:
+    """One scheme's plan for a scenario.
+
+    ``alice_m``/``jack_m``: horizontal tracks (N+1, 2), row 0 the start u[0] and row n
+    slot n (``jack_m`` is None for single-UAV).  ``W_a``, ``W_j``, ``R_r``: (N, M, M)
+    complex; ``w_a``, ``w_j``: (N, M) complex; ``targets``: (N,) target index per slot
+    (-1 in SC slots).  ``solver``: JSON-able statistics of the scheme.
+    """
+
+    scheme: str
+    scenario: Scenario
+    alice_m: np.ndarray
+    jack_m: np.ndarray | None
+    W_a: np.ndarray
+    W_j: np.ndarray
+    R_r: np.ndarray
+    w_a: np.ndarray
+    w_j: np.ndarray
+    targets: np.ndarray
+    solver: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        n, m = self.scenario.n_slots, self.scenario.antennas
+        checks = {"alice_m": (self.alice_m, (n + 1, 2)), "W_a": (self.W_a, (n, m, m)), "W_j": (self.W_j, (n, m, m)),
+                  "R_r": (self.R_r, (n, m, m)), "w_a": (self.w_a, (n, m)), "w_j": (self.w_j, (n, m)),
+                  "targets": (self.targets, (n,))}
+        if self.jack_m is not None:
+            checks["jack_m"] = (self.jack_m, (n + 1, 2))
+        for name, (arr, shape) in checks.items():
+            if np.shape(arr) != shape:
+                raise PlanFormatError(f"{name}: shape {np.shape(arr)}, expected {shape}")
+
+    # --- derived ---------------------------------------------------------------------------
+    @property
+    def n_slots(self) -> int:
+        return self.scenario.n_slots
+
+    @property
+    def alice_slots_m(self) -> np.ndarray:
+        """Alice's positions in the transmission slots n = 1..N, (N, 2)."""
+        return self.alice_m[1:]
+
+    @property
+    def jack_slots_m(self) -> np.ndarray | None:
+        return None if self.jack_m is None else self.jack_m[1:]
+
+    @property
+    def phases(self) -> list[str]:
+        return ["SCS" if t >= 0 else "SC" for t in self.targets]
+
+    @cached_property
+    def metrics(self) -> SlotMetrics:
+        """The model on the transmitted beams (w_a, w_j, R_r) and positions."""
+        jack = self.jack_slots_m
+        return evaluate_slots(self.scenario, self.alice_slots_m, covariance(self.w_a), self.R_r,
+                              jack, None if jack is None else covariance(self.w_j))
+
+    @property
+    def asr_bps_hz(self) -> float:
+        return self.metrics.asr_bps_hz
+
+    @cached_property
+    def trajectory(self) -> TrajectoryReport:
+        return trajectory_report(self.scenario, self.alice_m, self.jack_m)
+
+    def violations(self) -> list[str]:
+        """Violations of (1)-(3) and the power budgets (empty for a feasible plan)."""
+        jack = self.jack_m
+        return constraint_violations(self.scenario, self.alice_m, covariance(self.w_a), self.R_r,
+                                     jack, None if jack is None else covariance(self.w_j))
+
+    def sensing_margins_db(self) -> np.ndarray:
+        """10 log10(zeta / Gamma) for each constrained (slot, target) pair of the SCS slots."""
+        zeta = self.metrics.sensing_gain_w
+        rows = np.flatnonzero(self.targets >= 0)
+        if rows.size == 0:
+            return np.zeros(0)
+        if self.scenario.sensing_constraint == "all":
+            vals = zeta[rows].ravel()
+        else:
+            vals = zeta[rows, self.targets[rows]]
+        return ratio_to_db(vals / self.scenario.gamma_w)
+
+    @property
+    def min_sensing_margin_db(self) -> float | None:
+        m = self.sensing_margins_db()
+        return float(np.min(m)) if m.size else None
+
+    def summary(self) -> dict:
+        tr = self.trajectory
+        speeds = [tr.max_speed_alice_mps] + ([tr.max_speed_jack_mps] if tr.max_speed_jack_mps is not None else [])
+        return {"scheme": self.scheme, "asr_bps_hz": self.asr_bps_hz, "max_speed_mps": max(speeds),
+                "min_separation_m": tr.min_separation_m, "min_sensing_margin_db": self.min_sensing_margin_db,
+                "sensing_slots": int(np.sum(self.targets >= 0))}
+
+    def __repr__(self) -> str:
+        s = self.summary()
+        sep = "n/a" if s["min_separation_m"] is None else f"{s['min_separation_m']:.2f} m"
+        mar = "n/a" if s["min_sensing_margin_db"] is None else f"{s['min_sensing_margin_db']:.2f} dB"
+        return (f"Plan({self.scheme!r} for {self.scenario.name!r}: ASR {s['asr_bps_hz']:.4f} bps/Hz, "
+                f"max speed {s['max_speed_mps']:.2f} m/s, min separation {sep}, min sensing margin {mar})")
+
+    # --- JSON --------------------------------------------------------------------------------
+    def to_dict(self) -> dict:
+        sc, met = self.scenario, self.metrics
+        t = sc.slot_times_s
+
+        def pos(xy, alt):
+            return {"x_m": float(xy[0]), "y_m": float(xy[1]), "alt_m": float(alt)}
+
+        slots = []
+        for i in range(self.n_slots):
+            slots.append({
+                "n": i + 1,
+                "t_s": float(t[i + 1]),
+                "phase": "SCS" if self.targets[i] >= 0 else "SC",
+                "target": int(self.targets[i]) if self.targets[i] >= 0 else None,
+                "alice": pos(self.alice_m[i + 1], sc.h_a_m),
+                "jack": None if self.jack_m is None else pos(self.jack_m[i + 1], sc.h_j_m),
+                "W_a": _enc(self.W_a[i]), "W_j": _enc(self.W_j[i]), "R_r": _enc(self.R_r[i]),
+                "w_a": _enc(self.w_a[i]), "w_j": _enc(self.w_j[i]),
+                "sinr_bob": float(met.sinr_bob[i]), "sinr_eve": float(met.sinr_eve[i]),
+                "secrecy_rate_bps_hz": float(met.secrecy_rate_bps_hz[i]),
+                "sensing_gain_w": [float(v) for v in met.sensing_gain_w[i]],
+            })
+        return {
+            "format": FORMAT,
+            "version": VERSION,
+            "scheme": self.scheme,
+            "asr_bps_hz": self.asr_bps_hz,
+            "summary": _jsonable(self.summary()),
+            "scenario": sc.to_dict(),
+            "solver": _jsonable(self.solver),
+            "start": {"alice": pos(self.alice_m[0], sc.h_a_m),
+                      "jack": None if self.jack_m is None else pos(self.jack_m[0], sc.h_j_m)},
+            "slots": slots,
+        }
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=1, allow_nan=False)
+
+    def save(self, path: str | Path) -> Path:
+        p = Path(path)
+        p.write_text(self.to_json() + "\n", encoding="utf-8")
+        return p
+
+    @classmethod
+    def from_dict(cls, doc: dict) -> "Plan":
+        _check_doc(doc)
+        sc = scenario_from_dict(doc["scenario"], source="plan.scenario")
+        slots = doc["slots"]
+        if len(slots) != sc.n_slots:
+            raise PlanFormatError(f"slots: {len(slots)} entries, but the scenario has N = {sc.n_slots} slots")
+        start = doc["start"]
+
+        def xy(p, where):
+            try:
+                return [float(p["x_m"]), float(p["y_m"])]
+            except (TypeError, KeyError, ValueError):
+                raise PlanFormatError(f"{where}: expected {{x_m, y_m, alt_m}}, got {p!r}") from None
+
+        alice = np.array([xy(start["alice"], "start.alice")] + [xy(s["alice"], f"slots[{i}].alice") for i, s in enumerate(slots)])
+        has_jack = start.get("jack") is not None
+        jack = (np.array([xy(start["jack"], "start.jack")] + [xy(s["jack"], f"slots[{i}].jack") for i, s in enumerate(slots)])
+                if has_jack else None)
+
+        def stack(key):
+            try:
+                return np.array([_dec(s[key]) for s in slots])
+            except (TypeError, KeyError, ValueError, IndexError):
+                raise PlanFormatError(f"slots[*].{key}: expected nested [re, im] pairs") from None
+
+        targets = np.array([-1 if s.get("target") is None else int(s["target"]) for s in slots], dtype=int)
+        return cls(doc["scheme"], sc, alice, jack, stack("W_a"), stack("W_j"), stack("R_r"), stack("w_a"),
+                   stack("w_j"), targets, doc.get("solver", {}))
+
+    @classmethod
+    def from_json(cls, text: str) -> "Plan":
+        try:
+            doc = json.loads(text)
+        except json.JSONDecodeError as e:
+            raise PlanFormatError(f"not JSON: {e.msg} at line {e.lineno}") from None
+        return cls.from_dict(doc)
+
+
+def load_plan(path: str | Path) -> Plan:
+    """Read a plan.json file (raises :class:`PlanFormatError` on a malformed file)."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as e:
+        raise PlanFormatError(f"{p}: cannot read ({e.strerror})") from None
+    return Plan.from_json(text)
+
+
+def _check_doc(doc) -> None:
+    if not isinstance(doc, dict):
+        raise PlanFormatError("top level: expected a JSON object")
+    if doc.get("format") != FORMAT:
+        raise PlanFormatError(f"format: got {doc.get('format')!r}; allowed: {FORMAT!r}")
+    if doc.get("version") != VERSION:
+        raise PlanFormatError(f"version: got {doc.get('version')!r}; allowed: {VERSION}")
+    for key in ("scheme", "scenario", "start", "slots"):
+        if key not in doc:
+            raise PlanFormatError(f"{key}: missing")
+    if not isinstance(doc["slots"], list):
+        raise PlanFormatError("slots: expected a list")
+    for i, s in enumerate(doc["slots"]):
+        if not isinstance(s, dict) or s.get("n") != i + 1:
+            raise PlanFormatError(f"slots[{i}].n: expected {i + 1}")
+
+
+def _enc(a: np.ndarray):
+    """Complex array -> nested [re, im] pairs."""
+    return np.stack([a.real, a.imag], axis=-1).tolist()
+
+
+def _dec(x) -> np.ndarray:
+    arr = np.asarray(x, dtype=float)
+    if arr.shape[-1] != 2:
+        raise ValueError("not [re, im] pairs")
+    return arr[..., 0] + 1j * arr[..., 1]
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, (np.floating, float)):
+        v = float(x)
+        return v if math.isfinite(v) else None
+    return x

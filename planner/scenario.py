@@ -1,0 +1,337 @@
+"""Mission files -> a validated, immutable :class:`Scenario` in SI units.
+
+The keys, units, defaults and ranges live in :mod:`planner.scenario_schema`; this
+module reads YAML, checks every field against that table, runs the checks that span
+fields (integer slot count, N_s <= N, reachable end points, a sensing threshold the
+geometry can meet) and converts to SI.  Bad input raises :class:`ScenarioError`
+naming the key path, the value and what is allowed.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from .errors import ScenarioError
+from .scenario_schema import FIELDS, SECTIONS, Field
+from .units import w_to_dbm
+
+__all__ = ["Scenario", "load_scenario", "scenario_from_dict"]
+
+_XY_LIMIT_M = 1.0e5
+
+
+@dataclass(frozen=True, eq=False)
+class Scenario:
+    """A validated mission in SI units (watts, metres, seconds, linear ratios).
+
+    Positions are horizontal local-ENU numpy arrays of shape (2,); ``targets_m`` is
+    (K, 2).  ``raw`` is the normalised mission dict (defaults filled in, the user's
+    spellings kept): :meth:`to_dict` returns a copy and reloading it gives the same
+    scenario.
+    """
+
+    name: str
+    description: str
+    h_a_m: float
+    h_j_m: float
+    alice_start_m: np.ndarray
+    alice_end_m: np.ndarray
+    jack_start_m: np.ndarray
+    jack_end_m: np.ndarray
+    v_max_mps: float
+    d_min_m: float
+    bob_m: np.ndarray
+    eve_m: np.ndarray
+    targets_m: np.ndarray
+    target_seed: int | None
+    t_s: float
+    dt_s: float
+    antennas: int
+    spacing_wavelengths: float
+    p_a_max_w: float
+    p_j_max_w: float
+    noise_bob_w: float
+    noise_eve_w: float
+    beta: float
+    phi_jb: float
+    phi_rb: float
+    phi_je: float
+    phi_re: float
+    gamma_w: float
+    delta_ns: int
+    tau: float
+    sensing_constraint: str
+    initial_trajectories: tuple[str, ...]
+    bcd_max_iter: int
+    bcd_tol: float
+    sca_max_iter: int
+    sca_tol: float
+    rank_penalty: float
+    trust_radius_m: float
+    trust_shrink: float
+    origin_lat_deg: float
+    origin_lon_deg: float
+    origin_alt_m: float
+    alice_sysid: int
+    jack_sysid: int
+    acceptance_radius_m: float
+    home_at_seq0: bool
+    raw: dict
+    source: str | None = None
+
+    # --- derived quantities -----------------------------------------------------------
+    @property
+    def n_slots(self) -> int:
+        """N = T / dt (validated to be an integer)."""
+        return int(round(self.t_s / self.dt_s))
+
+    @property
+    def n_targets(self) -> int:
+        """K."""
+        return int(self.targets_m.shape[0])
+
+    @property
+    def n_sensing(self) -> int:
+        """N_s = K * Delta_Ns (DESIGN reading 6)."""
+        return self.n_targets * self.delta_ns
+
+    @property
+    def d_max_m(self) -> float:
+        """D_max = V_max * dt, the largest displacement per slot (2)."""
+        return self.v_max_mps * self.dt_s
+
+    @property
+    def slot_times_s(self) -> np.ndarray:
+        """t_n = n * dt for n = 0..N (n = 0 is the start, not a transmission slot)."""
+        return np.arange(self.n_slots + 1) * self.dt_s
+
+    def to_dict(self) -> dict:
+        """The normalised mission dict (a deep copy, safe to edit)."""
+        return copy.deepcopy(self.raw)
+
+    def with_overrides(self, overrides: dict) -> "Scenario":
+        """A new, re-validated scenario with ``{"section.key": value}`` overrides applied.
+
+        A key may name another spelling of a field (``radio.p_a_max_w`` replaces
+        ``radio.p_a_max_dbm``).
+        """
+        d = self.to_dict()
+        for path, value in overrides.items():
+            sec, _, key = path.rpartition(".")
+            target = d.setdefault(sec, {}) if sec else d
+            if not isinstance(target, dict):
+                raise ScenarioError(path, value, f"a key inside the section {sec!r}")
+            field = _FIELD_BY_KEY.get((sec, key))
+            if field is not None:
+                for k in field.keys:
+                    target.pop(k, None)
+            target[key] = value
+        return scenario_from_dict(d, source=self.source)
+
+    def __repr__(self) -> str:
+        return (
+            f"Scenario({self.name!r}: N={self.n_slots} slots of {self.dt_s:g} s, M={self.antennas}, "
+            f"K={self.n_targets}, P_a={float(w_to_dbm(self.p_a_max_w)):.1f} dBm, "
+            f"P_j={float(w_to_dbm(self.p_j_max_w)):.1f} dBm, Gamma={float(w_to_dbm(self.gamma_w)):.1f} dBm)"
+        )
+
+
+_FIELD_BY_KEY: dict[tuple[str, str], Field] = {(f.section, k): f for f in FIELDS for k in f.keys}
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a mission YAML file."""
+    p = Path(path)
+    src = str(p)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ScenarioError("<file>", src, "an existing mission YAML file") from None
+    except OSError as e:
+        raise ScenarioError("<file>", src, f"a readable file ({e.strerror})") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else "somewhere"
+        raise ScenarioError("<yaml>", f"syntax error at {where}", "valid YAML", source=src) from None
+    return scenario_from_dict(data, source=src)
+
+
+def scenario_from_dict(data, source: str | None = None) -> Scenario:
+    """Validate a mission dict (as parsed from YAML) and build the :class:`Scenario`."""
+    try:
+        return _build(data, source)
+    except ScenarioError as e:
+        if e.source is None and source is not None:
+            raise ScenarioError(e.path, e.value, e.allowed, source=source) from None
+        raise
+
+
+# --- field parsing ------------------------------------------------------------------------
+
+
+def _is_number(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def _parse_float(path, value, spelling):
+    if not _is_number(value) or not math.isfinite(float(value)):
+        raise ScenarioError(path, value, spelling.allowed())
+    v = float(value)
+    lo, hi = spelling.lo, spelling.hi
+    if (lo is not None and (v < lo or (spelling.lo_open and v == lo))) or (hi is not None and v > hi):
+        raise ScenarioError(path, value, spelling.allowed())
+    return spelling.to_si(v) if spelling.to_si else v
+
+
+def _parse_xy(path, value):
+    allowed = "[x, y]: two finite numbers in metres, |x|, |y| <= 100 km"
+    if not isinstance(value, (list, tuple)) or len(value) != 2 or not all(_is_number(c) for c in value):
+        raise ScenarioError(path, value, allowed)
+    xy = np.array([float(c) for c in value])
+    if not np.all(np.isfinite(xy)) or np.any(np.abs(xy) > _XY_LIMIT_M):
+        raise ScenarioError(path, value, allowed)
+    return xy
+
+
+def _parse_field(f: Field, sec_dict: dict, path_prefix: str):
+    present = [k for k in f.keys if k in sec_dict]
+    if len(present) > 1:
+        raise ScenarioError(path_prefix + present[1], sec_dict[present[1]],
+                            f"only one of {', '.join(f.keys)} (both {present[0]!r} and {present[1]!r} given)")
+    if not present:
+        if f.required:
+            raise ScenarioError(path_prefix + f.primary, "<missing>", f"a value ({f.doc})")
+        key, value = f.primary, copy.deepcopy(f.default)
+        sec_dict[key] = value  # fill the default into the normalised dict
+    else:
+        key = present[0]
+        value = sec_dict[key]
+    path = path_prefix + key
+
+    if f.kind == "float":
+        spelling = next(s for s in f.spellings if s.key == key)
+        return _parse_float(path, value, spelling)
+    if f.kind in ("int", "int_or_null"):
+        if value is None and f.kind == "int_or_null":
+            return None
+        lo, hi = f.int_range
+        allowed = f"an integer in [{lo}, {hi}]" + (" or null" if f.kind == "int_or_null" else "")
+        if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+            raise ScenarioError(path, value, allowed)
+        return int(value)
+    if f.kind == "bool":
+        if not isinstance(value, bool):
+            raise ScenarioError(path, value, "true or false")
+        return value
+    if f.kind == "str":
+        if not isinstance(value, str):
+            raise ScenarioError(path, value, "a string")
+        return value
+    if f.kind == "choice":
+        if value not in f.choices:
+            raise ScenarioError(path, value, "one of " + ", ".join(f.choices))
+        return value
+    if f.kind == "choice_list":
+        if (not isinstance(value, list) or not value or any(v not in f.choices for v in value)
+                or len(set(value)) != len(value)):
+            raise ScenarioError(path, value, "a non-empty list without repeats of " + ", ".join(f.choices))
+        return tuple(value)
+    if f.kind == "xy":
+        return _parse_xy(path, value)
+    if f.kind == "xy_list":
+        if not isinstance(value, list):
+            raise ScenarioError(path, value, "a list of [x, y] positions (possibly empty)")
+        pts = [_parse_xy(f"{path}[{i}]", v) for i, v in enumerate(value)]
+        return np.array(pts, dtype=float).reshape(len(pts), 2)
+    raise AssertionError(f.kind)  # pragma: no cover
+
+
+def _build(data, source) -> Scenario:
+    if not isinstance(data, dict):
+        raise ScenarioError("<top level>", type(data).__name__, "a mapping with the sections " + ", ".join(s for s in SECTIONS if s))
+    d = copy.deepcopy(data)
+    # unknown sections / keys
+    for key, val in d.items():
+        if key in SECTIONS and key:
+            if not isinstance(val, dict):
+                raise ScenarioError(key, val, f"a mapping of {key} keys")
+            known = {k for f in FIELDS if f.section == key for k in f.keys}
+            for sub in val:
+                if sub not in known:
+                    raise ScenarioError(f"{key}.{sub}", val[sub], "one of the keys " + ", ".join(sorted(known)))
+        elif key not in {k for f in FIELDS if f.section == "" for k in f.keys}:
+            raise ScenarioError(key, val, "one of the top-level keys " + ", ".join(
+                sorted([k for k in SECTIONS if k] + [f.primary for f in FIELDS if f.section == ""])))
+    values = {}
+    for f in FIELDS:
+        if f.section:
+            sec = d.setdefault(f.section, {})
+            values[f.attr] = _parse_field(f, sec, f.section + ".")
+        else:
+            values[f.attr] = _parse_field(f, d, "")
+    sc = Scenario(**values, raw=d, source=source)
+    _check_cross_fields(sc)
+    return sc
+
+
+# --- checks spanning several fields ---------------------------------------------------------
+
+
+def _spelled(sc: Scenario, section: str, attr: str) -> str:
+    f = next(f for f in FIELDS if f.attr == attr)
+    sec = sc.raw.get(section, {})
+    key = next((k for k in f.keys if k in sec), f.primary)
+    return f"{section}.{key}"
+
+
+def _check_cross_fields(sc: Scenario) -> None:
+    ratio = sc.t_s / sc.dt_s
+    if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio) or round(ratio) < 1:
+        raise ScenarioError("timing.t_s", sc.raw["timing"]["t_s"],
+                            f"a whole multiple of timing.dt_s = {sc.dt_s:g} s (T/dt = {ratio:g} is not an integer >= 1)")
+    n = sc.n_slots
+    if sc.n_sensing > n:
+        raise ScenarioError("sensing.delta_ns", sc.delta_ns,
+                            f"K * delta_ns <= N: K = {sc.n_targets} targets need {sc.n_sensing} sensing slots "
+                            f"but the mission has N = {n}; delta_ns <= {n // max(sc.n_targets, 1)}")
+    reach = n * sc.d_max_m
+    for who in ("alice", "jack"):
+        start, end = getattr(sc, f"{who}_start_m"), getattr(sc, f"{who}_end_m")
+        dist = float(np.linalg.norm(end - start))
+        if dist > reach * (1 + 1e-12):
+            raise ScenarioError(f"uav.{who}_end_m", sc.raw["uav"][f"{who}_end_m"],
+                                f"a point within N * v_max * dt = {reach:g} m of uav.{who}_start_m "
+                                f"(it is {dist:.2f} m away)")
+    dh = sc.h_a_m - sc.h_j_m
+    end_sep = math.sqrt(float(np.sum((sc.alice_end_m - sc.jack_end_m) ** 2)) + dh * dh)
+    if end_sep < sc.d_min_m * (1 - 1e-12):
+        raise ScenarioError(_spelled(sc, "uav", "d_min_m"), sc.raw["uav"]["d_min_m"],
+                            f"at most the 3-D separation of the end points at slot N ({end_sep:.2f} m), "
+                            "since constraint (3) must hold there")
+    if sc.alice_sysid == sc.jack_sysid:
+        raise ScenarioError("mavlink.jack_sysid", sc.jack_sysid, f"a system id different from mavlink.alice_sysid = {sc.alice_sysid}")
+    if sc.n_sensing > 0:
+        from .trajectory import closest_reachable_points  # local: trajectory imports nothing from here
+
+        best = np.zeros(sc.n_targets)
+        m = sc.antennas
+        for k, g in enumerate(sc.targets_m):
+            pa = closest_reachable_points(sc.alice_start_m, sc.alice_end_m, g, n, sc.d_max_m)[1:]
+            pj = closest_reachable_points(sc.jack_start_m, sc.jack_end_m, g, n, sc.d_max_m)[1:]
+            ga = sc.p_a_max_w * m / (np.sum((pa - g) ** 2, axis=1) + sc.h_a_m**2)
+            gj = sc.p_j_max_w * m / (np.sum((pj - g) ** 2, axis=1) + sc.h_j_m**2)
+            best[k] = float(np.max(ga + gj))
+        worst = int(np.argmin(best))
+        if sc.gamma_w > best[worst] * (1 + 1e-9):
+            raise ScenarioError(_spelled(sc, "sensing", "gamma_w"), sc.raw["sensing"].get("gamma_dbm", sc.raw["sensing"].get("gamma_w")),
+                                f"at most {float(w_to_dbm(best[worst])):.2f} dBm ({best[worst]:.3e} W): the largest "
+                                f"sum-beampattern gain (18) any reachable positions give target {worst} "
+                                f"at {sc.targets_m[worst].tolist()} m with full power of both UAVs on it")

@@ -1,0 +1,247 @@
+"""The mission-file schema: every key, its unit, default, allowed range and meaning.
+
+This table is the single source of truth for the loader (:mod:`planner.scenario`)
+and for ``docs/scenario.md`` (generated from it by :func:`render_markdown`; a test
+checks the committed file is current).
+
+A field may be spelled in more than one unit (``p_a_max_dbm`` or ``p_a_max_w``,
+``phi_jb_db`` or ``phi_jb``); exactly one spelling may appear in a file.  Each
+spelling has its own range, checked in the unit the user wrote.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from .units import db_to_ratio, dbm_to_w
+
+__all__ = ["Spelling", "Field", "FIELDS", "SECTIONS", "render_markdown"]
+
+
+@dataclass(frozen=True)
+class Spelling:
+    """One way of writing a field: its key, unit, range and conversion to SI."""
+
+    key: str
+    unit: str
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False  # True: value must be > lo
+    to_si: object = None  # callable or None (identity)
+
+    def allowed(self) -> str:
+        lo = "-inf" if self.lo is None else f"{self.lo:g}"
+        hi = "inf" if self.hi is None else f"{self.hi:g}"
+        left = "(" if self.lo_open or self.lo is None else "["
+        return f"a finite number in {left}{lo}, {hi}]" + (f" {self.unit}" if self.unit else "")
+
+
+@dataclass(frozen=True)
+class Field:
+    """A scenario field: attribute name on Scenario, section, kind, default, doc."""
+
+    attr: str
+    section: str
+    kind: str  # float | int | bool | str | choice | xy | xy_list | choice_list | int_or_null
+    doc: str
+    spellings: tuple[Spelling, ...] = ()
+    default: object = None
+    required: bool = False
+    choices: tuple[str, ...] = ()
+    int_range: tuple[int, int] | None = None
+
+    @property
+    def keys(self) -> tuple[str, ...]:
+        return tuple(s.key for s in self.spellings) if self.spellings else (self.attr,)
+
+    @property
+    def primary(self) -> str:
+        return self.keys[0]
+
+
+def _f(attr, section, doc, *spellings, default=None, required=False):
+    return Field(attr, section, "float", doc, tuple(spellings), default, required)
+
+
+def _dbm(key, lo_dbm, hi_dbm, lo_w, hi_w):
+    base = key[: -len("_dbm")]
+    return (
+        Spelling(key, "dBm", lo_dbm, hi_dbm, to_si=lambda x: float(dbm_to_w(x))),
+        Spelling(base + "_w", "W", lo_w, hi_w, lo_open=True),
+    )
+
+
+def _phi(key):
+    return (
+        Spelling(key + "_db", "dB", -200.0, 0.0, to_si=lambda x: float(db_to_ratio(x))),
+        Spelling(key, "ratio", 0.0, 1.0),
+    )
+
+
+SECTIONS = {
+    "": "Top level",
+    "uav": "UAVs (Alice = source, Jack = jammer): altitudes, end points, manoeuvre limits (1)-(3)",
+    "ground": "Ground nodes in local ENU metres around `origin`: Bob, Eve, the K sensing targets",
+    "timing": "Mission duration and slot length",
+    "radio": "Arrays, powers, noise, path loss and residual-SIC levels (Table I)",
+    "sensing": "SCS phase: threshold, slots per target, weighting of (52)",
+    "solver": "Optimiser settings (the paper leaves them open)",
+    "origin": "Geodetic origin of the local ENU frame (home of both vehicles)",
+    "mavlink": "Vehicle identities and mission-encoding options",
+}
+
+FIELDS: tuple[Field, ...] = (
+    Field("name", "", "str", "Short mission name (used in file names and reports).", required=True),
+    Field("description", "", "str", "Free text.", default=""),
+    # --- uav -----------------------------------------------------------------------
+    _f("h_a_m", "uav", "Alice's fixed altitude H_a.", Spelling("h_a_m", "m", 0.0, 10000.0, lo_open=True), default=120.0),
+    _f("h_j_m", "uav", "Jack's fixed altitude H_j.", Spelling("h_j_m", "m", 0.0, 10000.0, lo_open=True), default=100.0),
+    Field("alice_start_m", "uav", "xy", "Alice's initial horizontal position u_a^I = u_a[0] (1).", default=[0.0, 0.0]),
+    Field("alice_end_m", "uav", "xy", "Alice's final horizontal position u_a^F = u_a[N] (1).", default=[100.0, 0.0]),
+    Field("jack_start_m", "uav", "xy", "Jack's initial horizontal position u_j^I = u_j[0] (1).", default=[0.0, 0.0]),
+    Field("jack_end_m", "uav", "xy", "Jack's final horizontal position u_j^F = u_j[N] (1).", default=[100.0, 0.0]),
+    _f("v_max_mps", "uav", "Maximum horizontal speed V_max; D_max = V_max * dt (2).",
+       Spelling("v_max_mps", "m/s", 0.0, 200.0, lo_open=True), default=20.0),
+    _f("d_min_m", "uav", "Minimum 3-D separation between the UAVs (3).", Spelling("d_min_m", "m", 0.0, 1000.0), default=20.0),
+    # --- ground --------------------------------------------------------------------
+    Field("bob_m", "ground", "xy", "Bob's horizontal position v_b.", required=True),
+    Field("eve_m", "ground", "xy", "Eve's horizontal position v_e.", required=True),
+    Field("targets_m", "ground", "xy_list", "Sensing targets g_k, k = 1..K (list of [x, y]; may be empty).", required=True),
+    Field("target_seed", "ground", "int_or_null",
+          "Seed of the uniform draw that produced `targets_m` (record only; null if hand-placed).", default=None,
+          int_range=(0, 2**32 - 1)),
+    # --- timing --------------------------------------------------------------------
+    _f("t_s", "timing", "Mission duration T; N = T / dt must be an integer.", Spelling("t_s", "s", 0.0, 3600.0, lo_open=True), default=10.0),
+    _f("dt_s", "timing", "Slot length dt.", Spelling("dt_s", "s", 0.0, 60.0, lo_open=True), default=0.5),
+    # --- radio ---------------------------------------------------------------------
+    Field("antennas", "radio", "int", "Elements M of each UAV's uniform linear array.", default=4, int_range=(1, 16)),
+    _f("spacing_wavelengths", "radio", "Element spacing d/lambda of the arrays (8).",
+       Spelling("spacing_wavelengths", "", 0.0, 10.0, lo_open=True), default=0.5),
+    _f("p_a_max_w", "radio", "Alice's transmit power budget P_a^max.", *_dbm("p_a_max_dbm", -30.0, 60.0, 0.0, 1000.0), default=30.0),
+    _f("p_j_max_w", "radio", "Jack's transmit power budget P_j^max.", *_dbm("p_j_max_dbm", -30.0, 60.0, 0.0, 1000.0), default=25.0),
+    _f("noise_bob_w", "radio", "Noise power sigma_b^2 at Bob.", *_dbm("noise_bob_dbm", -200.0, 0.0, 0.0, 1.0), default=-80.0),
+    _f("noise_eve_w", "radio", "Noise power sigma_e^2 at Eve.", *_dbm("noise_eve_dbm", -200.0, 0.0, 0.0, 1.0), default=-80.0),
+    _f("beta", "radio", "Path loss beta at the reference distance 1 m (a ratio in dB; DESIGN reading 2).",
+       Spelling("beta_db", "dB", -200.0, 0.0, to_si=lambda x: float(db_to_ratio(x))), Spelling("beta", "ratio", 0.0, 1.0, lo_open=True),
+       default=-30.0),
+    _f("phi_jb", "radio", "Residual AN level at Bob after SIC, phi_jb in [0, 1].", *_phi("phi_jb"), default=-20.0),
+    _f("phi_rb", "radio", "Residual sensing-signal level at Bob after SIC, phi_rb.", *_phi("phi_rb"), default=-20.0),
+    _f("phi_je", "radio", "Residual AN level at Eve, phi_je (Eve cannot cancel: 0 dB).", *_phi("phi_je"), default=0.0),
+    _f("phi_re", "radio", "Residual sensing-signal level at Eve, phi_re.", *_phi("phi_re"), default=0.0),
+    # --- sensing -------------------------------------------------------------------
+    _f("gamma_w", "sensing", "Threshold Gamma on the distance-normalised sum-beampattern gain (18), in watts "
+       "(no beta; DESIGN reading 3).", *_dbm("gamma_dbm", -200.0, 60.0, 0.0, 1000.0), default=-20.0),
+    Field("delta_ns", "sensing", "int", "Sensing slots per target Delta_Ns; N_s = K * Delta_Ns <= N (reading 6).",
+          default=2, int_range=(0, 100000)),
+    _f("tau", "sensing", "Weight tau of the weighted distance (52).", Spelling("tau", "", 0.0, 1.0), default=0.5),
+    Field("sensing_constraint", "sensing", "choice",
+          "Which targets the sensing constraint covers in a sensing slot: the one Algorithm 2 assigned "
+          "(`assigned`, reading 7) or every target (`all`, literal (54b)).",
+          spellings=(Spelling("constraint", ""),), default="assigned", choices=("assigned", "all")),
+    # --- solver --------------------------------------------------------------------
+    Field("initial_trajectories", "solver", "choice_list",
+          "BCD initial trajectories to run; the best result is kept and all are reported.",
+          default=["straight", "fhf"], choices=("straight", "fhf")),
+    Field("bcd_max_iter", "solver", "int", "Iteration cap of Algorithm 1.", default=12, int_range=(1, 1000)),
+    _f("bcd_tol", "solver", "Stop Algorithm 1 when the ASR improves by less than this (phi_0).",
+       Spelling("bcd_tol_bps_hz", "bps/Hz", 0.0, 10.0, lo_open=True), default=1e-3),
+    Field("sca_max_iter", "solver", "int", "Iteration cap of each SCA loop (t_1, t_2, t_3, t_4).", default=20, int_range=(1, 1000)),
+    _f("sca_tol", "solver", "Stop an SCA loop when its objective improves by less than this (phi_1..phi_3).",
+       Spelling("sca_tol_bps_hz", "bps/Hz", 0.0, 10.0, lo_open=True), default=1e-4),
+    _f("rank_penalty", "solver", "Weight 1/iota of the rank-one penalty (29)/(60), in bps/Hz per normalised power unit.",
+       Spelling("rank_penalty", "", 0.0, 1e6), default=1.0),
+    _f("trust_radius_m", "solver", "Initial trust-region radius psi of (43)/(49).",
+       Spelling("trust_radius_m", "m", 0.0, 10000.0, lo_open=True), default=10.0),
+    _f("trust_shrink", "solver", "Shrink factor r_a = r_j of the trust region on a rejected step.",
+       Spelling("trust_shrink", "", 0.0, 1.0, lo_open=True), default=0.5),
+    # --- origin --------------------------------------------------------------------
+    _f("origin_lat_deg", "origin", "Latitude of the local ENU origin (WGS-84).",
+       Spelling("lat_deg", "deg", -90.0, 90.0), default=36.6),
+    _f("origin_lon_deg", "origin", "Longitude of the local ENU origin (WGS-84).",
+       Spelling("lon_deg", "deg", -180.0, 180.0), default=117.0),
+    _f("origin_alt_m", "origin", "Ellipsoidal altitude of the origin; vehicle altitudes are relative to it.",
+       Spelling("alt_m", "m", -1000.0, 10000.0), default=50.0),
+    # --- mavlink -------------------------------------------------------------------
+    Field("alice_sysid", "mavlink", "int", "MAVLink system id of Alice.", default=1, int_range=(1, 254)),
+    Field("jack_sysid", "mavlink", "int", "MAVLink system id of Jack.", default=2, int_range=(1, 254)),
+    _f("acceptance_radius_m", "mavlink", "Acceptance radius of the fly-through waypoints (param2 of NAV_WAYPOINT).",
+       Spelling("acceptance_radius_m", "m", 0.0, 100.0, lo_open=True), default=0.5),
+    Field("home_at_seq0", "mavlink", "bool", "Put home at mission seq 0 (ArduPilot style) instead of the first waypoint (PX4 style).",
+          default=False),
+)
+
+
+def _fmt_default(f: Field) -> str:
+    if f.required:
+        return "required"
+    d = f.default
+    if isinstance(d, float):
+        return f"`{d:g}`"
+    if d is None:
+        return "`null`"
+    if isinstance(d, bool):
+        return "`true`" if d else "`false`"
+    if isinstance(d, str):
+        return f"`{d}`" if d else '`""`'
+    return f"`{d}`"
+
+
+def _fmt_allowed(f: Field) -> str:
+    if f.kind == "float":
+        parts = [f"`{s.key}`: {s.allowed()}" for s in f.spellings]
+        return "; or ".join(parts)
+    if f.kind in ("int", "int_or_null"):
+        lo, hi = f.int_range
+        return f"integer in [{lo}, {hi}]" + (" or null" if f.kind == "int_or_null" else "")
+    if f.kind == "choice":
+        return "one of " + ", ".join(f"`{c}`" for c in f.choices)
+    if f.kind == "choice_list":
+        return "non-empty list of " + ", ".join(f"`{c}`" for c in f.choices)
+    if f.kind == "xy":
+        return "[x, y], finite, |x|,|y| <= 100 km"
+    if f.kind == "xy_list":
+        return "list of [x, y], finite, |x|,|y| <= 100 km"
+    if f.kind == "bool":
+        return "true or false"
+    return "string"
+
+
+def render_markdown() -> str:
+    """docs/scenario.md, generated from :data:`FIELDS`."""
+    out = [
+        "# Mission file (scenario) reference",
+        "",
+        "<!-- generated by `python -m planner.scenario_schema`; do not edit by hand -->",
+        "",
+        "A mission is a YAML file with the sections below. Every key is optional unless marked",
+        "*required*; unknown keys are rejected. Positions are local ENU metres (x east, y north)",
+        "around the geodetic `origin`. Where a field has two spellings (e.g. `p_a_max_dbm` or",
+        "`p_a_max_w`), use one. Defaults are Table I of the paper (case 1 end points).",
+        "",
+        "Checks across fields: `timing.t_s / timing.dt_s` is an integer N; `K * sensing.delta_ns <= N`;",
+        "each UAV's end point is reachable, `|end - start| <= N * v_max_mps * dt_s`; the end points",
+        "keep `d_min_m` (3) at slot N; `sensing.gamma_*` is not above the largest gain (18) any",
+        "reachable positions allow (both UAVs at their closest reachable point to the target, full",
+        "power on it); `mavlink.alice_sysid != mavlink.jack_sysid`. A violation is reported as one",
+        "line naming the key path, the value and what is allowed (exit code 2).",
+        "",
+        "Unit conversions: dBm -> W is 10^((x-30)/10); dB -> ratio is 10^(x/10).",
+        "",
+    ]
+    for sec, title in SECTIONS.items():
+        out += [f"## `{sec}`" if sec else "## top level", "", title + ".", ""]
+        out += ["| key | meaning | default | allowed |", "|---|---|---|---|"]
+        for f in FIELDS:
+            if f.section != sec:
+                continue
+            keys = " / ".join(f"`{k}`" for k in f.keys)
+            default = _fmt_default(f)
+            if f.kind == "float" and not f.required and f.spellings:
+                default = f"`{f.primary}: {f.default:g}`"
+            out.append(f"| {keys} | {f.doc} | {default} | {_fmt_allowed(f)} |")
+        out.append("")
+    return "\n".join(out)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    print(render_markdown())
