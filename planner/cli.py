@@ -1,0 +1,128 @@
+"""`a2g-isac plan`: plan a mission with one or more schemes and write the results.
+
+Registered into the top-level CLI (:mod:`sim.cli`) with :func:`register`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+from .errors import A2GError
+from .plan import Plan
+from .scenario import load_scenario
+from .schemes import DEFAULT_SCHEMES, get_scheme
+
+__all__ = ["register", "run_schemes", "write_outputs", "format_summary", "stderr_logger"]
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "plan", help="plan a mission: plan-<scheme>.json, summary, PNG plots",
+        description="Plan MISSION.yaml with the named schemes (default: all) and write plan-<scheme>.json, "
+                    "summary.csv, trajectories.png and secrecy-rates.png to OUT/. Nothing is written if "
+                    "the mission is invalid or a scheme fails.")
+    p.add_argument("mission", help="mission YAML file (see docs/scenario.md)")
+    p.add_argument("-o", "--out", required=True, help="output directory (created if missing)")
+    p.add_argument("--scheme", action="append", metavar="NAME",
+                   help=f"scheme to plan; repeatable (default: {', '.join(DEFAULT_SCHEMES)})")
+    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    p.set_defaults(func=cmd_plan)
+
+
+def stderr_logger(quiet: bool):
+    if quiet:
+        return None
+
+    def log(line: str) -> None:
+        print(line, file=sys.stderr, flush=True)
+
+    return log
+
+
+def run_schemes(scenario, names, log=None) -> list[Plan]:
+    """Plan ``scenario`` with each named scheme (names validated before any work starts)."""
+    schemes = [get_scheme(n) for n in names]
+    plans = []
+    for s in schemes:
+        if log:
+            log(f"[{s.name}] planning {scenario.name} ...")
+        plans.append(s.plan(scenario, log=log))
+    return plans
+
+
+def format_summary(plans) -> str:
+    """The summary table printed by `plan` (and reused by `run`)."""
+    head = f"{'scheme':<12} {'ASR [bps/Hz]':>13} {'max speed [m/s]':>16} {'min 3-D sep [m]':>16} {'min sensing margin [dB]':>24}"
+    rows = [head, "-" * len(head)]
+    for p in plans:
+        s = p.summary()
+        sep = "-" if s["min_separation_m"] is None else f"{s['min_separation_m']:.2f}"
+        mar = "-" if s["min_sensing_margin_db"] is None else f"{s['min_sensing_margin_db']:.2f}"
+        rows.append(f"{p.scheme:<12} {s['asr_bps_hz']:>13.4f} {s['max_speed_mps']:>16.2f} {sep:>16} {mar:>24}")
+    return "\n".join(rows)
+
+
+_UMASK = os.umask(0)
+os.umask(_UMASK)
+
+
+def _atomic_write(path: Path, write) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix + ".tmp")
+    os.close(fd)
+    try:
+        write(Path(tmp))
+        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp creates 0600; give the file the usual mode
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_outputs(plans, out_dir: str | Path) -> list[Path]:
+    """plan-<scheme>.json, summary.csv and the two PNG plots; each file written atomically."""
+    from .plots import plot_secrecy_rates, plot_trajectories
+
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise A2GError(f"-o/--out: got {str(out)!r}; allowed: a directory (this is a file)")
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    for p in plans:
+        path = out / f"plan-{p.scheme}.json"
+        _atomic_write(path, lambda t, p=p: t.write_text(p.to_json() + "\n", encoding="utf-8"))
+        written.append(path)
+
+    def summary_csv(t: Path):
+        with t.open("w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(["scheme", "asr_bps_hz", "max_speed_mps", "min_separation_m", "min_sensing_margin_db", "sensing_slots"])
+            for p in plans:
+                s = p.summary()
+                w.writerow([s["scheme"], f"{s['asr_bps_hz']:.6f}", f"{s['max_speed_mps']:.4f}",
+                            "" if s["min_separation_m"] is None else f"{s['min_separation_m']:.4f}",
+                            "" if s["min_sensing_margin_db"] is None else f"{s['min_sensing_margin_db']:.4f}",
+                            s["sensing_slots"]])
+
+    _atomic_write(out / "summary.csv", summary_csv)
+    _atomic_write(out / "trajectories.png", lambda t: plot_trajectories(plans, t))
+    _atomic_write(out / "secrecy-rates.png", lambda t: plot_secrecy_rates(plans, t))
+    written += [out / "summary.csv", out / "trajectories.png", out / "secrecy-rates.png"]
+    return written
+
+
+def cmd_plan(args: argparse.Namespace) -> int:
+    sc = load_scenario(args.mission)
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise A2GError(f"-o/--out: got {args.out!r}; allowed: a directory (this is a file)")
+    names = args.scheme or list(DEFAULT_SCHEMES)
+    plans = run_schemes(sc, names, stderr_logger(args.quiet))
+    files = write_outputs(plans, out)
+    print(format_summary(plans))
+    print(f"wrote {len(files)} files to {out}/")
+    return 0

@@ -1,0 +1,51 @@
+"""The `a2g-isac` command: the one place that wires planner, mavlink_bridge and sim.
+
+Each package contributes its subcommands through a ``register(subparsers)`` function.
+User mistakes (:class:`planner.errors.A2GError`) print one line on stderr and exit 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from planner.errors import A2GError
+
+# modules with a register(subparsers) function, in the order their commands are listed
+COMMAND_MODULES = ("planner.cli", "mavlink_bridge.cli", "sim.cli_commands")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="a2g-isac",
+        description="Plan secure communication and sensing missions for two UAVs, upload them over MAVLink, "
+                    "fly them on emulated vehicles and verify the result.")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    for name in COMMAND_MODULES:
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as e:
+            if e.name == name:  # that package's commands are not built yet
+                continue
+            raise
+        module.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except A2GError as e:
+        print(f"a2g-isac {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"a2g-isac {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
