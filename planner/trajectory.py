@@ -31,6 +31,8 @@ def closest_reachable_points(start_m, end_m, node_m, n_slots: int, d_max_m: floa
     (constraints (1)-(2)); the result is the Euclidean projection of the node onto it.
     When the node can be reached in time this is exactly fly-hover-fly: full speed
     towards the node, hover on it, full speed to the end point, arriving at slot N.
+    (When it cannot, consecutive points may be further apart than D: the result bounds
+    what is reachable per slot, it is not a flyable path; see :func:`fhf_trajectory`.)
     """
     s = np.asarray(start_m, dtype=float)
     e = np.asarray(end_m, dtype=float)
@@ -72,7 +74,11 @@ def closest_reachable_points(start_m, end_m, node_m, n_slots: int, d_max_m: floa
 def fhf_trajectory(start_m, end_m, node_m, n_slots: int, d_max_m: float) -> np.ndarray:
     """Fly-hover-fly benchmark path (Section V): to the node at V_max, hover, to the end at V_max.
 
-    If the node cannot be reached and left again in time, the UAV gets as close to it
-    as constraints (1)-(2) allow.
+    If the node cannot be reached and left again in time, the UAV flies (at V_max) to the
+    reachable point closest to the node and straight on to its end point.
     """
-    return closest_reachable_points(start_m, end_m, node_m, n_slots, d_max_m)
+    lens = closest_reachable_points(start_m, end_m, node_m, n_slots, d_max_m)
+    # per-slot projections are speed-feasible only while the node itself is reachable; otherwise
+    # fly through the best of them (reachable by construction, so the second call is plain FHF)
+    apex = lens[np.argmin(np.linalg.norm(lens - np.asarray(node_m, dtype=float), axis=1))]
+    return closest_reachable_points(start_m, end_m, apex, n_slots, d_max_m)
