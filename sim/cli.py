@@ -13,7 +13,7 @@ import sys
 from planner.errors import A2GError
 
 # modules with a register(subparsers) function, in the order their commands are listed
-COMMAND_MODULES = ("planner.cli", "mavlink_bridge.cli", "sim.cli_commands")
+COMMAND_MODULES = ("planner.cli", "planner.figures.cli", "mavlink_bridge.cli", "sim.cli_commands")
 
 
 def build_parser() -> argparse.ArgumentParser:

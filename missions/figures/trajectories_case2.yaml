@@ -1,0 +1,8 @@
+name: trajectories_case2
+title: UAV trajectories of the schemes, case 2
+paper: Fig. 3 (fig:trajectory_case2)
+kind: trajectories
+base: ../case2.yaml
+schemes: [proposed, fhf_bf, fhf, single_uav]
+quick:
+  overrides: {timing.t_s: 8}

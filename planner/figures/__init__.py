@@ -1,0 +1,1 @@
+"""Reproducing Section V: figure files, parallel cached point runs, CSV + PNG outputs."""

@@ -1,0 +1,189 @@
+"""Running figure points: one pure worker function, an on-disk cache, three executors.
+
+* :func:`run_point` plans one scheme on one scenario dict and returns a JSON-able
+  result (ASR, sum rate, feasibility with the reason, run time, optionally the plan).
+  It is a top-level function so process pools and Dask workers can run it.
+* :class:`PointCache` stores finished points as ``<sha256>.json``; the key covers the
+  whole normalised scenario, the scheme and a fingerprint of the planner's source code,
+  so a rerun (or a resumed interrupted run) recomputes nothing that is still valid.
+* :func:`run_points` runs the missing points sequentially, on a process pool, or on a
+  Dask distributed cluster (``scheduler`` address), caching each as it finishes.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import sys
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..errors import A2GError, InfeasibleSensingError, SolverError
+from .spec import Point
+
+__all__ = ["run_point", "PointCache", "point_key", "code_fingerprint", "run_points", "RunStats"]
+
+_PLANNER = Path(__file__).resolve().parents[1]
+_NOT_RESULT_CODE = ("figures", "cli.py", "plots.py")  # source that cannot change a point's numbers
+
+
+def code_fingerprint() -> str:
+    """SHA-256 over the planner's source files that determine a point's result."""
+    h = hashlib.sha256()
+    for f in sorted(_PLANNER.rglob("*.py")):
+        rel = f.relative_to(_PLANNER).as_posix()
+        if rel.startswith(_NOT_RESULT_CODE):
+            continue
+        h.update(rel.encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()
+
+
+def point_key(point: Point, fingerprint: str) -> str:
+    doc = {"scenario": point.scenario, "scheme": point.scheme, "keep_plan": point.keep_plan,
+           "invalid": point.invalid, "code": fingerprint}
+    return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def run_point(scenario: dict, scheme: str, keep_plan: bool = False, invalid: str | None = None) -> dict:
+    """Plan ``scheme`` on ``scenario``; infeasibility is a result, not an exception."""
+    from ..scenario import scenario_from_dict
+    from ..schemes import get_scheme
+
+    t0 = time.perf_counter()
+    base = {"feasible": False, "reason": "", "asr_bps_hz": None, "sum_rate_bps_hz": None, "plan": None}
+    if invalid is not None:
+        return {**base, "reason": invalid, "runtime_s": 0.0}
+    try:
+        plan = get_scheme(scheme).plan(scenario_from_dict(scenario))
+    except InfeasibleSensingError as e:
+        return {**base, "reason": str(e), "runtime_s": time.perf_counter() - t0}
+    except SolverError as e:
+        return {**base, "reason": f"solver failed: {e}", "runtime_s": time.perf_counter() - t0}
+    rates = plan.metrics.secrecy_rate_bps_hz
+    return {"feasible": True, "reason": "", "asr_bps_hz": plan.asr_bps_hz, "sum_rate_bps_hz": float(rates.sum()),
+            "runtime_s": time.perf_counter() - t0, "plan": plan.to_dict() if keep_plan else None}
+
+
+class PointCache:
+    """Finished points on disk, one JSON file per point key."""
+
+    def __init__(self, directory: str | Path):
+        self.dir = Path(directory)
+        self.dir.mkdir(parents=True, exist_ok=True)
+
+    def get(self, key: str) -> dict | None:
+        p = self.dir / f"{key}.json"
+        try:
+            return json.loads(p.read_text())
+        except (OSError, json.JSONDecodeError):
+            return None
+
+    def put(self, key: str, result: dict) -> None:
+        fd, tmp = tempfile.mkstemp(dir=self.dir, prefix=".", suffix=".tmp")
+        with os.fdopen(fd, "w") as f:
+            json.dump(result, f)
+        os.replace(tmp, self.dir / f"{key}.json")
+
+
+@dataclass
+class RunStats:
+    points: int = 0
+    cache_hits: int = 0
+    computed: int = 0
+    duplicates: int = 0  # points identical to another point of the run (computed once)
+    wall_s: float = 0.0
+
+
+def _progress(total: int, quiet: bool):
+    """A tqdm bar on a TTY, one line per point otherwise, nothing when quiet."""
+    if quiet or total == 0:
+        return None, None
+    if sys.stderr.isatty():
+        from tqdm import tqdm
+
+        bar = tqdm(total=total, unit="point", file=sys.stderr, dynamic_ncols=True)
+        return bar, None
+    state = {"done": 0}
+
+    def line(point: Point, res: dict) -> None:
+        state["done"] += 1
+        what = f"ASR {res['asr_bps_hz']:.4f}" if res["feasible"] else "infeasible"
+        x = "" if point.x is None else f" x={point.x:g}"
+        ser = f" [{point.series}]" if point.series else ""
+        print(f"[{state['done']}/{total}] {point.figure}{ser}{x} {point.scheme}: {what} "
+              f"({res['runtime_s']:.1f} s)", file=sys.stderr, flush=True)
+
+    return None, line
+
+
+def run_points(points: list[Point], cache: PointCache, jobs: int = 1, scheduler: str | None = None,
+               quiet: bool = False) -> tuple[list[dict], RunStats]:
+    """Results for ``points`` (same order), from the cache or computed; each cached on completion."""
+    t0 = time.perf_counter()
+    fp = code_fingerprint()
+    keys = [point_key(p, fp) for p in points]
+    results: list[dict | None] = [cache.get(k) for k in keys]
+    stats = RunStats(points=len(points))
+    # identical points (same key) are computed once
+    todo: dict[str, list[int]] = {}
+    for i, (k, r) in enumerate(zip(keys, results)):
+        if r is None:
+            todo.setdefault(k, []).append(i)
+        else:
+            stats.cache_hits += 1
+    stats.duplicates = sum(len(ix) - 1 for ix in todo.values())
+    bar, line = _progress(len(todo), quiet)
+
+    def finish(key: str, res: dict) -> None:
+        cache.put(key, res)
+        for i in todo[key]:
+            results[i] = {**res, "cached": False}
+        stats.computed += 1
+        if bar is not None:
+            bar.update(1)
+        elif line is not None:
+            line(points[todo[key][0]], res)
+
+    args = {k: (points[ix[0]].scenario, points[ix[0]].scheme, points[ix[0]].keep_plan, points[ix[0]].invalid)
+            for k, ix in todo.items()}
+    try:
+        if scheduler:
+            _run_dask(args, scheduler, finish)
+        elif jobs > 1 and len(args) > 1:
+            with ProcessPoolExecutor(max_workers=jobs) as pool:
+                futs = {pool.submit(run_point, *a): k for k, a in args.items()}
+                for f in as_completed(futs):
+                    finish(futs[f], f.result())
+        else:
+            for k, a in args.items():
+                finish(k, run_point(*a))
+    finally:
+        if bar is not None:
+            bar.close()
+    for i, r in enumerate(results):
+        if r is not None and "cached" not in r:
+            results[i] = {**r, "cached": True}
+    stats.wall_s = time.perf_counter() - t0
+    return results, stats
+
+
+def _run_dask(args: dict, scheduler: str, finish) -> None:
+    try:
+        from distributed import Client, as_completed as dask_completed
+    except ImportError:  # pragma: no cover - distributed is a dependency
+        raise A2GError("--scheduler: the 'distributed' package is not installed (pip install 'dask[distributed]')") from None
+    try:
+        client = Client(scheduler, timeout="10s")
+    except (OSError, TimeoutError) as e:
+        raise A2GError(f"--scheduler: got {scheduler!r}; allowed: the address of a reachable Dask scheduler ({e})") from None
+    try:
+        futs = {client.submit(run_point, *a, key=f"a2g-point-{k}", pure=True): k for k, a in args.items()}
+        for f in dask_completed(list(futs)):
+            finish(futs[f], f.result())
+    finally:
+        client.close()

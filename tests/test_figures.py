@@ -1,0 +1,91 @@
+"""`a2g-isac figures`: figure files, CSV/PNG outputs, infeasible points, cache, Dask = process pool."""
+
+import csv
+
+import pytest
+
+from planner.errors import A2GError
+from planner.figures.cli import FIGURES_DIR, run_figures
+from planner.figures.run import PointCache, run_points
+from planner.figures.spec import figure_files, load_figure
+from planner.schemes import SCHEMES
+from sim.cli import main
+
+BENCH = ["fhf", "single_uav"]  # fast schemes; the optimised ones are exercised by the benchmark script
+
+PAPER_FIGURES = {"trajectories_case1", "trajectories_case2", "sensing_slots_case1", "slot_rates_case1",
+                 "asr_vs_targets", "asr_vs_sensing_slots", "sum_rate_vs_duration", "asr_vs_phi", "asr_vs_gamma",
+                 "asr_vs_pa", "asr_vs_pj", "asr_vs_antennas"}
+
+
+def test_twelve_figure_files_load_and_expand():
+    files = figure_files(FIGURES_DIR)
+    assert set(files) == PAPER_FIGURES
+    for name, path in files.items():
+        spec = load_figure(path, known_schemes=None)
+        for quick in (False, True):
+            pts = spec.points(quick=quick)
+            assert pts and all(p.scheme in spec.schemes for p in pts)
+
+
+def _rows(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_quick_subset_outputs_infeasible_gaps_and_cache(tmp_path, capsys):
+    out = tmp_path / "figs"
+    names = ["asr_vs_targets", "slot_rates_case1"]
+    written, stats = run_figures(names, out, jobs=2, quick=True, schemes=BENCH, quiet=True, log=None)
+    assert sorted(p.name for p in written) == sorted(f"{n}.{e}" for n in names for e in ("csv", "png"))
+    assert stats.computed > 0 and stats.cache_hits == 0
+    rows = _rows(out / "asr_vs_targets.csv")
+    assert len(rows) == 2 * 2 * 2  # 2 series x 2 quick K values x 2 schemes
+    infeasible = [r for r in rows if r["feasible"] == "false"]
+    # Gamma = 0 dBm is above the largest gain (18) reachable positions allow: every such point infeasible
+    assert {r["series"] for r in infeasible} == {"Gamma = 0 dBm"}
+    assert all("largest" in r["reason"] and r["asr_bps_hz"] == "" for r in infeasible)
+    feasible = [r for r in rows if r["feasible"] == "true"]
+    assert all(float(r["asr_bps_hz"]) > 0 for r in feasible)
+    assert (out / "asr_vs_targets.png").read_bytes()[:4] == b"\x89PNG"
+    # a rerun recomputes nothing, and says so
+    assert main(["figures", *names, "--out", str(out), "--quick", "--scheme", "fhf", "--scheme", "single_uav",
+                 "--quiet"]) == 0
+    printed = capsys.readouterr().out
+    assert f"{stats.points} points: {stats.points} cache hits, 0 computed" in printed
+
+
+def test_dask_local_cluster_matches_process_pool(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    spec = load_figure(FIGURES_DIR / "asr_vs_pa.yaml")
+    pts = [p for p in spec.points(quick=True, schemes=("fhf",)) if p.series == "M = 2"][:2]
+    assert len(pts) == 2
+    pool, _ = run_points(pts, PointCache(tmp_path / "pool"), jobs=2, quiet=True)
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cl:
+        dask, st = run_points(pts, PointCache(tmp_path / "dask"), scheduler=cl.scheduler_address, quiet=True)
+    assert st.computed == 2
+    for a, b in zip(pool, dask):
+        assert a["asr_bps_hz"] == b["asr_bps_hz"] and a["sum_rate_bps_hz"] == b["sum_rate_bps_hz"]
+
+
+@pytest.mark.parametrize("text,msg", [
+    ("name: f\nbase: ../case1.yaml\nschemes: [fhf]\ncolour: red\n", "colour"),
+    ("name: f\nbase: ../case1.yaml\nschemes: [fhf]\nkind: pie\n", "kind"),
+    ("name: f\nbase: ../nope.yaml\nschemes: [fhf]\nkind: trajectories\n", "base"),
+    ("name: f\nbase: ../case1.yaml\nschemes: [warp]\nkind: trajectories\n", "schemes"),
+    ("name: f\nbase: ../case1.yaml\nschemes: [fhf]\nx: {key: radio.antennas, values: []}\n", "x.values"),
+])
+def test_bad_figure_files(tmp_path, text, msg):
+    d = tmp_path / "figures"
+    d.mkdir()
+    (tmp_path / "case1.yaml").write_text((FIGURES_DIR.parent / "case1.yaml").read_text())
+    (d / "f.yaml").write_text(text)
+    with pytest.raises(A2GError, match=msg):
+        load_figure(d / "f.yaml", known_schemes=SCHEMES)
+
+
+def test_cli_user_errors(tmp_path, capsys):
+    assert main(["figures", "no_such_figure", "--out", str(tmp_path)]) == 2
+    assert "NAME: got 'no_such_figure'" in capsys.readouterr().err
+    assert main(["figures", "asr_vs_pa", "--out", str(tmp_path), "--jobs", "0"]) == 2
+    assert main(["figures", "asr_vs_pa", "--out", str(tmp_path), "--scheme", "warp"]) == 2
