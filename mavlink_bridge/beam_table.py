@@ -15,7 +15,7 @@ Transfer: :class:`TableKind` runs on :mod:`mavlink_bridge.mission_protocol`'s ma
 
 Vehicle side (stable API, used by ``sim``)::
 
-    srv = BeamTableServer(sysid=1, compid=1, timeouts=Timeouts(), max_entries=4096)
+    srv = BeamTableServer(sysid=1, compid=1, timeouts=Timeouts(), max_entries=4096)   # alias TableServer
     out = srv.receive(msg, now); out = srv.tick(now)     # as MissionServer
     srv.table -> BeamTable | None (entries, crc32, n_slots, slot_s)
     events: Stored(service="beam table", items=entries, checksum=crc32, ...), Cleared, Aborted
@@ -42,7 +42,7 @@ from .mission_protocol import (ACCEPTED, INVALID, INVALID_PARAM1, Kind, Outcome,
                                TransferServer)
 
 __all__ = ["ROLE_INFORMATION", "ROLE_JAMMING", "ROLE_SENSING", "ROLE_NAMES", "MAX_ANTENNAS", "NO_TARGET",
-           "BeamEntry", "BeamTable", "table_from_plan", "table_crc32", "TableKind", "TABLE", "BeamTableServer",
+           "BeamEntry", "BeamTable", "table_from_plan", "table_crc32", "TableKind", "TABLE", "BeamTableServer", "TableServer", "validate_entry",
            "BeamTableResult", "BeamTableError", "convert_result", "upload_op", "download_op", "clear_op"]
 
 ROLE_INFORMATION, ROLE_JAMMING, ROLE_SENSING = 0, 1, 2
@@ -274,6 +274,9 @@ class BeamTableServer(TransferServer):
     @property
     def crc32(self) -> int:
         return self.checksum(0)
+
+
+TableServer = BeamTableServer  # short alias (sim/vehicle.py imports this name)
 
 
 # --- GCS side, service level ---------------------------------------------------------------------
