@@ -1,0 +1,132 @@
+"""`a2g-isac vehicle` and `a2g-isac run`, registered into the top-level CLI (:mod:`sim.cli`)."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+
+from planner.errors import A2GError
+
+__all__ = ["register", "cmd_vehicle", "cmd_run", "parse_triple"]
+
+
+def register(sub) -> None:
+    v = sub.add_parser(
+        "vehicle", help="run one emulated MAVLink vehicle (SITL-style) until stopped",
+        description="An emulated quadrotor autopilot on one MAVLink 2 link: heartbeat, commands, mission and "
+                    "beamformer-table protocols, parameters, telemetry; flies its stored mission with a point-mass "
+                    "model on a simulated clock.  Stop it with Ctrl-C or SIGTERM.  See docs/sim.md.")
+    v.add_argument("--sysid", type=int, required=True, help="MAVLink system id (1..254); component id is 1")
+    v.add_argument("--connect", "--listen", dest="connect", required=True, metavar="CONN",
+                   help="pymavlink connection string: udpout:HOST:PORT (send to a GCS), udpin:HOST:PORT (listen), "
+                        "tcp:HOST:PORT, tcpin:HOST:PORT")
+    v.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key file (32 raw bytes or 64 hex digits): "
+                   "then only signed commands, missions, tables and parameters are obeyed")
+    v.add_argument("--signing-passphrase", metavar="TEXT", help="signing key = SHA-256 of TEXT (MAVProxy convention)")
+    v.add_argument("--speedup", type=float, default=1.0, help="simulated time runs this many times faster (default 1)")
+    v.add_argument("--autopilot", choices=("generic", "px4", "ardupilot"), default="generic",
+                   help="autopilot type the heartbeat claims and whose mode numbers it uses (default generic = PX4 "
+                        "encoding)")
+    v.add_argument("--home", type=parse_triple, metavar="LAT,LON,ALT", default=(-35.363261, 149.165230, 584.0),
+                   help="home position: degrees, degrees, metres (ellipsoid); default ArduPilot SITL's CMAC")
+    v.add_argument("--start", type=parse_triple, metavar="E,N,U", default=(0.0, 0.0, 0.0),
+                   help="position at boot in metres east, north, up of home (U > 0: airborne); default 0,0,0")
+    v.add_argument("--home-at-seq0", action="store_true", help="ArduPilot mission convention: seq 0 is home")
+    v.add_argument("--telemetry-hz", type=float, default=None,
+                   help="position telemetry rate in simulated time (parameter SIM_TLM_HZ, default 10)")
+    v.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                   help="initial parameter value, repeatable (e.g. MPC_ACC_HOR_MAX=5)")
+    v.add_argument("--clock-epoch", type=float, default=None, help=argparse.SUPPRESS)  # shared simulated clock (run)
+    v.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
+    v.set_defaults(func=cmd_vehicle)
+
+    r = sub.add_parser(
+        "run", help="plan, start two emulated vehicles, upload, fly, verify and report",
+        description="Plan MISSION.yaml, start one emulated vehicle per UAV on free loopback ports, upload and verify "
+                    "missions and beamformer tables, arm, start both at one shared t0, collect telemetry until both "
+                    "finish, verify the flight against the plan with the planner's model and write report.json, "
+                    "plan-<scheme>.json, gcs.tlog and PNG plots to OUT/.  Exit 0 only if every check passes.")
+    r.add_argument("mission", help="mission YAML file")
+    r.add_argument("-o", "--out", default=None, help="output directory (default out/<mission name>)")
+    r.add_argument("--scheme", default="proposed", help="planning scheme (default proposed)")
+    r.add_argument("--speedup", type=float, default=50.0, help="simulated-time speedup of the vehicles (default 50)")
+    r.add_argument("--accel-limit", type=float, default=None, metavar="A",
+                   help="fly with this acceleration limit [m/s^2] instead of ideal kinematics")
+    r.add_argument("--accel-cost", type=float, default=5.0, metavar="A",
+                   help="after the ideal flight, fly once more with this acceleration limit and report what it "
+                        "costs (0 = skip; default 5 m/s^2)")
+    r.add_argument("--signing-key", metavar="FILE", help="sign the links to both vehicles with this key")
+    r.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    r.set_defaults(func=cmd_run)
+
+
+def parse_triple(text: str) -> tuple[float, float, float]:
+    try:
+        vals = tuple(float(x) for x in text.split(","))
+    except ValueError:
+        vals = ()
+    if len(vals) != 3:
+        raise argparse.ArgumentTypeError(f"got {text!r}; allowed: three comma-separated numbers")
+    return vals
+
+
+def _params(pairs) -> dict:
+    from .params import PARAMS
+
+    known = {d.name for d in PARAMS}
+    out = {}
+    for p in pairs:
+        name, sep, value = p.partition("=")
+        if not sep or name not in known:
+            raise A2GError(f"--param: got {p!r}; allowed: NAME=VALUE with NAME one of {', '.join(sorted(known))}")
+        try:
+            out[name] = float(value)
+        except ValueError:
+            raise A2GError(f"--param {name}: got {value!r}; allowed: a number") from None
+    return out
+
+
+def cmd_vehicle(args: argparse.Namespace) -> int:
+    from mavlink_bridge import dialect
+    from mavlink_bridge.signing import resolve_key
+
+    from .endpoint import EndpointOptions, run_endpoint
+    from .params import ParamServer
+    from .vehicle import Vehicle, VehicleConfig
+
+    logging.basicConfig(level=getattr(logging, args.log_level), stream=sys.stderr,
+                        format=f"vehicle {args.sysid}: %(levelname)s %(message)s")
+    if not 1 <= args.sysid <= 254:
+        raise A2GError(f"--sysid: got {args.sysid}; allowed: 1..254")
+    if not args.speedup > 0:
+        raise A2GError(f"--speedup: got {args.speedup}; allowed: > 0")
+    params = _params(args.param)
+    if args.telemetry_hz is not None:
+        params["SIM_TLM_HZ"] = args.telemetry_hz
+    probe = ParamServer()
+    for k, val in params.items():
+        if not probe.set(k, val):
+            d = probe.definition(k)
+            raise A2GError(f"--param {k}: got {val:g}; allowed: {d.lo:g}..{d.hi:g}")
+    key = resolve_key(args.signing_key, args.signing_passphrase)
+    lat, lon, alt = args.home
+    cfg = VehicleConfig(sysid=args.sysid, autopilot=args.autopilot, home_lat_deg=lat, home_lon_deg=lon, home_alt_m=alt,
+                        start_enu_m=args.start, home_at_seq0=args.home_at_seq0, params=params)
+    import time
+
+    epoch = time.monotonic() if args.clock_epoch is None else args.clock_epoch
+    clock_now = (time.monotonic() - epoch) * args.speedup
+    vehicle = Vehicle(cfg, dialect.load(), sim_now=clock_now, wall_now=time.monotonic())
+    try:
+        run_endpoint(vehicle, EndpointOptions(args.connect, args.speedup, epoch, key),
+                     ready=lambda conn: print(f"vehicle {args.sysid} ready on {args.connect}", file=sys.stderr, flush=True))
+    except OSError as e:
+        raise A2GError(f"--connect {args.connect}: {e.strerror or e}") from None
+    return 0
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from .run import run_mission
+
+    return run_mission(args)

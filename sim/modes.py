@@ -1,0 +1,90 @@
+"""Flight modes and how the heartbeat encodes them, per autopilot convention (DESIGN "MAVLink").
+
+Ground stations read ``custom_mode`` by the autopilot type the heartbeat claims, so the
+emulator follows one real autopilot's conventions per claim:
+
+* ``generic`` (MAV_AUTOPILOT_GENERIC, the default) and ``px4`` (MAV_AUTOPILOT_PX4): PX4's
+  encoding, ``custom_mode = main_mode << 16 | sub_mode << 24``; DO_SET_MODE carries
+  param2 = main mode, param3 = sub mode (AUTO = 4, sub-mode MISSION = 4, LOITER = 3).
+* ``ardupilot`` (MAV_AUTOPILOT_ARDUPILOTMEGA): ArduCopter's mode numbers in ``custom_mode``
+  and DO_SET_MODE param2 (AUTO = 3, GUIDED = 4, LOITER = 5, BRAKE = 17, POSHOLD = 16).
+
+The vehicle knows three behaviours: ``hold`` (hover where it is), ``mission`` (execute the
+stored mission) and nothing else; every mode name below maps to one of them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from pymavlink.dialects.v20 import common as mavlink
+
+__all__ = ["Mode", "Convention", "CONVENTIONS", "MISSION", "HOLD"]
+
+MISSION, HOLD = "mission", "hold"
+
+
+@dataclass(frozen=True)
+class Mode:
+    name: str
+    behaviour: str  # MISSION or HOLD
+    custom_mode: int  # as the heartbeat carries it
+    base_flags: int  # MAV_MODE_FLAG_* other than CUSTOM_MODE_ENABLED and SAFETY_ARMED
+
+
+_AUTO_FLAGS = mavlink.MAV_MODE_FLAG_AUTO_ENABLED | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
+_POS_FLAGS = mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
+_GUIDED_FLAGS = mavlink.MAV_MODE_FLAG_GUIDED_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
+
+
+def _px4(main: int, sub: int = 0) -> int:
+    return (main << 16) | (sub << 24)
+
+
+@dataclass(frozen=True)
+class Convention:
+    """One autopilot's mode numbering: ``autopilot`` is the MAV_AUTOPILOT value the heartbeat sends."""
+
+    name: str
+    autopilot: int
+    modes: tuple[Mode, ...]
+    default: str  # the mode at boot
+
+    def by_name(self, name: str) -> Mode:
+        return next(m for m in self.modes if m.name == name)
+
+    def from_custom_mode(self, custom_mode: int) -> Mode | None:
+        """The mode a SET_MODE message's custom_mode names (None if unknown)."""
+        for m in self.modes:
+            if m.custom_mode == custom_mode:
+                return m
+        if self.name != "ardupilot":  # PX4: a main mode without a sub mode means its default sub mode
+            for m in self.modes:
+                if m.custom_mode & 0x00FF0000 == custom_mode & 0x00FF0000 and custom_mode >> 24 == 0 and m.name.endswith("LOITER"):
+                    return m
+        return None
+
+    def from_do_set_mode(self, param2: float, param3: float) -> Mode | None:
+        """The mode MAV_CMD_DO_SET_MODE names (param1 carries CUSTOM_MODE_ENABLED)."""
+        if self.name == "ardupilot":
+            return self.from_custom_mode(int(param2))
+        return self.from_custom_mode(_px4(int(param2), int(param3)))
+
+
+_PX4_MODES = (
+    Mode("POSCTL", HOLD, _px4(3), _POS_FLAGS),
+    Mode("AUTO.LOITER", HOLD, _px4(4, 3), _AUTO_FLAGS),
+    Mode("AUTO.MISSION", MISSION, _px4(4, 4), _AUTO_FLAGS),
+)
+
+CONVENTIONS: dict[str, Convention] = {
+    "generic": Convention("generic", mavlink.MAV_AUTOPILOT_GENERIC, _PX4_MODES, "AUTO.LOITER"),
+    "px4": Convention("px4", mavlink.MAV_AUTOPILOT_PX4, _PX4_MODES, "AUTO.LOITER"),
+    "ardupilot": Convention("ardupilot", mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, (
+        Mode("AUTO", MISSION, 3, _AUTO_FLAGS),
+        Mode("GUIDED", HOLD, 4, _GUIDED_FLAGS),
+        Mode("LOITER", HOLD, 5, _POS_FLAGS),
+        Mode("POSHOLD", HOLD, 16, _POS_FLAGS),
+        Mode("BRAKE", HOLD, 17, _GUIDED_FLAGS),
+    ), "LOITER"),
+}
