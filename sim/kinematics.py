@@ -172,6 +172,8 @@ def compile_route(items, home_enu_m=(0.0, 0.0, 0.0), default_radius_m: float = 2
             out.append(Action(GOTO, it.seq, (pos[0], pos[1], float(home_enu_m[2])), 0.0, default_radius_m, land=True))
         elif cmd == m.MAV_CMD_NAV_RETURN_TO_LAUNCH:
             out.append(Action(GOTO, it.seq, tuple(float(c) for c in home_enu_m), 0.0, default_radius_m, land=True))
+        elif cmd == m.MAV_CMD_DO_CHANGE_SPEED and _finite(it.param1) and int(it.param1) in (2, 3):
+            out.append(Action(SKIP, it.seq))  # climb/descent speed: the point mass flies straight 3-D legs
         elif cmd == m.MAV_CMD_DO_CHANGE_SPEED:
             v = float(it.param2)
             out.append(Action(SPEED, it.seq, speed_mps=None if (not _finite(v) or v == -2) else (v if v >= 0 else -1.0)))

@@ -1,0 +1,344 @@
+"""Flown vs planned: recompute the flight with the planner's model and check every promise of the plan.
+
+Like cvxportfolio's ``MarketSimulator``: the plan says what should happen; this module
+takes what the ground station *received* -- position telemetry of each UAV, with the
+vehicles' simulated ``time_boot_ms``, and the beamformer tables read back from the
+vehicles -- samples the tracks at the slot times ``t0 + n dt`` (n = 0..N; linear
+interpolation between telemetry samples, which fall exactly on the slot times when the
+stream interval divides dt) and re-evaluates them with :mod:`planner`: a
+:class:`planner.plan.Plan` is built from the *flown* positions and the *read-back* beams,
+so secrecy rates (16)-(17), sensing gains (18), speeds (2), separation (3) and end points
+(1) come from ``evaluate_slots`` / ``trajectory_report`` -- no second copy of a formula.
+
+:func:`verify` returns an immutable :class:`VerificationReport`: one :class:`Check` per
+promise with its value, tolerance and pass/fail (docs/sim.md lists them).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from planner.beams import covariance
+from planner.model import trajectory_report
+from planner.plan import Plan
+
+__all__ = ["FlownTrack", "FlownBeams", "Tolerances", "Check", "VerificationReport", "verify", "sample_track",
+           "timing_errors"]
+
+
+@dataclass(frozen=True)
+class FlownTrack:
+    """Telemetry of one UAV as received: ``t_s`` (K,) simulated time, ``enu_m`` (K, 3), ``vel_mps`` (K, 3).
+
+    ENU metres relative to the scenario origin (z = altitude above home).
+    """
+
+    t_s: np.ndarray
+    enu_m: np.ndarray
+    vel_mps: np.ndarray
+
+    def __post_init__(self):
+        t = np.asarray(self.t_s, dtype=float)
+        order = np.argsort(t, kind="stable")
+        t, keep = np.unique(t[order], return_index=True)  # duplicates (repeated telemetry) collapse
+        object.__setattr__(self, "t_s", t)
+        object.__setattr__(self, "enu_m", np.asarray(self.enu_m, dtype=float).reshape(-1, 3)[order][keep])
+        object.__setattr__(self, "vel_mps", np.asarray(self.vel_mps, dtype=float).reshape(-1, 3)[order][keep])
+
+    def __len__(self) -> int:
+        return len(self.t_s)
+
+
+@dataclass(frozen=True)
+class FlownBeams:
+    """Beams read back from the vehicles: ``w_a``, ``w_j`` (N, M), ``R_r`` (N, M, M), ``targets`` (N,)."""
+
+    w_a: np.ndarray
+    w_j: np.ndarray
+    R_r: np.ndarray
+    targets: np.ndarray
+
+    @classmethod
+    def from_tables(cls, plan: Plan, alice_table, jack_table=None) -> "FlownBeams":
+        """From :class:`mavlink_bridge.beam_table.BeamTable` objects (roles per the bridge)."""
+        from mavlink_bridge.beam_table import ROLE_INFORMATION, ROLE_JAMMING, ROLE_SENSING
+
+        n, m = plan.n_slots, plan.scenario.antennas
+        w_a = np.zeros((n, m), complex)
+        w_j = np.zeros((n, m), complex)
+        R_r = np.zeros((n, m, m), complex)
+        targets = np.full(n, -1, dtype=int)
+        for i in range(n):
+            b = alice_table.beams(i + 1, ROLE_INFORMATION)
+            if len(b):
+                w_a[i] = b[0]
+            R_r[i] = alice_table.covariance(i + 1, ROLE_SENSING)
+            targets[i] = alice_table.target(i + 1)
+            if jack_table is not None:
+                bj = jack_table.beams(i + 1, ROLE_JAMMING)
+                if len(bj):
+                    w_j[i] = bj[0]
+        return cls(w_a, w_j, R_r, targets)
+
+    @classmethod
+    def from_plan(cls, plan: Plan) -> "FlownBeams":
+        return cls(plan.w_a, plan.w_j, plan.R_r, plan.targets)
+
+
+@dataclass(frozen=True)
+class Tolerances:
+    """Tolerances of the checks (docs/sim.md).  ``None`` for a position tolerance: the scenario's acceptance radius."""
+
+    asr_rel: float = 0.01
+    rate_abs_bps_hz: float = 0.05
+    sensing_margin_db: float = 0.1
+    speed_rel: float = 0.01
+    separation_m: float = 0.05
+    altitude_m: float = 0.1
+    position_m: float | None = None
+    timing_frac_dt: float = 0.1
+    beam_rel: float = 1e-6
+    telemetry_gap_frac_dt: float = 0.5
+
+
+@dataclass(frozen=True)
+class Check:
+    """One verified promise: ``value`` compared with ``limit`` by ``op`` ("<=" or ">=")."""
+
+    name: str
+    value: float
+    limit: float
+    op: str
+    unit: str
+    detail: str = ""
+
+    @property
+    def passed(self) -> bool:
+        if self.value is None or not math.isfinite(self.value):
+            return False
+        return self.value <= self.limit if self.op == "<=" else self.value >= self.limit
+
+    def to_dict(self) -> dict:
+        return {"name": self.name, "value": _num(self.value), "limit": _num(self.limit), "op": self.op, "unit": self.unit,
+                "passed": self.passed, "detail": self.detail}
+
+
+@dataclass(frozen=True)
+class VerificationReport:
+    """The outcome of one verification: checks plus the per-slot arrays they were computed from."""
+
+    scheme: str
+    checks: tuple[Check, ...]
+    t0_s: float
+    planned_asr_bps_hz: float
+    flown_asr_bps_hz: float
+    planned_rates_bps_hz: np.ndarray
+    flown_rates_bps_hz: np.ndarray
+    planned_margins_db: np.ndarray
+    flown_margins_db: np.ndarray
+    alice_slots_enu_m: np.ndarray  # (N+1, 3) flown at the slot times
+    jack_slots_enu_m: np.ndarray | None
+    timing_errors_s: dict = field(default_factory=dict)
+
+    @property
+    def passed(self) -> bool:
+        return all(c.passed for c in self.checks)
+
+    @property
+    def failed(self) -> tuple[Check, ...]:
+        return tuple(c for c in self.checks if not c.passed)
+
+    @property
+    def asr_rel_error(self) -> float:
+        return abs(self.flown_asr_bps_hz - self.planned_asr_bps_hz) / max(abs(self.planned_asr_bps_hz), 1e-12)
+
+    def check(self, name: str) -> Check:
+        return next(c for c in self.checks if c.name == name)
+
+    def with_checks(self, *extra: Check) -> "VerificationReport":
+        from dataclasses import replace
+
+        return replace(self, checks=self.checks + tuple(extra))
+
+    def to_dict(self) -> dict:
+        return {
+            "scheme": self.scheme, "passed": self.passed, "t0_s": self.t0_s,
+            "planned_asr_bps_hz": self.planned_asr_bps_hz, "flown_asr_bps_hz": self.flown_asr_bps_hz,
+            "asr_rel_error": self.asr_rel_error,
+            "checks": [c.to_dict() for c in self.checks],
+            "slots": [{"n": i + 1, "planned_rate_bps_hz": float(self.planned_rates_bps_hz[i]),
+                       "flown_rate_bps_hz": float(self.flown_rates_bps_hz[i])}
+                      for i in range(len(self.planned_rates_bps_hz))],
+            "sensing_margins_db": {"planned": [_num(v) for v in self.planned_margins_db],
+                                   "flown": [_num(v) for v in self.flown_margins_db]},
+            "flown_slots_enu_m": {"alice": self.alice_slots_enu_m.tolist(),
+                                  "jack": None if self.jack_slots_enu_m is None else self.jack_slots_enu_m.tolist()},
+            "timing_errors_s": {k: [float(x) for x in v] for k, v in self.timing_errors_s.items()},
+        }
+
+    def table(self) -> str:
+        head = f"{'check':<28} {'value':>12} {'':>2} {'limit':>12} {'unit':<8} result"
+        rows = [head, "-" * len(head)]
+        for c in self.checks:
+            rows.append(f"{c.name:<28} {_fmt(c.value):>12} {c.op:>2} {_fmt(c.limit):>12} {c.unit:<8} "
+                        f"{'PASS' if c.passed else 'FAIL'}{'  ' + c.detail if c.detail else ''}")
+        rows.append(f"ASR planned {self.planned_asr_bps_hz:.4f} bps/Hz, flown {self.flown_asr_bps_hz:.4f} bps/Hz "
+                    f"({100 * self.asr_rel_error:.3f} % apart): {'ALL CHECKS PASS' if self.passed else 'FAILED'}")
+        return "\n".join(rows)
+
+    def __repr__(self) -> str:
+        return (f"VerificationReport({self.scheme!r}: {len(self.checks)} checks, "
+                f"{'passed' if self.passed else f'{len(self.failed)} failed'}; ASR planned "
+                f"{self.planned_asr_bps_hz:.4f}, flown {self.flown_asr_bps_hz:.4f})")
+
+
+def _num(v):
+    return None if v is None or not math.isfinite(v) else float(v)
+
+
+def _fmt(v) -> str:
+    if v is None or not math.isfinite(v):
+        return "n/a"
+    return f"{v:.4g}" if abs(v) >= 1e-3 or v == 0 else f"{v:.2e}"
+
+
+def sample_track(track: FlownTrack, times_s) -> np.ndarray:
+    """Positions (len(times), 3) at ``times_s`` by linear interpolation (NaN outside the telemetry's span)."""
+    t = np.asarray(times_s, dtype=float)
+    out = np.empty((len(t), 3))
+    for k in range(3):
+        out[:, k] = np.interp(t, track.t_s, track.enu_m[:, k], left=np.nan, right=np.nan)
+    return out
+
+
+def timing_errors(track: FlownTrack, planned_xy_m, slot_times_s, window_s: float, step_s: float = 1e-3) -> np.ndarray:
+    """Per slot, the time offset tau (|tau| <= window) at which the flown track comes closest to the planned
+    waypoint; among equally close instants (a hover) the one nearest the slot time.  NaN without telemetry."""
+    taus = np.arange(-window_s, window_s + step_s / 2, step_s)
+    out = np.full(len(slot_times_s), np.nan)
+    for i, (t, p) in enumerate(zip(slot_times_s, np.asarray(planned_xy_m, dtype=float))):
+        pos = sample_track(track, t + taus)[:, :2]
+        d = np.linalg.norm(pos - p, axis=1)
+        if np.all(np.isnan(d)):
+            continue
+        dmin = np.nanmin(d)
+        near = np.flatnonzero(d <= dmin + 1e-3)
+        out[i] = taus[near[np.argmin(np.abs(taus[near]))]]
+    return out
+
+
+def _max_gap(track: FlownTrack, t_lo: float, t_hi: float) -> float:
+    """Longest stretch of [t_lo, t_hi] without a telemetry sample (inf if the span is not covered)."""
+    t = track.t_s
+    if len(t) == 0 or t[0] > t_lo + 1e-6 or t[-1] < t_hi - 1e-6:
+        return math.inf
+    inside = t[(t >= t_lo) & (t <= t_hi)]
+    pts = np.concatenate([[t_lo], inside, [t_hi]])
+    return float(np.max(np.diff(pts)))
+
+
+def verify(plan: Plan, alice: FlownTrack, jack: FlownTrack | None, t0_s: float, beams: FlownBeams | None = None,
+           tol: Tolerances = Tolerances(), mission_complete: dict | None = None) -> VerificationReport:
+    """Check a flight against its plan (see the module docstring).
+
+    ``t0_s``: the shared mission start in the vehicles' simulated time; slot n is at
+    ``t0 + n dt``.  ``beams``: read back from the vehicles (default: the plan's own, when
+    tables were not read).  ``mission_complete``: {"alice": bool, "jack": bool} as the
+    vehicles reported (MISSION_CURRENT state COMPLETE).
+    """
+    sc = plan.scenario
+    n, dt = sc.n_slots, sc.dt_s
+    times = t0_s + sc.slot_times_s
+    two = plan.jack_m is not None and jack is not None
+    pos_tol = sc.acceptance_radius_m if tol.position_m is None else tol.position_m
+    checks: list[Check] = []
+
+    # -- telemetry coverage ------------------------------------------------------------------
+    for who, tr in (("alice", alice), ("jack", jack if two else None)):
+        if tr is None:
+            continue
+        checks.append(Check(f"telemetry_gap_{who}", _max_gap(tr, times[0], times[-1]), tol.telemetry_gap_frac_dt * dt,
+                            "<=", "s", f"{len(tr)} samples"))
+    a3 = sample_track(alice, times)
+    j3 = sample_track(jack, times) if two else None
+    a_xy = np.nan_to_num(a3[:, :2], nan=1e9)
+    j_xy = None if j3 is None else np.nan_to_num(j3[:, :2], nan=1e9)
+
+    # -- beams read back ---------------------------------------------------------------------
+    fb = beams or FlownBeams.from_plan(plan)
+    scale = max(float(np.max(np.abs(plan.w_a))), 1e-30)
+    dev = float(np.max(np.abs(fb.w_a - plan.w_a))) / scale
+    if two:
+        dev = max(dev, float(np.max(np.abs(fb.w_j - plan.w_j))) / max(float(np.max(np.abs(plan.w_j))), 1e-30))
+    rs = max(float(np.max(np.abs(plan.R_r))), 1e-30)
+    dev = max(dev, float(np.max(np.abs(fb.R_r - plan.R_r))) / rs if np.any(plan.R_r) else float(np.max(np.abs(fb.R_r))))
+    tgt_ok = bool(np.array_equal(np.asarray(fb.targets), plan.targets))
+    checks.append(Check("beams_match_plan", dev, tol.beam_rel * 10 if beams is not None else 0.0, "<=", "rel",
+                        ("read back from the vehicles" if beams is not None else "NOT read back: plan's beams used")
+                        + ("" if tgt_ok else "; sensing targets differ")))
+    if not tgt_ok:
+        checks.append(Check("sensing_targets_match_plan", 0.0, 1.0, ">=", "", "table targets differ from the plan"))
+
+    # -- the model on the flown positions and read-back beams (planner's functions) -------------
+    flown = Plan(plan.scheme + "/flown", sc, a_xy, j_xy if two else None, covariance(fb.w_a),
+                 covariance(fb.w_j), fb.R_r, fb.w_a, fb.w_j, np.asarray(fb.targets, dtype=int), {})
+    r_plan, r_flown = plan.metrics.secrecy_rate_bps_hz, flown.metrics.secrecy_rate_bps_hz
+    asr_p, asr_f = plan.asr_bps_hz, flown.asr_bps_hz
+    checks.append(Check("asr_flown_vs_planned", abs(asr_f - asr_p) / max(abs(asr_p), 1e-12), tol.asr_rel, "<=", "rel",
+                        f"planned {asr_p:.4f}, flown {asr_f:.4f} bps/Hz"))
+    checks.append(Check("secrecy_rate_per_slot", float(np.max(np.abs(r_flown - r_plan))), tol.rate_abs_bps_hz, "<=",
+                        "bps/Hz", "max |flown - planned| over slots"))
+    m_plan, m_flown = plan.sensing_margins_db(), flown.sensing_margins_db()
+    if m_plan.size:
+        checks.append(Check("sensing_margin_min", float(np.min(m_flown)), -tol.sensing_margin_db, ">=", "dB",
+                            f"planned min {float(np.min(m_plan)):.3f} dB; zeta >= Gamma in every sensing slot"))
+
+    # -- trajectory promises (1)-(3) ------------------------------------------------------------
+    tr = trajectory_report(sc, a_xy, j_xy if two else None)
+    vlim = sc.v_max_mps * (1 + tol.speed_rel)
+    checks.append(Check("max_speed_alice_slots", tr.max_speed_alice_mps, vlim, "<=", "m/s", "slot displacement / dt"))
+    tel_a = _max_tel_speed(alice, times[0], times[-1])
+    checks.append(Check("max_speed_alice_telemetry", tel_a, vlim, "<=", "m/s", "reported ground+climb speed"))
+    if two:
+        checks.append(Check("max_speed_jack_slots", tr.max_speed_jack_mps, vlim, "<=", "m/s", "slot displacement / dt"))
+        checks.append(Check("max_speed_jack_telemetry", _max_tel_speed(jack, times[0], times[-1]), vlim, "<=", "m/s",
+                            "reported ground+climb speed"))
+        checks.append(Check("min_separation_3d", tr.min_separation_m, sc.d_min_m - tol.separation_m, ">=", "m",
+                            f"d_min = {sc.d_min_m:g} m"))
+    checks.append(Check("altitude_error_alice", float(np.nanmax(np.abs(a3[:, 2] - sc.h_a_m))), tol.altitude_m, "<=", "m",
+                        f"H_a = {sc.h_a_m:g} m"))
+    if two:
+        checks.append(Check("altitude_error_jack", float(np.nanmax(np.abs(j3[:, 2] - sc.h_j_m))), tol.altitude_m, "<=",
+                            "m", f"H_j = {sc.h_j_m:g} m"))
+    checks.append(Check("start_point_alice", tr.start_error_alice_m, pos_tol, "<=", "m", "at t0"))
+    checks.append(Check("end_point_alice", tr.end_error_alice_m, pos_tol, "<=", "m", "at t0 + T"))
+    if two:
+        checks.append(Check("start_point_jack", tr.start_error_jack_m, pos_tol, "<=", "m", "at t0"))
+        checks.append(Check("end_point_jack", tr.end_error_jack_m, pos_tol, "<=", "m", "at t0 + T"))
+
+    # -- slot positions and timing --------------------------------------------------------------
+    terr = {}
+    for who, xy, planned in (("alice", a_xy, plan.alice_m), ("jack", j_xy, plan.jack_m if two else None)):
+        if planned is None:
+            continue
+        checks.append(Check(f"slot_position_error_{who}", float(np.max(np.linalg.norm(xy - planned, axis=1))), pos_tol,
+                            "<=", "m", "max over n of |flown(t0 + n dt) - planned u[n]|"))
+        te = timing_errors(alice if who == "alice" else jack, planned, times, 0.5 * dt)
+        terr[who] = te
+        checks.append(Check(f"slot_timing_error_{who}", float(np.nanmax(np.abs(te))) if np.any(np.isfinite(te)) else math.nan,
+                            tol.timing_frac_dt * dt, "<=", "s", "closest approach to each waypoint vs t0 + n dt"))
+    for who, done in (mission_complete or {}).items():
+        checks.append(Check(f"mission_complete_{who}", 1.0 if done else 0.0, 1.0, ">=", "", "vehicle reported COMPLETE"))
+
+    return VerificationReport(plan.scheme, tuple(checks), float(t0_s), float(asr_p), float(asr_f), r_plan.copy(),
+                              r_flown.copy(), m_plan, m_flown, a3, j3, terr)
+
+
+def _max_tel_speed(track: FlownTrack, t_lo: float, t_hi: float) -> float:
+    sel = (track.t_s >= t_lo - 1e-9) & (track.t_s <= t_hi + 1e-9)
+    if not np.any(sel):
+        return math.nan
+    return float(np.max(np.linalg.norm(track.vel_mps[sel], axis=1)))
