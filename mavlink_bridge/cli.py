@@ -1,0 +1,144 @@
+"""`a2g-isac upload` and `a2g-isac export`, registered into the top-level CLI (:mod:`sim.cli`).
+
+Exit codes: 0 done; 1 an upload or verify failed on a vehicle (the report names the
+vehicle and the step); 2 a user error (bad plan file, connection string, key file), one line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from planner.errors import A2GError
+
+__all__ = ["register", "cmd_upload", "cmd_export"]
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "upload", help="upload a plan's missions and beamformer tables to the vehicles, then verify",
+        description="Upload PLAN.json to Alice and Jack concurrently over MAVLink 2 (missions as timed "
+                    "MISSION_ITEM_INT lists, beamformer tables in the a2g-isac dialect), then download both "
+                    "back and compare (degE7 tolerance, table CRC32). Connection strings as pymavlink: "
+                    "udpout:HOST:PORT, udpin:HOST:PORT, tcp:HOST:PORT. System ids come from the plan's "
+                    "scenario (mavlink.alice_sysid / jack_sysid). See docs/mavlink.md.")
+    p.add_argument("plan", metavar="PLAN.json", help="plan file written by `a2g-isac plan`")
+    p.add_argument("--alice", required=True, metavar="CONN", help="Alice's connection, e.g. udpout:127.0.0.1:14551")
+    p.add_argument("--jack", metavar="CONN", help="Jack's connection (required unless the plan is single-UAV)")
+    key = p.add_mutually_exclusive_group()
+    key.add_argument("--signing-key", metavar="FILE", help="sign with this 32-byte key (raw or 64 hex digits); "
+                                                          "unsigned replies are then rejected")
+    key.add_argument("--signing-passphrase", metavar="TEXT", help="sign with SHA-256(TEXT) as the key")
+    p.add_argument("--home-at-seq0", action=argparse.BooleanOptionalAction, default=None,
+                   help="put home at mission seq 0 (ArduPilot) or not (PX4); default: the plan's "
+                        "mavlink.home_at_seq0")
+    p.add_argument("--timeout", type=float, default=1.5, metavar="S", help="per-step timeout (default 1.5 s, spec)")
+    p.add_argument("--item-timeout", type=float, default=0.25, metavar="S",
+                   help="timeout of item waits (default 0.25 s, spec)")
+    p.add_argument("--retries", type=int, default=5, metavar="N", help="retries per step (default 5, spec)")
+    p.add_argument("--tlog", metavar="FILE", help="append the GCS traffic to this .tlog")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.set_defaults(func=cmd_upload)
+
+    e = sub.add_parser(
+        "export", help="write each UAV's mission as a QGroundControl .plan or QGC WPL 110 file",
+        description="Encode PLAN.json's missions (the items `upload` sends) and write one file per UAV: "
+                    "<scenario>-<scheme>-<uav>.plan (QGroundControl) or .waypoints (QGC WPL 110, Mission "
+                    "Planner / MAVProxy `wp load`).")
+    e.add_argument("plan", metavar="PLAN.json", help="plan file written by `a2g-isac plan`")
+    e.add_argument("--format", required=True, choices=("qgc-plan", "wpl"), help="file format")
+    e.add_argument("-o", "--out", required=True, metavar="DIR", help="output directory (created if missing)")
+    e.add_argument("--home-at-seq0", action=argparse.BooleanOptionalAction, default=None,
+                   help="ArduPilot-style home at seq 0 (default: the plan's mavlink.home_at_seq0)")
+    e.set_defaults(func=cmd_export)
+
+
+def _err(cmd: str, e: Exception) -> int:
+    print(f"a2g-isac {cmd}: error: {e}", file=sys.stderr)
+    return 2
+
+
+def cmd_upload(args) -> int:
+    from planner.plan import load_plan
+
+    from .mission_protocol import Timeouts
+    from .signing import Signing, resolve_key
+    from .uploader import UploadError, VehicleTarget, upload_plan
+
+    try:
+        if args.timeout <= 0 or args.item_timeout <= 0 or args.retries < 0:
+            raise A2GError("--timeout and --item-timeout must be > 0 and --retries >= 0")
+        plan = load_plan(args.plan)
+        key = resolve_key(args.signing_key, args.signing_passphrase)
+        signing = Signing(key) if key is not None else None
+        sc = plan.scenario
+        home0 = sc.home_at_seq0 if args.home_at_seq0 is None else args.home_at_seq0
+        targets = [VehicleTarget("alice", args.alice, sc.alice_sysid, 1, home0)]
+        if plan.jack_m is not None:
+            if not args.jack:
+                raise A2GError(f"plan {plan.scheme!r} has Jack; give --jack CONN")
+            targets.append(VehicleTarget("jack", args.jack, sc.jack_sysid, 1, home0))
+        elif args.jack and not args.quiet:
+            print(f"note: plan {plan.scheme!r} is single-UAV; --jack ignored", file=sys.stderr)
+        timeouts = Timeouts(args.timeout, args.item_timeout, args.retries)
+        progress, on_result = _reporters(args.quiet)
+        try:
+            report = upload_plan(plan, targets, signing=signing, timeouts=timeouts, progress=progress,
+                                 on_result=on_result, tlog=args.tlog)
+        except UploadError as e:
+            _end_progress(args.quiet)
+            for line in e.report.lines():
+                print(line, file=sys.stderr)
+            return 1
+    except A2GError as e:
+        return _err("upload", e)
+    _end_progress(args.quiet)
+    for line in report.lines():
+        print(line)
+    return 0
+
+
+_tty = {"open": False}
+
+
+def _reporters(quiet: bool):
+    if quiet:
+        return None, None
+    tty = sys.stderr.isatty()
+
+    def progress(name, p):
+        if tty:
+            print(f"\r{name}: {p.operation} {p.done}/{p.total}   ", end="", file=sys.stderr, flush=True)
+            _tty["open"] = True
+
+    def on_result(name, res):
+        if _tty["open"]:
+            print(file=sys.stderr)
+            _tty["open"] = False
+        o = res.outcome
+        again = f", {res.attempts} attempts" if res.attempts > 1 else ""
+        status = "ok" if o.ok else "FAILED"
+        print(f"{name}: {o.operation} {status} ({res.elapsed_s:.2f} s{again})", file=sys.stderr, flush=True)
+
+    return progress, on_result
+
+
+def _end_progress(quiet: bool) -> None:
+    if _tty["open"] and not quiet:
+        print(file=sys.stderr)
+        _tty["open"] = False
+
+
+def cmd_export(args) -> int:
+    from planner.plan import load_plan
+
+    from .files import export_plan_files
+
+    try:
+        plan = load_plan(args.plan)
+        paths = export_plan_files(plan, args.out, args.format, home_at_seq0=args.home_at_seq0)
+    except A2GError as e:
+        return _err("export", e)
+    for p in paths:
+        print(p)
+    return 0

@@ -1,0 +1,134 @@
+"""The command protocol, GCS side: COMMAND_LONG with retries, COMMAND_ACK results.
+
+:class:`CommandClient` is a sans-IO operation like
+:class:`~mavlink_bridge.mission_protocol.TransferClient` (``start``/``receive``/``tick``,
+``deadline``, ``outcome``), so :class:`mavlink_bridge.link.GroundStation` runs it next to
+transfers.  A lost command or ACK is repeated after ``timeouts.default_s`` with the
+``confirmation`` field incremented, at most ``timeouts.retries`` times; MAV_RESULT_IN_PROGRESS
+keeps waiting.  Helpers build the usual commands (arm, mission start, set mode).
+"""
+
+from __future__ import annotations
+
+import enum
+
+from planner.errors import A2GError
+
+from . import dialect
+from .mission_protocol import GCS_COMPID, GCS_SYSID, NOTHING, Outcome, Output, Result, Timeouts
+
+__all__ = ["CommandResult", "CommandError", "CommandClient", "convert_result", "arm_op", "mission_start_op",
+           "MAV_RESULT_NAMES"]
+
+MAV_RESULT_NAMES = {0: "MAV_RESULT_ACCEPTED", 1: "MAV_RESULT_TEMPORARILY_REJECTED", 2: "MAV_RESULT_DENIED",
+                    3: "MAV_RESULT_UNSUPPORTED", 4: "MAV_RESULT_FAILED", 5: "MAV_RESULT_IN_PROGRESS",
+                    6: "MAV_RESULT_CANCELLED"}
+_FROM_MAV_RESULT = {0: Result.SUCCESS, 1: Result.BUSY, 2: Result.DENIED, 3: Result.UNSUPPORTED, 4: Result.ERROR,
+                    6: Result.CANCELLED}
+
+
+class CommandResult(enum.Enum):
+    SUCCESS = "accepted"
+    TIMEOUT = "no COMMAND_ACK from the vehicle"
+    TEMPORARILY_REJECTED = "temporarily rejected"
+    DENIED = "denied"
+    UNSUPPORTED = "unsupported"
+    FAILED = "failed"
+    CANCELLED = "cancelled"
+    INVALID_INPUT = "invalid command"
+
+
+_CONVERT = {Result.SUCCESS: CommandResult.SUCCESS, Result.TIMEOUT: CommandResult.TIMEOUT,
+            Result.BUSY: CommandResult.TEMPORARILY_REJECTED, Result.DENIED: CommandResult.DENIED,
+            Result.UNSUPPORTED: CommandResult.UNSUPPORTED, Result.ERROR: CommandResult.FAILED,
+            Result.CANCELLED: CommandResult.CANCELLED, Result.INVALID_INPUT: CommandResult.INVALID_INPUT}
+
+
+def convert_result(result: Result) -> CommandResult:
+    return _CONVERT.get(result, CommandResult.FAILED)
+
+
+class CommandError(A2GError):
+    def __init__(self, vehicle: str, outcome: Outcome):
+        self.vehicle = vehicle
+        self.outcome = outcome
+        self.result = convert_result(outcome.result)
+        super().__init__(f"{vehicle}: {outcome.message()}")
+
+
+class CommandClient:
+    """One COMMAND_LONG to one vehicle, until its COMMAND_ACK."""
+
+    def __init__(self, command: int, params=(), target=(1, 1), *, name: str | None = None,
+                 source=(GCS_SYSID, GCS_COMPID), timeouts: Timeouts = Timeouts()):
+        p = [float(x) for x in params] + [0.0] * (7 - len(params))
+        self.command = int(command)
+        self.params = p[:7]
+        self.target = (int(target[0]), int(target[1]))
+        self.source = (int(source[0]), int(source[1]))
+        self.timeouts = timeouts
+        self.label = f"command {name or self.command}"
+        self.deadline: float | None = None
+        self.retries = 0
+        self.heard = False
+        self.outcome: Outcome | None = None
+        self._started = False
+        self._m = dialect.load()
+
+    @property
+    def done(self) -> bool:
+        return self.outcome is not None
+
+    def _msg(self):
+        return self._m.MAVLink_command_long_message(self.target[0], self.target[1], self.command,
+                                                    min(self.retries, 255), *self.params)
+
+    def start(self, now: float) -> Output:
+        if self._started:
+            return NOTHING
+        self._started = True
+        self.deadline = now + self.timeouts.default_s
+        return Output(send=(self._msg(),))
+
+    def receive(self, msg, now: float) -> Output:
+        if self.done or not self._started or msg.get_type() != "COMMAND_ACK":
+            return NOTHING
+        if (msg.get_srcSystem(), msg.get_srcComponent()) != self.target or int(msg.command) != self.command:
+            return NOTHING
+        ts, tc = getattr(msg, "target_system", 0), getattr(msg, "target_component", 0)
+        if ts not in (0, self.source[0]) or tc not in (0, self.source[1]):
+            return NOTHING
+        self.heard = True
+        r = int(msg.result)
+        if r == 5:  # in progress
+            self.deadline = now + self.timeouts.default_s
+            return Output(handled=True)
+        return self._finish(_FROM_MAV_RESULT.get(r, Result.ERROR), "" if r == 0 else MAV_RESULT_NAMES.get(r, str(r)))
+
+    def tick(self, now: float) -> Output:
+        if not self._started:
+            return self.start(now)
+        if self.done or now < self.deadline:
+            return NOTHING
+        if self.retries >= self.timeouts.retries:
+            return self._finish(Result.TIMEOUT, f"gave up after {self.timeouts.retries} retries, "
+                                                f"{self.timeouts.default_s:g} s each")
+        self.retries += 1
+        self.deadline = now + self.timeouts.default_s
+        return Output(send=(self._msg(),))
+
+    def _finish(self, result, detail) -> Output:
+        self.deadline = None
+        self.outcome = Outcome(self.label, result, "waiting for COMMAND_ACK", detail, heard=self.heard,
+                               target=self.target)
+        return Output(done=self.outcome, handled=True)
+
+
+def arm_op(target, arm: bool = True, **kw) -> CommandClient:
+    """MAV_CMD_COMPONENT_ARM_DISARM (400)."""
+    return CommandClient(400, (1.0 if arm else 0.0,), target, name="arm" if arm else "disarm", **kw)
+
+
+def mission_start_op(target, first: int = 0, last: int = 0, **kw) -> CommandClient:
+    """MAV_CMD_MISSION_START (300)."""
+    return CommandClient(300, (float(first), float(last)), target, name="mission start", **kw)

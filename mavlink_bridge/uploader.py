@@ -1,0 +1,168 @@
+"""Upload a whole plan -- mission and beamformer table per UAV -- and verify it.
+
+For every vehicle, concurrently: upload the mission, upload the table, download both
+back and compare.  Verify passes when the downloaded mission equals the uploaded one
+within tolerance (degE7 +-1, floats to float32 precision, frames 3 ~ 6, seq 0 ignored
+with home-at-seq-0 since the vehicle reports its own home there) and the downloaded
+table has the uploaded CRC32 and identical entries.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from planner.errors import A2GError
+
+from .beam_table import BeamTable, BeamTableError, download_op as table_download_op, table_from_plan
+from .beam_table import upload_op as table_upload_op
+from .items import compare_items
+from .link import GroundStation, JobResult, VehicleLink
+from .mission import MissionError, download_op, upload_op
+from .mission_encoding import encode_mission, uav_names
+from .mission_protocol import Timeouts
+
+__all__ = ["VehicleTarget", "Payload", "VehicleReport", "UploadReport", "UploadError", "payload_for", "upload_plan",
+           "verify_downloads"]
+
+
+@dataclass(frozen=True)
+class VehicleTarget:
+    """Where one UAV is: ``name`` ("alice"/"jack"), connection string, ids, seq-0 convention."""
+
+    name: str
+    connection: str
+    sysid: int
+    compid: int = 1
+    home_at_seq0: bool = False
+
+    @property
+    def label(self) -> str:
+        return f"{self.name.capitalize()} (sysid {self.sysid})"
+
+
+@dataclass(frozen=True)
+class Payload:
+    mission: tuple
+    table: BeamTable
+
+
+def payload_for(plan, uav: str, home_at_seq0: bool) -> Payload:
+    return Payload(encode_mission(plan, uav, home_at_seq0=home_at_seq0), table_from_plan(plan, uav))
+
+
+@dataclass
+class VehicleReport:
+    """What happened on one vehicle.  ``errors``: one line each; empty means uploaded and verified."""
+
+    target: VehicleTarget
+    mission_items: int
+    table_entries: int
+    table_crc32: int
+    jobs: list = field(default_factory=list)  # JobResult per operation run
+    mismatches: list = field(default_factory=list)
+    errors: list = field(default_factory=list)
+    elapsed_s: float = 0.0
+
+    @property
+    def ok(self) -> bool:
+        return not self.errors
+
+    @property
+    def attempts(self) -> int:
+        return sum(j.attempts for j in self.jobs)
+
+
+@dataclass
+class UploadReport:
+    vehicles: list
+
+    @property
+    def ok(self) -> bool:
+        return all(v.ok for v in self.vehicles)
+
+    def lines(self) -> list[str]:
+        out = []
+        for v in self.vehicles:
+            status = "verified" if v.ok else "FAILED"
+            out.append(f"{v.target.label}: {v.mission_items} mission items, {v.table_entries} table entries "
+                       f"(CRC32 {v.table_crc32:08x}) -> {status} in {v.elapsed_s:.2f} s"
+                       + (f", {v.attempts - len(v.jobs)} repeated operation(s)" if v.attempts > len(v.jobs) else ""))
+            out += [f"  {e}" for e in v.errors]
+        return out
+
+
+class UploadError(A2GError):
+    """Upload or verify failed on at least one vehicle; ``report`` says where and why."""
+
+    def __init__(self, report: UploadReport):
+        self.report = report
+        super().__init__("; ".join(e for v in report.vehicles for e in v.errors))
+
+
+def verify_downloads(target: VehicleTarget, payload: Payload, mission_items, table_entries, table_crc: int) -> list[str]:
+    """Differences between what was uploaded and what came back (empty = verified)."""
+    out = []
+    diffs = compare_items(payload.mission, mission_items, skip_seq0=target.home_at_seq0)
+    if diffs:
+        out.append(f"{target.label}: mission verify: downloaded mission differs: " + "; ".join(diffs[:5])
+                   + (f" (+{len(diffs) - 5} more)" if len(diffs) > 5 else ""))
+    if table_crc != payload.table.crc32:
+        out.append(f"{target.label}: beam table verify: CRC32 {table_crc:08x} != uploaded {payload.table.crc32:08x}")
+    elif tuple(table_entries) != tuple(payload.table.entries):
+        out.append(f"{target.label}: beam table verify: entries differ although the CRC32 matches")
+    return out
+
+
+def upload_plan(plan, targets, *, signing=None, timeouts: Timeouts = Timeouts(), verify: bool = True,
+                progress=None, on_result=None, attempts: int = 3, tlog=None,
+                raise_on_error: bool = True) -> UploadReport:
+    """Upload ``plan`` to every target concurrently (and verify).  Raises :class:`UploadError`.
+
+    ``targets``: :class:`VehicleTarget` per UAV of the plan.  ``signing``: a
+    :class:`~mavlink_bridge.signing.Signing` used on every link (link ids 0, 1, ...).
+    ``progress(label, Progress)``: per item; ``on_result(label, JobResult)`` per operation.  ``attempts``: see :class:`~mavlink_bridge.link.GroundStation`.
+    """
+    targets = list(targets)
+    names = uav_names(plan)
+    missing = [n for n in names if n not in {t.name for t in targets}]
+    if missing:
+        raise A2GError(f"plan {plan.scheme!r} has {', '.join(names)}; no connection given for {', '.join(missing)}")
+    payloads = {t.name: payload_for(plan, t.name, t.home_at_seq0) for t in targets}
+    links = [VehicleLink(t.label, t.connection, t.sysid, t.compid,
+                         signing=None if signing is None else signing.with_link_id(i))
+             for i, t in enumerate(targets)]
+    jobs = {}
+    for t, link in zip(targets, links):
+        p = payloads[t.name]
+        tgt = (t.sysid, t.compid)
+        ops = [lambda p=p, tgt=tgt: upload_op(p.mission, tgt, timeouts=timeouts),
+               lambda p=p, tgt=tgt: table_upload_op(p.table, tgt, timeouts=timeouts)]
+        if verify:
+            ops += [lambda tgt=tgt: download_op(tgt, timeouts=timeouts),
+                    lambda tgt=tgt: table_download_op(tgt, timeouts=timeouts)]
+        jobs[link.name] = ops
+    with GroundStation(links, tlog=tlog) as gs:
+        results = gs.run(jobs, progress=progress, on_result=on_result, attempts=attempts)
+    reports = []
+    for t, link in zip(targets, links):
+        p = payloads[t.name]
+        res: list[JobResult] = results[link.name]
+        rep = VehicleReport(t, len(p.mission), len(p.table.entries), p.table.crc32, res,
+                            elapsed_s=sum(j.elapsed_s for j in res))
+        expected = len(jobs[link.name])
+        if res and not res[-1].outcome.ok:
+            o = res[-1].outcome
+            err = (BeamTableError(t.label, o) if o.operation.startswith("beam table") else MissionError(t.label, o))
+            rep.errors.append(str(err))
+        elif len(res) < expected:  # pragma: no cover - a queue only stops on failure
+            rep.errors.append(f"{t.label}: only {len(res)} of {expected} operations ran")
+        elif verify:
+            dl_mission, dl_table = res[2].outcome, res[3].outcome
+            rep.mismatches = verify_downloads(t, p, dl_mission.items, dl_table.items, dl_table.checksum)
+            rep.errors += rep.mismatches
+        reports.append(rep)
+    report = UploadReport(reports)
+    if raise_on_error and not report.ok:
+        raise UploadError(report)
+    return report
+
