@@ -75,6 +75,7 @@ class Scenario:
     rank_penalty: float
     trust_radius_m: float
     trust_shrink: float
+    beam_warm_start: str
     origin_lat_deg: float
     origin_lon_deg: float
     origin_alt_m: float

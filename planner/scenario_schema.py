@@ -154,6 +154,11 @@ FIELDS: tuple[Field, ...] = (
        Spelling("trust_radius_m", "m", 0.0, 10000.0, lo_open=True), default=10.0),
     _f("trust_shrink", "solver", "Shrink factor r_a = r_j of the trust region on a rejected step.",
        Spelling("trust_shrink", "", 0.0, 1.0, lo_open=True), default=0.5),
+    Field("beam_warm_start", "solver", "choice",
+          "Starting beams of each P6 SCA: `closed_form` alternates the closed-form best responses of Alice "
+          "(generalised eigenvector) and Jack (eigenvector family) first (beyond the paper; faster, same "
+          "problem); `mrt` starts from the incoming beams (full-power MRT at the first BCD iteration).",
+          default="closed_form", choices=("closed_form", "mrt")),
     # --- origin --------------------------------------------------------------------
     _f("origin_lat_deg", "origin", "Latitude of the local ENU origin (WGS-84).",
        Spelling("lat_deg", "deg", -90.0, 90.0), default=36.6),

@@ -13,6 +13,7 @@ from ..errors import A2GError
 from ..plan import Plan
 from ..scenario import Scenario
 from .benchmarks import FlyHoverFly, SingleUav
+from .proposed import FhfBeamforming, Proposed
 
 __all__ = ["Scheme", "SCHEMES", "DEFAULT_SCHEMES", "get_scheme"]
 
@@ -24,6 +25,8 @@ class Scheme(Protocol):
 
 
 SCHEMES: dict[str, type] = {
+    Proposed.name: Proposed,
+    FhfBeamforming.name: FhfBeamforming,
     FlyHoverFly.name: FlyHoverFly,
     SingleUav.name: SingleUav,
 }

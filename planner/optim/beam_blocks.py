@@ -1,0 +1,180 @@
+"""Beamforming blocks in watts: run the SCA of P6 / P13 on a set of slots, extract the
+transmitted rank-one beams and keep, slot by slot, whichever of the new and the incoming
+beams gives the higher true secrecy rate (the model), so a block never lowers the ASR.
+
+The SDR covariances are kept for diagnosis (``W_a``/``W_j`` of the Plan); the transmitted
+beams are the principal-eigenvector beams (``extract_beam``) with their residual
+lambda_2 / lambda_1 reported per slot.  In SCS slots the part of Alice's SDR covariance
+that the rank-one beam drops, ``W_a - w_a w_a^H`` (PSD), is moved into the sensing
+covariance R_r: Alice's power and her share of the sensing gain (18) stay exactly as
+the SDR solved them (only the SINRs see it as sensing-signal interference).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..beams import covariance, extract_beam
+from ..errors import InfeasibleSensingError, SolverError
+from ..model import evaluate_slots, sensing_gain
+from .beamforming import ScBeamforming, ScsBeamforming, SdrIterate, sca_beamforming
+from .sdr import normalised_slots
+from .solve import SolveStats
+
+__all__ = ["BeamBlock", "sc_beams", "scs_beams", "raw_secrecy_rate", "check_sensing_feasible"]
+
+
+@dataclass
+class BeamBlock:
+    """Outcome of one beamforming block on n slots (arrays with a leading slot axis, watts)."""
+
+    W_a: np.ndarray  # SDR solution (or the kept incoming beam's w w^H), (n, M, M)
+    W_j: np.ndarray
+    R_r: np.ndarray  # transmitted sensing covariance (zeros in SC slots)
+    w_a: np.ndarray  # transmitted beams (n, M)
+    w_j: np.ndarray
+    residual_a: np.ndarray  # lambda_2 / lambda_1 of W_a per slot
+    residual_j: np.ndarray
+    accepted: np.ndarray  # (n,) bool: the SDR beams replaced the incoming ones
+    rates_bps_hz: np.ndarray  # true secrecy rates of the transmitted beams
+    sca_iterations: int
+    merit_bps_hz: list
+
+
+def raw_secrecy_rate(sc, alice_m, jack_m, W_a, W_j, R_r=None) -> np.ndarray:
+    """log2(1 + gamma_b) - log2(1 + gamma_e) per slot, without [.]^+ (SINRs from the model)."""
+    met = evaluate_slots(sc, alice_m, W_a, R_r, jack_m, W_j)
+    return np.log2(1.0 + met.sinr_bob) - np.log2(1.0 + met.sinr_eve)
+
+
+def _residual_power(W):
+    """tr W - lambda_1(W): what the rank-one penalty (29)-(30) measures."""
+    lam = np.linalg.eigvalsh(0.5 * (W + np.conj(np.swapaxes(W, -1, -2))))
+    return np.sum(lam, axis=-1) - lam[..., -1]
+
+
+def _run(sc, cls, alice_m, jack_m, ch, start: SdrIterate, stats: SolveStats, slot_numbers):
+    pa, pj = sc.p_a_max_w, sc.p_j_max_w
+
+    def merit(it: SdrIterate):
+        R = None if it.R is None else pa * it.R
+        rate = raw_secrecy_rate(sc, alice_m, jack_m, pa * it.W_a, pj * it.W_j, R)
+        return rate - sc.rank_penalty * (_residual_power(it.W_a) + _residual_power(it.W_j))
+
+    return sca_beamforming(cls, ch, start, merit, rank_penalty=sc.rank_penalty, sca_tol=sc.sca_tol,
+                           sca_max_iter=sc.sca_max_iter, stats=stats, slot_numbers=slot_numbers)
+
+
+def sc_beams(sc, alice_m, jack_m, w_a0, w_j0, stats: SolveStats, slot_numbers=None) -> BeamBlock:
+    """P6 on the slots at positions ``alice_m``/``jack_m`` (n, 2), starting from beams w_a0/w_j0.
+
+    ``slot_numbers``: the slots' 1-based numbers n (for error messages).
+    """
+    n = len(alice_m)
+    slot_numbers = np.arange(1, n + 1) if slot_numbers is None else np.asarray(slot_numbers)
+    pa, pj = sc.p_a_max_w, sc.p_j_max_w
+    ch = normalised_slots(sc, alice_m, jack_m)
+    start = SdrIterate(covariance(w_a0) / pa, covariance(w_j0) / pj)
+    it, info = _run(sc, ScBeamforming, alice_m, jack_m, ch, start, stats, slot_numbers)
+    W_a, W_j = pa * it.W_a, pj * it.W_j
+    w_a, res_a = extract_beam(W_a)
+    w_j, res_j = extract_beam(W_j)
+    new = evaluate_slots(sc, alice_m, covariance(w_a), None, jack_m, covariance(w_j)).secrecy_rate_bps_hz
+    old = evaluate_slots(sc, alice_m, covariance(w_a0), None, jack_m, covariance(w_j0)).secrecy_rate_bps_hz
+    keep = new >= old
+    k3, k2 = keep[:, None, None], keep[:, None]
+    return BeamBlock(np.where(k3, W_a, covariance(w_a0)), np.where(k3, W_j, covariance(w_j0)),
+                     np.zeros_like(W_a), np.where(k2, w_a, w_a0), np.where(k2, w_j, w_j0),
+                     np.where(keep, res_a, 0.0), np.where(keep, res_j, 0.0), keep, np.maximum(new, old),
+                     info["iterations"], info["merit_bps_hz"])
+
+
+def check_sensing_feasible(sc, alice_m, jack_m, targets, slot_numbers, scheme: str = "") -> None:
+    """Raise InfeasibleSensingError if Gamma is out of reach in a slot for a target.
+
+    With W_a, R_r and W_j all free, the most any beams give target k is
+    P_a M / d_ak^2 + P_j M / d_jk^2 (full power of both UAVs on it).  For the "all"
+    constraint the targets compete for the same power; the joint check is the P13 solve
+    itself, whose infeasibility :func:`scs_beams` reports through :func:`_joint_best`.
+    """
+    ch = normalised_slots(sc, alice_m, jack_m, targets)
+    best = (np.sum(np.abs(ch.s_a) ** 2, axis=-1) + np.sum(np.abs(ch.s_j) ** 2, axis=-1))  # zeta_max / Gamma
+    bad = np.argwhere(best < 1.0)
+    if bad.size:
+        i, k = bad[np.argmin(best[tuple(bad.T)])]
+        tgt = int(targets[i]) if sc.sensing_constraint == "assigned" else int(k)
+        raise InfeasibleSensingError(int(slot_numbers[i]), tgt, float(best[i, k] * sc.gamma_w), sc.gamma_w, scheme)
+
+
+def scs_beams(sc, alice_m, jack_m, targets, w_a0, w_j0, R_r0, stats: SolveStats, slot_numbers,
+              baseline_feasible=None, scheme: str = "") -> BeamBlock:
+    """P13 on the sensing slots (positions (n, 2), ``targets`` (n,)) from the start
+    (w_a0, w_j0, R_r0).  ``baseline_feasible`` (n,) bool marks slots whose start meets
+    Gamma; there the start is kept if it beats the transmitted P13 beams.
+    """
+    n = len(alice_m)
+    slot_numbers = np.asarray(slot_numbers)
+    check_sensing_feasible(sc, alice_m, jack_m, targets, slot_numbers, scheme)
+    pa, pj = sc.p_a_max_w, sc.p_j_max_w
+    ch = normalised_slots(sc, alice_m, jack_m, targets)
+    start = SdrIterate(covariance(w_a0) / pa, covariance(w_j0) / pj, np.asarray(R_r0) / pa)
+    try:
+        it, info = _run(sc, ScsBeamforming, alice_m, jack_m, ch, start, stats, slot_numbers)
+    except SolverError:
+        _joint_best(sc, ch, targets, slot_numbers, scheme)  # raises InfeasibleSensingError if that is the cause
+        raise
+    W_a, W_j, R = pa * it.W_a, pj * it.W_j, pa * it.R
+    w_a, res_a = extract_beam(W_a)
+    w_j, res_j = extract_beam(W_j)
+    R_r = R + (W_a - covariance(w_a))  # PSD remainder of W_a joins the sensing signal
+    new = evaluate_slots(sc, alice_m, covariance(w_a), R_r, jack_m, covariance(w_j)).secrecy_rate_bps_hz
+    ok_new = _meets_gamma(sc, alice_m, jack_m, targets, covariance(w_a), R_r, covariance(w_j))
+    base_ok = np.zeros(n, bool) if baseline_feasible is None else np.asarray(baseline_feasible, bool)
+    old = evaluate_slots(sc, alice_m, covariance(w_a0), R_r0, jack_m, covariance(w_j0)).secrecy_rate_bps_hz
+    keep = ok_new & (~base_ok | (new >= old))
+    lost = ~ok_new & ~base_ok
+    if np.any(lost):
+        i = int(np.flatnonzero(lost)[0])
+        raise SolverError(f"P13 beamforming: the rank-one beams miss Gamma in slot {int(slot_numbers[i])} "
+                          f"(rank residual of W_j {res_j[i]:.2e}); raise solver.rank_penalty")
+    k3, k2 = keep[:, None, None], keep[:, None]
+    return BeamBlock(np.where(k3, W_a, covariance(w_a0)), np.where(k3, W_j, covariance(w_j0)),
+                     np.where(k3, R_r, R_r0), np.where(k2, w_a, w_a0), np.where(k2, w_j, w_j0),
+                     np.where(keep, res_a, 0.0), np.where(keep, res_j, 0.0), keep,
+                     np.where(keep, new, old), info["iterations"], info["merit_bps_hz"])
+
+
+def _meets_gamma(sc, alice_m, jack_m, targets, W_a, R_r, W_j) -> np.ndarray:
+    """(n,) bool: the constrained gains (18) of each slot reach Gamma (1 - 1e-9)."""
+    zeta = sensing_gain(alice_m, sc.h_a_m, sc.targets_m, W_a, R_r, sc.antennas, sc.spacing_wavelengths,
+                        jack_m, sc.h_j_m, W_j)
+    if sc.sensing_constraint == "all":
+        z = zeta.min(axis=1)
+    else:
+        z = zeta[np.arange(len(targets)), np.asarray(targets)]
+    return z >= sc.gamma_w * (1 - 1e-9)
+
+
+def _joint_best(sc, ch, targets, slot_numbers, scheme) -> None:
+    """Error path of the "all" constraint: per slot, the largest t with zeta_k >= t Gamma for
+    every target k (a small SDP); raise InfeasibleSensingError for the first slot with t < 1."""
+    if sc.sensing_constraint != "all":
+        return
+    import cvxpy as cp
+
+    m = ch.g_ab.shape[1]
+    for i in range(ch.n):
+        Wa = cp.Variable((m, m), hermitian=True)
+        Wj = cp.Variable((m, m), hermitian=True)
+        t = cp.Variable()
+        gains = [cp.real(cp.quad_form(ch.s_a[i, k], Wa)) + cp.real(cp.quad_form(ch.s_j[i, k], Wj))
+                 for k in range(ch.s_a.shape[1])]
+        prob = cp.Problem(cp.Maximize(t), [Wa >> 0, Wj >> 0, cp.real(cp.trace(Wa)) <= 1,
+                                           cp.real(cp.trace(Wj)) <= 1] + [g >= t for g in gains])
+        prob.solve(solver=cp.CLARABEL)
+        if prob.status == cp.OPTIMAL and t.value < 1.0 + 1e-6:
+            vals = np.array([g.value for g in gains])
+            k = int(np.argmin(vals))
+            raise InfeasibleSensingError(int(slot_numbers[i]), k, float(t.value * sc.gamma_w), sc.gamma_w, scheme)

@@ -1,0 +1,257 @@
+"""Beamforming subproblems: SC beamforming (P6) and SCS beamforming (P13).
+
+Both are SDR + SCA + rank-one penalty problems over the slots of one block, solved as
+ONE conic problem (the slots are independent, so the sum of their objectives is
+maximised slot by slot), compiled once per shape and re-solved with new Parameter
+values (DPP).  In iteration t (the paper's t_1 / t_4), with the normalised units of
+:mod:`planner.optim.sdr` (noise 1, budgets 1) and rates in nats:
+
+    max  sum_n  log(g_ab^H W_a g_ab + phi_jb g_jb^H W_j g_jb [+ phi_rb g_ab^H R g_ab] + 1)
+              + log(phi_je g_je^H W_j g_je [+ phi_re g_ae^H R g_ae] + 1)              (25)/(56)
+              - tr(C_a W_a) - tr(C_j W_j) [- tr(C_r R)]
+    s.t. W_a, W_j [, R] PSD,  tr W_a [+ tr R] <= 1,  tr W_j <= 1                 (24b-c)/(54c-d)
+         [zeta_k / Gamma = s_a^H (W_a + R) s_a + s_j^H W_j s_j >= 1 + margin]          (54b)
+
+with the linear terms of the first-order bound (25)-(28) / (56)-(59) and the penalty
+(29)-(30) / (60) on ``||W||_* + (FoT of -||W||_2) = tr W - p^H W p`` (p: principal
+eigenvector of W^(t)) folded into C:
+
+    b = 1 / (Eve's total received power at W^(t))          (27)/(58)   (times log2 e in bits)
+    c = 1 / (Bob's interference-plus-noise at W^(t))       (28)/(59)
+    C_a = b H_ae + kappa (I - p_a p_a^H)
+    C_j = b phi_je H_je + c phi_jb H_jb + kappa (I - p_j p_j^H)
+    C_r = b phi_re H_ae + c phi_rb H_ab                     (no rank constraint on R_r)
+
+The constant terms (a^(t) and the W^(t) parts) do not change the maximiser and are left
+out of the conic objective.  The bound is a global minorant of the penalised rate that
+is tight at W^(t), so the penalised rate is non-decreasing over the SCA iterations
+(majorise-minimise); the driver stops when it improves by less than ``sca_tol``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import cvxpy as cp
+import numpy as np
+
+from ..errors import SolverError
+from .sdr import NormalisedSlots, embed, embed_outer, hermitian_from_embedding
+from .solve import SolveStats, assert_dpp
+
+__all__ = ["ScBeamforming", "ScsBeamforming", "SENSING_MARGIN", "SdrIterate"]
+
+# zeta >= Gamma (1 + SENSING_MARGIN) inside P13, so that the rank-one extraction (which drops
+# Jack's lambda_2 part) cannot push the transmitted beams below Gamma (0.0004 dB).
+SENSING_MARGIN = 1e-4
+
+
+@dataclass
+class SdrIterate:
+    """Normalised covariances of a block, (n, M, M) complex; ``R`` is None for P6."""
+
+    W_a: np.ndarray
+    W_j: np.ndarray
+    R: np.ndarray | None = None
+
+    def copy(self) -> "SdrIterate":
+        return SdrIterate(self.W_a.copy(), self.W_j.copy(), None if self.R is None else self.R.copy())
+
+    def perturbed(self, eps: float = 0.05) -> "SdrIterate":
+        """A nearby interior start: mix a little of the isotropic covariance in (same traces)."""
+        def mix(W):
+            m = W.shape[-1]
+            tr = np.real(np.trace(W, axis1=-2, axis2=-1))[:, None, None]
+            return (1 - eps) * W + eps * np.maximum(tr, 1e-3) * np.eye(m) / m
+        return SdrIterate(mix(self.W_a), mix(self.W_j), None if self.R is None else mix(self.R))
+
+
+def _principal(W: np.ndarray) -> np.ndarray:
+    """Principal eigenvectors p (n, M) of Hermitian W (n, M, M)."""
+    _, vec = np.linalg.eigh(0.5 * (W + np.conj(np.swapaxes(W, -1, -2))))
+    return vec[..., :, -1]
+
+
+def _qf(g, W):
+    """g^H W g per slot (normalised powers)."""
+    return np.real(np.einsum("ni,nij,nj->n", np.conj(g), W, g))
+
+
+class _SdrBeamforming:
+    """Shared structure of P6 and P13: one real PSD block per covariance and slot."""
+
+    block = ""
+    sensing = False
+
+    def __init__(self, n_slots: int, antennas: int, n_constrained: int = 0):
+        n, m = n_slots, antennas
+        self.n_slots, self.antennas, self.n_constrained = n, m, n_constrained
+        dim = (2 * m) ** 2
+
+        def psd_block():
+            S = [cp.Variable((2 * m, 2 * m), PSD=True) for _ in range(n)]
+            return S, cp.vstack([cp.vec(s, order="C") for s in S])  # (n, 4 M^2)
+
+        def par():
+            return cp.Parameter((n, dim))
+
+        def lin(C, Z):
+            return cp.sum(cp.multiply(C, Z), axis=1)
+
+        self._S_a, Za = psd_block()
+        self._S_j, Zj = psd_block()
+        self.p = {"hab": par(), "kjb": par(), "kje": par(), "ca": par(), "cj": par(),
+                  "one_b": cp.Parameter(n, nonneg=True), "one_e": cp.Parameter(n, nonneg=True)}
+        trace_rows = np.tile(embed(np.eye(m)[None]).ravel(), (n, 1))  # tr W = sum(T * S)
+        bob = lin(self.p["hab"], Za) + lin(self.p["kjb"], Zj)
+        eve = lin(self.p["kje"], Zj)
+        linear = lin(self.p["ca"], Za) + lin(self.p["cj"], Zj)
+        power_a = lin(trace_rows, Za)
+        cons = [lin(trace_rows, Zj) <= 1]
+        if self.sensing:
+            self._S_r, Zr = psd_block()
+            self.p.update(krb=par(), kre=par(), cr=par())
+            bob = bob + lin(self.p["krb"], Zr)
+            eve = eve + lin(self.p["kre"], Zr)
+            linear = linear + lin(self.p["cr"], Zr)
+            power_a = power_a + lin(trace_rows, Zr)
+            for k in range(n_constrained):
+                self.p[f"sa{k}"], self.p[f"sj{k}"] = par(), par()
+                cons.append(lin(self.p[f"sa{k}"], Za + Zr) + lin(self.p[f"sj{k}"], Zj) >= 1 + SENSING_MARGIN)
+        cons.append(power_a <= 1)
+        # the log arguments are divided by their value at W^(t) (the "one" parameters are
+        # 1 / that value): the same maximiser, but exponential cones near 1 instead of 1e4
+        objective = cp.Maximize(cp.sum(cp.log(bob + self.p["one_b"]) + cp.log(eve + self.p["one_e"]) - linear))
+        self.problem = assert_dpp(cp.Problem(objective, cons), self.block)
+
+    @classmethod
+    def compiled(cls, n_slots: int, antennas: int, n_constrained: int = 0):
+        """The problem object of this shape (built once per process and shape)."""
+        return _compiled(cls, n_slots, antennas, n_constrained)
+
+    # --- one SCA iteration -----------------------------------------------------------------
+    def set_point(self, ch: NormalisedSlots, it: SdrIterate, kappa_nats: float) -> None:
+        """Parameter values of iteration t at the linearisation point ``it`` (25)-(30)/(56)-(60)."""
+        m = self.antennas
+        eye = np.eye(m)[None]
+        R = it.R if self.sensing else np.zeros_like(it.W_a)
+        eve_total = _qf(ch.g_ae, it.W_a) + ch.phi_je * _qf(ch.g_je, it.W_j) + ch.phi_re * _qf(ch.g_ae, R) + 1.0
+        bob_in = ch.phi_jb * _qf(ch.g_jb, it.W_j) + ch.phi_rb * _qf(ch.g_ab, R) + 1.0
+        b = (1.0 / eve_total)[:, None, None]  # (27)/(58) in nats
+        c = (1.0 / bob_in)[:, None, None]  # (28)/(59)
+        H = {k: ch_g[..., :, None] * np.conj(ch_g[..., None, :])
+             for k, ch_g in (("ab", ch.g_ab), ("ae", ch.g_ae), ("jb", ch.g_jb), ("je", ch.g_je))}
+        pa, pj = _principal(it.W_a), _principal(it.W_j)
+        pen_a = eye - pa[..., :, None] * np.conj(pa[..., None, :])  # tr W - p^H W p  (29)-(30)
+        pen_j = eye - pj[..., :, None] * np.conj(pj[..., None, :])
+        # values at W^(t) of the two concave log arguments, used to scale them to ~1
+        bob_t = _qf(ch.g_ab, it.W_a) + bob_in
+        eve_t = ch.phi_je * _qf(ch.g_je, it.W_j) + ch.phi_re * _qf(ch.g_ae, R) + 1.0
+        sb, se = (1.0 / bob_t)[:, None, None], (1.0 / eve_t)[:, None, None]
+        v = self.p
+        v["one_b"].value, v["one_e"].value = 1.0 / bob_t, 1.0 / eve_t
+        v["hab"].value = embed(sb * H["ab"])
+        v["kjb"].value = embed(sb * ch.phi_jb * H["jb"])
+        v["kje"].value = embed(se * ch.phi_je * H["je"])
+        v["ca"].value = embed(b * H["ae"] + kappa_nats * pen_a)
+        v["cj"].value = embed(b * ch.phi_je * H["je"] + c * ch.phi_jb * H["jb"] + kappa_nats * pen_j)
+        if self.sensing:
+            v["krb"].value = embed(sb * ch.phi_rb * H["ab"])
+            v["kre"].value = embed(se * ch.phi_re * H["ae"])
+            v["cr"].value = embed(b * ch.phi_re * H["ae"] + c * ch.phi_rb * H["ab"])
+            for k in range(self.n_constrained):
+                v[f"sa{k}"].value = embed_outer(ch.s_a[:, k])
+                v[f"sj{k}"].value = embed_outer(ch.s_j[:, k])
+
+    def read(self) -> SdrIterate:
+        def get(S):
+            return hermitian_from_embedding(np.array([s.value for s in S]))
+        return SdrIterate(get(self._S_a), get(self._S_j), get(self._S_r) if self.sensing else None)
+
+    def solve_at(self, ch: NormalisedSlots, it: SdrIterate, kappa_nats: float, stats: SolveStats) -> str:
+        self.set_point(ch, it, kappa_nats)
+        return stats.solve(self.problem, self.block)
+
+
+@lru_cache(maxsize=None)
+def _compiled(cls, n_slots, antennas, n_constrained):
+    return cls(n_slots, antennas, n_constrained)
+
+
+class ScBeamforming(_SdrBeamforming):
+    """(P6.t_1): SC-slot beamforming of Alice (W_a) and Jack (W_j), SDR + SCA + penalty."""
+
+    block = "P6"
+    sensing = False
+
+
+class ScsBeamforming(_SdrBeamforming):
+    """(P13.t_4): SCS-slot beamforming W_a, W_j and sensing covariance R_r with (54b)."""
+
+    block = "P13"
+    sensing = True
+
+
+def sca_beamforming(cls, ch: NormalisedSlots, start: SdrIterate, merit, *, rank_penalty: float,
+                    sca_tol: float, sca_max_iter: int, stats: SolveStats, slot_numbers) -> tuple[SdrIterate, dict]:
+    """The SCA loop (t_1 of Algorithm 1, or t_4) on a block of slots.
+
+    ``merit(it) -> (n,)``: the true per-slot rate (bps/Hz, no [.]^+, from the model) minus
+    the rank penalty, which the iterations cannot decrease.  A failed solve is retried once
+    from a perturbed start; if that fails too, the slots are solved one by one to name the
+    slot that fails (:class:`SolverError`), and the block continues if none does.
+    Returns the last iterate and statistics.
+    """
+    kc = ch.s_a.shape[1] if cls.sensing else 0
+    prob = cls.compiled(ch.n, ch.g_ab.shape[1], kc)
+    kappa = rank_penalty * math.log(2.0)  # bps/Hz -> nats per normalised power unit
+    it = start.copy()
+    history = [float(np.mean(merit(it)))]
+    n_iter = 0
+    for _ in range(sca_max_iter):
+        new = _solve_block(prob, cls, ch, it, kappa, stats, slot_numbers)
+        n_iter += 1
+        value = float(np.mean(merit(new)))
+        improved = value - history[-1]
+        it = new
+        history.append(value)
+        if improved < sca_tol:
+            break
+    return it, {"iterations": n_iter, "merit_bps_hz": history}
+
+
+def _solve_block(prob, cls, ch, it, kappa, stats, slot_numbers) -> SdrIterate:
+    status = prob.solve_at(ch, it, kappa, stats)
+    if status == cp.OPTIMAL:
+        return prob.read()
+    status2 = prob.solve_at(ch, it.perturbed(), kappa, stats)
+    if status2 == cp.OPTIMAL:
+        return prob.read()
+    # name the failing slot: solve the slots one at a time (compiled once for shape n = 1)
+    single = cls.compiled(1, prob.antennas, prob.n_constrained)
+    parts = []
+    for i in range(ch.n):
+        ch_i = _slice_slots(ch, i)
+        it_i = _slice_iterate(it, i)
+        st = single.solve_at(ch_i, it_i, kappa, stats)
+        if st != cp.OPTIMAL:
+            st = single.solve_at(ch_i, it_i.perturbed(), kappa, stats)
+        if st != cp.OPTIMAL:
+            raise SolverError(f"{cls.block} beamforming: Clarabel status {st!r} in slot {int(slot_numbers[i])} "
+                              f"(block status {status!r}, retried from a perturbed start)")
+        parts.append(single.read())
+    return SdrIterate(np.concatenate([p.W_a for p in parts]), np.concatenate([p.W_j for p in parts]),
+                      None if parts[0].R is None else np.concatenate([p.R for p in parts]))
+
+
+def _slice_slots(ch: NormalisedSlots, i: int) -> NormalisedSlots:
+    sl = slice(i, i + 1)
+    return NormalisedSlots(ch.g_ab[sl], ch.g_ae[sl], ch.g_jb[sl], ch.g_je[sl], ch.phi_jb, ch.phi_je,
+                           ch.phi_rb, ch.phi_re, ch.s_a[sl], ch.s_j[sl])
+
+
+def _slice_iterate(it: SdrIterate, i: int) -> SdrIterate:
+    sl = slice(i, i + 1)
+    return SdrIterate(it.W_a[sl], it.W_j[sl], None if it.R is None else it.R[sl])

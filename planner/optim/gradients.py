@@ -1,0 +1,60 @@
+"""Gradient of the per-slot secrecy rate with respect to the UAV positions (beams fixed).
+
+This is the linearisation of the trajectory subproblems: alpha and rho of (35)-(37)
+for Alice and (45)-(47) for Jack.  With q_mq = a_mq^H W_m a_mq (the beampattern of
+(36)), g_mq = q_mq / d_mq^2, S_q = beta g_aq and I_q = sigma_q^2 + phi_jq beta g_jq,
+
+    R = log2(1 + S_b / I_b) - log2(1 + S_e / I_e)                                (33)
+    dR/du_a = beta / ln2 [ dg_ab/du_a / (I_b + S_b) - dg_ae/du_a / (I_e + S_e) ]
+    dR/du_j = beta / ln2 [ phi_jb dg_jb/du_j (1/(I_b + S_b) - 1/I_b)
+                           - phi_je dg_je/du_j (1/(I_e + S_e) - 1/I_e) ]
+    dq/du   = dq/dcos(theta) * dcos(theta)/du,  cos(theta) = H / d                   (9)
+    dq/dcos = -4 pi (d/lambda) Im(a^H W D a),  D = diag(0..M-1)     (gamma of (38), up to the chain rule)
+    dcos/du = -H (u - v) / d^3,  d(1/d^2)/du = -2 (u - v) / d^4
+
+which is the paper's (37) with the factor 2 of d(d^2)/du = 2 (u - v) that the printed
+(37) leaves out of its distance terms (the finite-difference test in
+tests/test_optim_gradients.py checks this form against the model).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..model import distance_m, steering_vector
+
+__all__ = ["gain_and_gradient", "rate_and_gradients"]
+
+
+def gain_and_gradient(u_m, h_m, node_m, W, antennas, spacing_wavelengths):
+    """g = a^H W a / d^2 (path loss without beta) and dg/du, shapes (n,) and (n, 2)."""
+    u = np.asarray(u_m, dtype=float)
+    off = u - np.asarray(node_m, dtype=float)
+    d = distance_m(u, h_m, node_m)
+    a = steering_vector(u, h_m, node_m, antennas, spacing_wavelengths)
+    Da = a * np.arange(antennas)
+    q = np.real(np.einsum("ni,nij,nj->n", np.conj(a), W, a))
+    dq_dc = -4.0 * math.pi * spacing_wavelengths * np.imag(np.einsum("ni,nij,nj->n", np.conj(a), W, Da))
+    dc_du = -float(h_m) * off / d[:, None] ** 3
+    grad = (dq_dc / d**2)[:, None] * dc_du - 2.0 * (q / d**4)[:, None] * off
+    return q / d**2, grad
+
+
+def rate_and_gradients(sc, alice_m, jack_m, W_a, W_j):
+    """Per-slot R (no [.]^+), dR/du_a and dR/du_j at positions (n, 2) for fixed beams W (n, M, M)."""
+    M, s, beta = sc.antennas, sc.spacing_wavelengths, sc.beta
+    g_ab, dg_ab = gain_and_gradient(alice_m, sc.h_a_m, sc.bob_m, W_a, M, s)
+    g_ae, dg_ae = gain_and_gradient(alice_m, sc.h_a_m, sc.eve_m, W_a, M, s)
+    g_jb, dg_jb = gain_and_gradient(jack_m, sc.h_j_m, sc.bob_m, W_j, M, s)
+    g_je, dg_je = gain_and_gradient(jack_m, sc.h_j_m, sc.eve_m, W_j, M, s)
+    S_b, S_e = beta * g_ab, beta * g_ae
+    I_b = sc.noise_bob_w + sc.phi_jb * beta * g_jb
+    I_e = sc.noise_eve_w + sc.phi_je * beta * g_je
+    rate = (np.log(1 + S_b / I_b) - np.log(1 + S_e / I_e)) / math.log(2)
+    k = beta / math.log(2)
+    grad_a = k * (dg_ab / (I_b + S_b)[:, None] - dg_ae / (I_e + S_e)[:, None])
+    grad_j = k * (sc.phi_jb * dg_jb * (1 / (I_b + S_b) - 1 / I_b)[:, None]
+                  - sc.phi_je * dg_je * (1 / (I_e + S_e) - 1 / I_e)[:, None])
+    return rate, grad_a, grad_j

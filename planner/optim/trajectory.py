@@ -1,0 +1,176 @@
+"""Trajectory subproblems: Alice (P8.t_2) and Jack (P10.t_3), trust-region SCA.
+
+In iteration t, with the beams and the other UAV fixed, the moving UAV's positions
+u[1..N-1] solve the second-order cone program (positions in units of D_max so that the
+numbers stay near 1; u[0] and u[N] are the fixed end points (1), slot N is flown at
+the end point, DESIGN reading 1):
+
+    max  sum_n rho_n^T u[n]                                   (35)/(44), constants dropped
+    s.t. ||u[n] - u[n-1]|| <= D_max,  n = 1..N                (2), second-order cones
+         g_n^T u[n] >= c_n                                    (41)-(42) / (48), linearised (3)
+         ||u[n] - u^(t)[n]|| <= psi                           (43) / (49), trust region
+
+rho_n is the gradient of the true per-slot secrecy rate (:mod:`planner.optim.gradients`)
+for slots whose rate is positive and 0 where [.]^+ clips it (there the true objective
+does not depend on the position to first order).  The linearised separation is an
+inner approximation of (3) (a convex function lies above its tangent), so every
+iterate keeps the UAVs apart; when |H_a - H_j| >= d_min, (3) cannot bind (reading 11)
+and the linearisation is switched off (g = 0, c = -1) instead of restricting steps.
+
+Beyond the paper's fixed shrink factor (psi <- r psi every iteration): a step is accepted
+only if the true ASR (the model) improves; a rejected step shrinks psi by r and is
+retried, an accepted one keeps psi.  Every accepted step is therefore an ascent step
+and the block is monotone.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import cvxpy as cp
+import numpy as np
+
+from ..errors import SolverError
+from ..model import evaluate_slots
+from .gradients import rate_and_gradients
+from .solve import SolveStats, assert_dpp
+
+__all__ = ["AliceTrajectory", "JackTrajectory", "TrajectoryStep"]
+
+_PSI_MIN_M = 1e-3  # stop shrinking below this trust radius
+
+
+@dataclass
+class TrajectoryStep:
+    """Outcome of one trajectory block."""
+
+    track_m: np.ndarray  # (N+1, 2) the moving UAV's new track
+    asr_bps_hz: float
+    iterations: int  # conic solves (accepted + rejected)
+    accepted: int
+    final_radius_m: float
+
+
+class _TrustRegionTrajectory:
+    """Shared SOCP of P8 and P10 for N slots (N - 1 free positions)."""
+
+    block = ""
+    who = ""  # "alice" | "jack"
+
+    def __init__(self, n_slots: int):
+        k = n_slots - 1
+        self.n_slots = n_slots
+        self.U = cp.Variable((k, 2))
+        self.p = {
+            "rho": cp.Parameter((k, 2)), "u_t": cp.Parameter((k, 2)), "psi": cp.Parameter(nonneg=True),
+            "start": cp.Parameter(2), "end": cp.Parameter(2), "sep_g": cp.Parameter((k, 2)), "sep_c": cp.Parameter(k),
+        }
+        p = self.p
+        full = cp.vstack([cp.reshape(p["start"], (1, 2), order="C"), self.U, cp.reshape(p["end"], (1, 2), order="C")])
+        cons = [cp.norm(full[1:] - full[:-1], 2, axis=1) <= 1.0,  # (2) in units of D_max
+                cp.norm(self.U - p["u_t"], 2, axis=1) <= p["psi"],  # (43)/(49)
+                cp.sum(cp.multiply(p["sep_g"], self.U), axis=1) >= p["sep_c"]]  # (42)/(48)
+        self.problem = assert_dpp(cp.Problem(cp.Maximize(cp.sum(cp.multiply(p["rho"], self.U))), cons), self.block)
+
+    @classmethod
+    def compiled(cls, n_slots: int):
+        return _compiled(cls, n_slots)
+
+    # --- the moving UAV's view of the scenario --------------------------------------------
+    def _ends(self, sc):
+        return (sc.alice_start_m, sc.alice_end_m) if self.who == "alice" else (sc.jack_start_m, sc.jack_end_m)
+
+    def _gradient(self, rate, grad_a, grad_j):
+        return grad_a if self.who == "alice" else grad_j
+
+    def _asr(self, sc, mine_full, other_full, W_a, W_j) -> float:
+        a, j = (mine_full, other_full) if self.who == "alice" else (other_full, mine_full)
+        return evaluate_slots(sc, a[1:], W_a, None, j[1:], W_j).asr_bps_hz
+
+    # --- the block ---------------------------------------------------------------------------
+    def optimise(self, sc, mine_full, other_full, W_a, W_j, stats: SolveStats, max_iter: int | None = None,
+                 radius_m: float | None = None) -> TrajectoryStep:
+        """Trust-region SCA on the moving UAV's track (N+1, 2), the other track and beams fixed."""
+        n, D = sc.n_slots, sc.d_max_m
+        mine = np.array(mine_full, dtype=float)
+        asr = self._asr(sc, mine, other_full, W_a, W_j)
+        start, end = self._ends(sc)
+        if n < 2 or np.linalg.norm(end - start) >= n * D * (1 - 1e-9):
+            return TrajectoryStep(mine, asr, 0, 0, 0.0)  # a single feasible track (or none free)
+        p = self.p
+        p["start"].value, p["end"].value = start / D, end / D
+        psi = sc.trust_radius_m if radius_m is None else radius_m
+        max_iter = sc.sca_max_iter if max_iter is None else max_iter
+        dh2 = (sc.h_a_m - sc.h_j_m) ** 2
+        sep_binds = dh2 < sc.d_min_m**2
+        iters = accepted = 0
+        rate = grad = None
+        while iters < max_iter and psi >= _PSI_MIN_M:
+            if grad is None:
+                a, j = (mine, other_full) if self.who == "alice" else (other_full, mine)
+                rate, ga, gj = rate_and_gradients(sc, a[1:-1], j[1:-1], W_a[:-1], W_j[:-1])
+                grad = np.where((rate > 0)[:, None], self._gradient(rate, ga, gj), 0.0)
+                if not np.any(grad):
+                    break  # every free slot clipped at 0 or stationary
+                p["rho"].value = grad * D / max(np.max(np.abs(grad * D)), 1e-300)  # scale-free objective
+                x_t = mine[1:-1] / D
+                p["u_t"].value = x_t
+                if sep_binds:  # (42)/(48): ||x_t - y||^2 + 2 (x_t - y)^T (x - x_t) + dh^2 >= d_min^2
+                    y = other_full[1:-1] / D
+                    g = 2.0 * (x_t - y)
+                    p["sep_g"].value = g
+                    p["sep_c"].value = (sc.d_min_m**2 - dh2) / D**2 - np.sum((x_t - y) ** 2, 1) + np.sum(g * x_t, 1)
+                else:
+                    p["sep_g"].value = np.zeros_like(x_t)
+                    p["sep_c"].value = -np.ones(len(x_t))
+            p["psi"].value = psi / D
+            status = stats.solve(self.problem, self.block)
+            iters += 1
+            if status != cp.OPTIMAL:  # retry once with a smaller trust region, then give up
+                psi *= sc.trust_shrink
+                p["psi"].value = psi / D
+                status = stats.solve(self.problem, self.block)
+                iters += 1
+                if status != cp.OPTIMAL:
+                    raise SolverError(f"{self.block} ({self.who}'s trajectory): Clarabel status {status!r} at "
+                                      f"SCA iteration {iters} (all slots 1..{n - 1} are coupled), radius {psi:.3g} m")
+            cand = mine.copy()
+            cand[1:-1] = self.U.value * D
+            cand_asr = self._asr(sc, cand, other_full, W_a, W_j)
+            if cand_asr > asr + 1e-12 and self._feasible(sc, cand, other_full):
+                gain = cand_asr - asr
+                mine, asr, grad = cand, cand_asr, None
+                accepted += 1
+                if gain < sc.sca_tol:
+                    break
+            else:
+                psi *= sc.trust_shrink
+        return TrajectoryStep(mine, asr, iters, accepted, psi)
+
+    def _feasible(self, sc, mine, other) -> bool:
+        """(2) and (3) on the candidate, with the model's tolerances."""
+        step = np.linalg.norm(np.diff(mine, axis=0), axis=1)
+        if np.any(step > sc.d_max_m * (1 + 1e-7) + 1e-7):
+            return False
+        sep2 = np.sum((mine[1:] - other[1:]) ** 2, axis=1) + (sc.h_a_m - sc.h_j_m) ** 2
+        return bool(np.all(sep2 >= (sc.d_min_m * (1 - 1e-7)) ** 2))
+
+
+@lru_cache(maxsize=None)
+def _compiled(cls, n_slots):
+    return cls(n_slots)
+
+
+class AliceTrajectory(_TrustRegionTrajectory):
+    """(P8.t_2): Alice's trajectory for fixed beams and Jack's trajectory."""
+
+    block = "P8"
+    who = "alice"
+
+
+class JackTrajectory(_TrustRegionTrajectory):
+    """(P10.t_3): Jack's trajectory for fixed beams and Alice's trajectory."""
+
+    block = "P10"
+    who = "jack"

@@ -1,0 +1,135 @@
+"""The paper's proposed SCS scheme and the FHF+Beamforming benchmark (Section V).
+
+* ``proposed``: Algorithm 1 (BCD of P6, P8, P10) from each initial trajectory of
+  ``solver.initial_trajectories``; the design with the higher SC-phase ASR is kept (all
+  are reported); Algorithm 2 chooses the sensing slots on it (N_c = N); P13 designs the
+  beams of those slots.
+* ``fhf_bf``: the FHF paths; Algorithm 2 on them; P6 in the SC slots and P13 in the
+  sensing slots.
+
+Statistics go to ``Plan.solver``: the ASR after every BCD block, the result of every
+initial trajectory, per-slot rank-one residuals, wall time per stage, conic solves
+per subproblem and iteration counts.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ..beams import covariance
+from ..errors import SolverError
+from ..model import evaluate_slots
+from ..plan import Plan
+from ..trajectory import straight_trajectory
+from ..optim.beam_blocks import sc_beams
+from ..optim.bcd import mrt_beams, run_bcd, warm_beams
+from ..optim.scs import choose_sensing_slots, scs_phase
+from ..optim.solve import SolveStats
+from .benchmarks import fhf_paths
+
+__all__ = ["Proposed", "FhfBeamforming", "initial_tracks"]
+
+
+def initial_tracks(sc, name: str):
+    """The BCD starting tracks (N+1, 2) of Alice and Jack: ``straight`` or ``fhf``."""
+    if name == "straight":
+        return (straight_trajectory(sc.alice_start_m, sc.alice_end_m, sc.n_slots),
+                straight_trajectory(sc.jack_start_m, sc.jack_end_m, sc.n_slots))
+    if name == "fhf":
+        return fhf_paths(sc)
+    raise ValueError(f"unknown initial trajectory {name!r}")  # the schema admits only the two
+
+
+def _finish(scheme, sc, alice, jack, scs, stats, t0, extra) -> Plan:
+    solver = {**extra, **stats.to_dict(), **scs.info,
+              "rank_one_residual_w_a": scs.residual_a.tolist(), "rank_one_residual_w_j": scs.residual_j.tolist(),
+              "beam_warm_start": sc.beam_warm_start,
+              "wall_time_s": time.perf_counter() - t0}
+    return Plan(scheme, sc, alice, jack, scs.W_a, scs.W_j, scs.R_r, scs.w_a, scs.w_j, scs.targets, solver)
+
+
+class Proposed:
+    """Proposed SCS scheme: BCD (Algorithm 1) + greedy slots (Algorithm 2) + P13."""
+
+    name = "proposed"
+
+    def plan(self, scenario, log=None) -> Plan:
+        sc, t0, stats = scenario, time.perf_counter(), SolveStats()
+        runs = []
+        for init in sc.initial_trajectories:
+            a0, j0 = initial_tracks(sc, init)
+            run = run_bcd(sc, init, a0, j0, stats, log=log, tag=f"[{self.name}/{init}] ")
+            if log and run.skipped:
+                log(f"[{self.name}/{init}] skipped: {run.skipped}")
+            runs.append(run)
+        done = [r for r in runs if r.skipped is None]
+        if not done:
+            raise SolverError(f"{self.name}: no feasible initial trajectory ({'; '.join(r.skipped for r in runs)})")
+        best = max(done, key=lambda r: r.asr_bps_hz)
+        if log:
+            log(f"[{self.name}] SC design: " + ", ".join(f"{r.initial} {r.asr_bps_hz:.4f}" for r in done)
+                + f" bps/Hz; keeping {best.initial}")
+        with stats.stage("scs"):
+            scs = scs_phase(sc, best.alice_m, best.jack_m, best.w_a, best.w_j, best.W_a, best.W_j,
+                            best.residual_a, best.residual_j, stats, scheme=self.name)
+        extra = {"method": "BCD (Algorithm 1: P6 SDR+SCA+rank-one penalty, P8/P10 trust-region SCA), "
+                           "greedy sensing slots (Algorithm 2), P13 in the sensing slots",
+                 "initial_trajectories": [r.summary() for r in runs], "kept_initial_trajectory": best.initial,
+                 "sc_asr_bps_hz": best.asr_bps_hz, "asr_after_block": best.asr_after_block,
+                 "bcd_iterations": best.iterations,
+                 "bcd_iterations_total": int(sum(r.iterations for r in runs))}
+        plan = _finish(self.name, sc, best.alice_m, best.jack_m, scs, stats, t0, extra)
+        if log:
+            log(f"[{self.name}] ASR {plan.asr_bps_hz:.4f} bps/Hz with {int(np.sum(scs.targets >= 0))} sensing slots "
+                f"({stats.n_solves} conic solves, {time.perf_counter() - t0:.1f} s)")
+        return plan
+
+
+class FhfBeamforming:
+    """FHF+Beamforming benchmark: FHF paths, greedy slots, P6 in SC slots, P13 in sensing slots."""
+
+    name = "fhf_bf"
+
+    def plan(self, scenario, log=None) -> Plan:
+        sc, t0, stats = scenario, time.perf_counter(), SolveStats()
+        alice, jack = fhf_paths(sc)
+        ua, uj = alice[1:], jack[1:]
+        targets = choose_sensing_slots(sc, alice, jack)
+        w_mrt_a, w_mrt_j = mrt_beams(sc, ua, uj)
+        sc_idx = np.flatnonzero(targets < 0)
+        w_a, w_j = w_mrt_a.copy(), w_mrt_j.copy()
+        W_a, W_j = covariance(w_a), covariance(w_j)
+        res_a, res_j = np.zeros(sc.n_slots), np.zeros(sc.n_slots)
+        # warm start of every slot (the sensing slots' P13 starts from these SC beams too)
+        wa_warm, wj_warm = warm_beams(sc, ua, uj, w_mrt_a, w_mrt_j)
+        info = {}
+        if sc_idx.size:
+            with stats.stage("beamforming"):
+                blk = sc_beams(sc, ua[sc_idx], uj[sc_idx], wa_warm[sc_idx], wj_warm[sc_idx], stats, sc_idx + 1)
+            old = _rates(sc, ua[sc_idx], uj[sc_idx], w_mrt_a[sc_idx], w_mrt_j[sc_idx])
+            up = blk.rates_bps_hz >= old  # never below the MRT beams of the FHF benchmark
+            w_a[sc_idx] = np.where(up[:, None], blk.w_a, w_mrt_a[sc_idx])
+            w_j[sc_idx] = np.where(up[:, None], blk.w_j, w_mrt_j[sc_idx])
+            W_a[sc_idx] = np.where(up[:, None, None], blk.W_a, W_a[sc_idx])
+            W_j[sc_idx] = np.where(up[:, None, None], blk.W_j, W_j[sc_idx])
+            res_a[sc_idx], res_j[sc_idx] = np.where(up, blk.residual_a, 0), np.where(up, blk.residual_j, 0)
+            info = {"p6_sca_iterations": blk.sca_iterations, "p6_merit_bps_hz": blk.merit_bps_hz}
+        sens = targets >= 0
+        w_a[sens], w_j[sens] = wa_warm[sens], wj_warm[sens]
+        W_a[sens], W_j[sens] = covariance(wa_warm[sens]), covariance(wj_warm[sens])
+        with stats.stage("scs"):
+            scs = scs_phase(sc, alice, jack, w_a, w_j, W_a, W_j, res_a, res_j, stats, scheme=self.name,
+                            targets=targets, extra_starts=((w_mrt_a, w_mrt_j),))
+        extra = {"method": "FHF paths, greedy sensing slots (Algorithm 2), P6 in SC slots, P13 in sensing slots",
+                 **info}
+        plan = _finish(self.name, sc, alice, jack, scs, stats, t0, extra)
+        if log:
+            log(f"[{self.name}] ASR {plan.asr_bps_hz:.4f} bps/Hz ({stats.n_solves} conic solves, "
+                f"{time.perf_counter() - t0:.1f} s)")
+        return plan
+
+
+def _rates(sc, ua, uj, w_a, w_j):
+    return evaluate_slots(sc, ua, covariance(w_a), None, uj, covariance(w_j)).secrecy_rate_bps_hz
