@@ -25,7 +25,8 @@ Two flight models:
 * **acceleration-limited** (``accel_max_mps2 > 0``): the commanded velocity points at the
   waypoint with the commanded speed (slowing down to stop at the last waypoint and
   before holds), the actual velocity follows it with ``|dv/dt| <= accel_max``; a waypoint
-  counts as reached inside its acceptance radius or once the vehicle has crossed the
+  counts as reached inside its acceptance radius (for a stop: and slower than
+  :data:`STOP_SPEED_MPS`) or once the vehicle has crossed the
   plane through the waypoint perpendicular to its leg (a fly-through waypoint, as fixed
   wing autopilots do; a copter would instead turn back and lose more time).  Sub-steps
   are at most :data:`ACCEL_SUBSTEP_S` long.
@@ -45,6 +46,7 @@ __all__ = ["Action", "Route", "Limits", "FlightState", "Reached", "compile_route
 
 GOTO, SPEED, SKIP = "goto", "speed", "skip"
 ACCEL_SUBSTEP_S = 0.005
+STOP_SPEED_MPS = 0.2  # acceleration-limited model: a stop (hold, land, last waypoint) is reached below this speed
 _EPS_M = 1e-9
 
 
@@ -329,8 +331,11 @@ def _step_accel(state: FlightState, h: float, route: Route, limits: Limits):
     leg = target - leg0
     crossed = np.linalg.norm(leg) > _EPS_M and float(np.dot(p_new - target, leg)) >= 0.0
     d_new = float(np.linalg.norm(target - p_new))
-    radius = min(a.radius_m, 0.05) if stop_here else a.radius_m
-    if d_new <= max(radius, _EPS_M) or (crossed and not stop_here):
+    if stop_here:  # a stop: inside the acceptance radius and (nearly) at rest
+        arrived = d_new <= max(a.radius_m, _EPS_M) and float(np.linalg.norm(v_new)) <= STOP_SPEED_MPS
+    else:  # fly-through: inside the acceptance radius, or past the plane through the waypoint
+        arrived = d_new <= max(a.radius_m, _EPS_M) or crossed
+    if arrived:
         ev = (Reached(a.seq, st.t_s),)
         if a.hold_s > 0:
             return replace(st, hold_left_s=a.hold_s), ev
