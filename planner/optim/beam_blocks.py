@@ -19,7 +19,7 @@ import numpy as np
 from ..beams import covariance, extract_beam
 from ..errors import InfeasibleSensingError, SolverError
 from ..model import evaluate_slots, sensing_gain
-from .beamforming import ScBeamforming, ScsBeamforming, SdrIterate, sca_beamforming
+from .beamforming import SENSING_MARGIN, ScBeamforming, ScsBeamforming, SdrIterate, sca_beamforming
 from .sdr import normalised_slots
 from .solve import SolveStats
 
@@ -169,12 +169,12 @@ def _joint_best(sc, ch, targets, slot_numbers, scheme) -> None:
         Wa = cp.Variable((m, m), hermitian=True)
         Wj = cp.Variable((m, m), hermitian=True)
         t = cp.Variable()
-        gains = [cp.real(cp.quad_form(ch.s_a[i, k], Wa)) + cp.real(cp.quad_form(ch.s_j[i, k], Wj))
+        gains = [cp.real(cp.trace(covariance(ch.s_a[i, k]) @ Wa)) + cp.real(cp.trace(covariance(ch.s_j[i, k]) @ Wj))
                  for k in range(ch.s_a.shape[1])]
         prob = cp.Problem(cp.Maximize(t), [Wa >> 0, Wj >> 0, cp.real(cp.trace(Wa)) <= 1,
                                            cp.real(cp.trace(Wj)) <= 1] + [g >= t for g in gains])
         prob.solve(solver=cp.CLARABEL)
-        if prob.status == cp.OPTIMAL and t.value < 1.0 + 1e-6:
+        if prob.status == cp.OPTIMAL and t.value < 1.0 + SENSING_MARGIN:
             vals = np.array([g.value for g in gains])
             k = int(np.argmin(vals))
             raise InfeasibleSensingError(int(slot_numbers[i]), k, float(t.value * sc.gamma_w), sc.gamma_w, scheme)
