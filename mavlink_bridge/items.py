@@ -44,9 +44,13 @@ def f32(x) -> float:
     return float(np.float32(x))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class MissionItem:
-    """One mission item (the fields of MISSION_ITEM_INT except the target ids)."""
+    """One mission item (the fields of MISSION_ITEM_INT except the target ids).
+
+    Equality is exact field by field with NaN equal to NaN (NaN is a meaningful value in
+    MAVLink params, e.g. "keep yaw"); use :meth:`same_as` for wire tolerances.
+    """
 
     seq: int
     frame: int
@@ -67,6 +71,19 @@ class MissionItem:
             object.__setattr__(self, name, f32(getattr(self, name)))
         for name in ("seq", "frame", "command", "current", "autocontinue", "x", "y", "mission_type"):
             object.__setattr__(self, name, int(getattr(self, name)))
+
+    def _key(self) -> tuple:
+        return tuple(None if isinstance(v, float) and math.isnan(v) else v for v in
+                     (self.seq, self.frame, self.command, self.current, self.autocontinue, self.param1, self.param2,
+                      self.param3, self.param4, self.x, self.y, self.z, self.mission_type))
+
+    def __eq__(self, other) -> bool:
+        if not isinstance(other, MissionItem):
+            return NotImplemented
+        return self._key() == other._key()
+
+    def __hash__(self) -> int:
+        return hash(self._key())
 
     # --- wire --------------------------------------------------------------------------------
     def to_message(self, mav_module, target_system: int, target_component: int):

@@ -211,7 +211,10 @@ def is_bad(msg) -> bool:
 def register_with_mavutil():
     """Expose the dialect as ``pymavlink.dialects.v20.a2g_isac`` and select it in mavutil."""
     mod = load()
+    import pymavlink.dialects.v20 as v20
+
     sys.modules[f"pymavlink.dialects.v20.{NAME}"] = mod
+    setattr(v20, NAME, mod)  # mavutil.set_dialect walks attributes after __import__
     from pymavlink import mavutil
 
     mavutil.set_dialect(NAME)
