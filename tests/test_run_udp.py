@@ -1,0 +1,262 @@
+"""Loopback UDP layer: `a2g-isac run` end to end, a garbage flood, signing, and MAVProxy as a ground station.
+
+Real processes and sockets on 127.0.0.1 only; every wait is bounded; every process is stopped.
+"""
+
+import json
+import os
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mavlink_bridge import dialect
+from mavlink_bridge.link import GroundStation, VehicleLink
+from mavlink_bridge.mission_protocol import Timeouts
+
+ROOT = Path(__file__).resolve().parents[1]
+PY = sys.executable
+
+
+def a2g(*args, timeout=120, cwd=None):
+    env = dict(os.environ, MPLBACKEND="Agg")
+    return subprocess.run([PY, "-m", "sim.cli", *args], capture_output=True, text=True, timeout=timeout, cwd=cwd or ROOT,
+                          env=env)
+
+
+@pytest.mark.parametrize("case", ["case1", "case2"])
+def test_run_passes_every_check_with_flown_asr_within_one_percent(case, tmp_path):
+    out = tmp_path / case
+    extra = [] if case == "case1" else ["--accel-cost", "0"]
+    r = a2g("run", str(ROOT / "missions" / f"{case}.yaml"), "-o", str(out), "--scheme", "fhf", "--speedup", "50",
+            "--quiet", *extra)
+    assert r.returncode == 0, r.stdout + r.stderr
+    rep = json.loads((out / "report.json").read_text())
+    ver = rep["verification"]
+    assert ver["passed"] and ver["asr_rel_error"] < 0.01
+    assert all(c["passed"] for c in ver["checks"])
+    assert set(rep["vehicle_exit_codes"]) == {"alice", "jack"}  # both processes were waited for
+    for f in ("plan-fhf.json", "gcs.tlog", "flown-tracks.png", "flown-rates.png"):
+        assert (out / f).stat().st_size > 0
+    if case == "case1":
+        cost = rep["acceleration_cost"]
+        assert cost["accel_mps2"] == 5.0 and cost["checks_failed"] > 0
+        assert "acceleration limit" in r.stdout
+    # the tlog is standard: pymavlink reads it back
+    os.environ.setdefault("MAVLINK20", "1")
+    from pymavlink import mavutil
+
+    log = mavutil.mavlink_connection(str(out / "gcs.tlog"))
+    types = set()
+    for _ in range(200_000):
+        msg = log.recv_match()
+        if msg is None:
+            break
+        types.add(msg.get_type())
+    assert {"HEARTBEAT", "GLOBAL_POSITION_INT", "MISSION_ITEM_INT", "MISSION_ACK", "COMMAND_ACK"} <= types
+
+
+def test_run_rejects_an_unknown_scheme_with_a_one_line_error(tmp_path):
+    r = a2g("run", str(ROOT / "missions" / "case1.yaml"), "-o", str(tmp_path), "--scheme", "nope")
+    assert r.returncode == 2 and "--scheme" in r.stderr and "Traceback" not in r.stderr
+
+
+class Vehicle:
+    """One `a2g-isac vehicle` process sending to a GCS link of ours (udpout -> our udpin)."""
+
+    def __init__(self, link_port, sysid=1, extra=()):
+        cmd = [PY, "-m", "sim.cli", "vehicle", "--sysid", str(sysid), "--connect", f"udpout:127.0.0.1:{link_port}",
+               "--speedup", "20", "--start=0,0,50", "--log-level", "WARNING", *extra]
+        self.p = subprocess.Popen(cmd, cwd=ROOT, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                  stderr=subprocess.PIPE)
+
+    def stop(self):
+        if self.p.poll() is None:
+            self.p.terminate()
+            try:
+                self.p.wait(5)
+            except subprocess.TimeoutExpired:
+                self.p.kill()
+                self.p.wait()
+        return self.p.returncode
+
+
+def _mission():
+    from mavlink_bridge.items import MissionItem
+
+    return [MissionItem(i, 3, 16, param2=0.5, x=int(-353632610 + 300 * i), y=1491652300, z=50.0) for i in range(5)]
+
+
+def test_ten_thousand_garbage_datagrams_do_not_stop_the_vehicle(tmp_path):
+    from mavlink_bridge import mission
+
+    link = VehicleLink("v", "udpin:127.0.0.1:0", 1)
+    v = Vehicle(link.transport.local_port)
+    try:
+        with GroundStation([link]) as gs:
+            gs.pump(15.0, until=lambda: link.ready)
+            assert link.ready, "no heartbeat"
+            peer = link.transport.peer
+            rng = np.random.default_rng(5)
+            good = dialect.pack(dialect.codec(255, 190), dialect.load().MAVLink_mission_count_message(1, 1, 3, 0))
+            sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            t_end = time.monotonic() + 60
+            for i in range(10_000):
+                kind = i % 4
+                if kind == 0:
+                    data = bytes(rng.integers(0, 256, int(rng.integers(1, 400)), dtype=np.uint8))
+                elif kind == 1:  # a valid frame with flipped bits
+                    b = bytearray(good)
+                    b[int(rng.integers(0, len(b)))] ^= 1 << int(rng.integers(0, 8))
+                    data = bytes(b)
+                elif kind == 2:  # truncated
+                    data = good[: int(rng.integers(1, len(good)))]
+                else:  # MAVLink 2 header with random id / length / payload
+                    data = b"\xfd" + bytes(rng.integers(0, 256, int(rng.integers(9, 280)), dtype=np.uint8))
+                sock.sendto(data, peer)
+                if i % 200 == 0:
+                    gs.pump(0.005)
+                assert time.monotonic() < t_end
+            sock.close()
+            seen = []
+            gs.pump(3.0, on_message=lambda n, m: seen.append(m.get_type()), until=lambda: "HEARTBEAT" in seen)
+            assert "HEARTBEAT" in seen
+            res = gs.run({"v": [lambda: mission.upload_op(_mission(), (1, 1))]}, deadline_s=30)
+            assert res["v"][-1].outcome.ok, res["v"][-1].outcome.message()
+        assert v.p.poll() is None, "vehicle died"
+    finally:
+        code = v.stop()
+        err = v.p.stderr.read().decode()
+    assert code == 0, err
+    assert "Traceback" not in err
+
+
+def test_a_signed_vehicle_obeys_only_signed_commands(tmp_path):
+    from mavlink_bridge.command import arm_op
+    from mavlink_bridge.signing import Signing
+
+    key = bytes(range(32))
+    kf = tmp_path / "key.bin"
+    kf.write_bytes(key)
+    unsigned = VehicleLink("v", "udpin:127.0.0.1:0", 1)
+    v = Vehicle(unsigned.transport.local_port, extra=("--signing-key", str(kf)))
+    try:
+        with GroundStation([unsigned]) as gs:
+            gs.pump(15.0, until=lambda: unsigned.ready)
+            assert unsigned.ready  # heartbeats flow even to a GCS without the key
+            fast = Timeouts(default_s=0.3, item_s=0.1, retries=1)
+            res = gs.run({"v": [lambda: arm_op((1, 1), timeouts=fast)]}, deadline_s=10)
+            assert not res["v"][-1].outcome.ok  # no ACK to an unsigned command
+        v.stop()
+        signed = VehicleLink("s", "udpin:127.0.0.1:0", 1, signing=Signing(key, 0))
+        v = Vehicle(signed.transport.local_port, extra=("--signing-key", str(kf)))
+        with GroundStation([signed]) as gs:
+            gs.pump(15.0, until=lambda: signed.ready)
+            res = gs.run({"s": [lambda: arm_op((1, 1))]}, deadline_s=20)
+            assert res["s"][-1].outcome.ok, res["s"][-1].outcome.message()
+    finally:
+        v.stop()
+
+
+def _free_udp_port():
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+class _Console:
+    """MAVProxy's stdout, read by a thread; wait_for() polls it with a deadline."""
+
+    def __init__(self, proc):
+        self.lines = []
+        self.proc = proc
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self):
+        for line in self.proc.stdout:
+            self.lines.append(line)
+
+    def wait_for(self, text, timeout=20.0, since=0):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if any(text in line for line in self.lines[since:]):
+                return True
+            time.sleep(0.05)
+        return False
+
+    def send(self, cmd):
+        self.proc.stdin.write(cmd + "\n")
+        self.proc.stdin.flush()
+
+
+WPL = """QGC WPL 110
+0\t1\t0\t16\t0\t0\t0\t0\t-35.363261\t149.165230\t584.000000\t1
+1\t0\t3\t22\t0\t0\t0\t0\t-35.363261\t149.165230\t30.000000\t1
+2\t0\t3\t178\t1\t8\t-1\t0\t0\t0\t0\t1
+3\t0\t3\t16\t0\t1\t0\t0\t-35.362900\t149.165600\t30.000000\t1
+4\t0\t3\t16\t2\t1\t0\t0\t-35.362700\t149.165900\t40.000000\t1
+"""
+
+
+def _wpl_rows(text):
+    rows = [line.split() for line in text.strip().splitlines()[1:]]
+    return np.array([[float(x) for x in r] for r in rows])
+
+
+def test_mavproxy_loads_lists_arms_starts_and_sees_the_vehicle_move(tmp_path):
+    pytest.importorskip("MAVProxy")
+    mavproxy = Path(PY).with_name("mavproxy.py")
+    if not mavproxy.exists():
+        pytest.skip("mavproxy.py not installed")
+    port = _free_udp_port()
+    (tmp_path / "mission.txt").write_text(WPL)
+    veh = subprocess.Popen([PY, "-m", "sim.cli", "vehicle", "--sysid", "1", "--connect", f"udpout:127.0.0.1:{port}",
+                            "--speedup", "10", "--log-level", "WARNING"], cwd=ROOT, stdin=subprocess.DEVNULL,
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    mp = subprocess.Popen([PY, str(mavproxy), f"--master=udpin:127.0.0.1:{port}", "--nowait", "--no-state"],
+                          cwd=tmp_path, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                          text=True, bufsize=1)
+    con = _Console(mp)
+    try:
+        assert con.wait_for("online system 1", 30), "".join(con.lines)
+        con.send(f"wp load {tmp_path / 'mission.txt'}")
+        assert con.wait_for("ACCEPTED", 20), "".join(con.lines)
+        con.send(f"wp save {tmp_path / 'back.txt'}")
+        assert con.wait_for("Saved 5 waypoints", 20), "".join(con.lines)
+        assert np.allclose(_wpl_rows((tmp_path / "back.txt").read_text()), _wpl_rows(WPL), atol=1e-6)
+        con.send("status GLOBAL_POSITION_INT")
+        con.send("arm throttle")
+        assert con.wait_for("ARM_DISARM: ACCEPTED", 15), "".join(con.lines)
+        con.send("long MISSION_START 0 0")
+        assert con.wait_for("MISSION_START: ACCEPTED", 15), "".join(con.lines)
+        assert con.wait_for("waypoint 3", 30), "".join(con.lines)  # MAVProxy announces MISSION_CURRENT changes
+        n0 = len(con.lines)
+        con.send("status GLOBAL_POSITION_INT")
+        assert con.wait_for("lat :", 10, since=n0), "".join(con.lines)
+        start_lat = -353632610
+        lats = [int(line.split("lat :")[1].split(",")[0]) for line in con.lines[n0:] if "lat :" in line]
+        assert lats and lats[-1] != start_lat  # it moved
+    finally:
+        try:
+            con.send("exit")
+        except (BrokenPipeError, OSError):
+            pass
+        for p in (mp, veh):
+            try:
+                p.wait(5)
+            except subprocess.TimeoutExpired:
+                p.terminate()
+                try:
+                    p.wait(5)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait()
+        if veh.poll() is None:
+            veh.terminate()
