@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import json
 import math
+import socket
 import sys
 import tempfile
 import time
@@ -159,7 +160,7 @@ def fly_over_udp(plan, out_dir, *, speedup: float = 50.0, accel_max_mps2: float 
                  telemetry_hz: float = 10.0) -> dict:
     """Steps 2-5 of the module docstring; returns tracks, tables read back, t0, completion, transfer checks."""
     from mavlink_bridge import beam_table, mission
-    from mavlink_bridge.command import arm_op, mission_start_op
+    from mavlink_bridge.command import CommandClient, arm_op, mission_start_op
     from mavlink_bridge.geodesy import Origin
     from mavlink_bridge.items import compare_items
     from mavlink_bridge.link import GroundStation, VehicleLink
@@ -185,6 +186,11 @@ def fly_over_udp(plan, out_dir, *, speedup: float = 50.0, accel_max_mps2: float 
     tlog_path.unlink(missing_ok=True)
     links = [VehicleLink(u, "udpin:127.0.0.1:0", sysids[u], 1, signing=signing.with_link_id(i) if signing else None)
              for i, u in enumerate(uavs)]
+    for link in links:  # a burst of telemetry at high speedup must not overflow the socket (lost samples)
+        try:
+            link.transport.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
+        except (AttributeError, OSError):
+            pass
     recs = {u: TrackRecorder(origin, sysids[u]) for u in uavs}
     epoch = time.monotonic()
 
@@ -220,6 +226,8 @@ def fly_over_udp(plan, out_dir, *, speedup: float = 50.0, accel_max_mps2: float 
                 return (sysids[u], 1)
             params = {"MPC_XY_VEL_MAX": sc.v_max_mps * 1.01, "MPC_ACC_HOR_MAX": accel_max_mps2}
             jobs = {u: [*(lambda k=k, v=v, u=u: ParamSetOp(k, v, tgt(u)) for k, v in params.items()),
+                        # the GCS verifies from GLOBAL_POSITION_INT; LOCAL_POSITION_NED off halves the traffic
+                        lambda u=u: CommandClient(511, (32, -1), tgt(u), name="SET_MESSAGE_INTERVAL"),
                         lambda u=u: mission.upload_op(missions[u], tgt(u)),
                         lambda u=u: beam_table.upload_op(tables[u], tgt(u)),
                         lambda u=u: mission.download_op(tgt(u)),
@@ -236,7 +244,7 @@ def fly_over_udp(plan, out_dir, *, speedup: float = 50.0, accel_max_mps2: float 
                     raise RunError(f"{u} (sysid {sysids[u]}): " + (bad.message() if bad else "nothing ran"))
                 transfers[u] = [{"operation": r.outcome.operation, "attempts": r.attempts,
                                  "elapsed_s": round(r.elapsed_s, 4)} for r in res]
-                n_par = len(params)
+                n_par = len(params) + 1
                 dl_items, dl_table = res[n_par + 2].outcome, res[n_par + 3].outcome
                 diffs = compare_items(missions[u], list(dl_items.items), skip_seq0=sc.home_at_seq0)
                 checks.append(Check(f"mission_readback_{u}", float(len(diffs)), 0.0, "<=", "diffs",
