@@ -260,3 +260,42 @@ def test_mavproxy_loads_lists_arms_starts_and_sees_the_vehicle_move(tmp_path):
                     p.wait()
         if veh.poll() is None:
             veh.terminate()
+
+
+def _children(pid):
+    out = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                stat = (d / "stat").read_text()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                out.append(int(d.name))
+    return out
+
+
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="needs /proc")
+def test_ctrl_c_during_run_stops_both_vehicles(tmp_path):
+    import signal
+
+    p = subprocess.Popen([PY, "-m", "sim.cli", "run", str(ROOT / "missions" / "case1.yaml"), "-o", str(tmp_path),
+                          "--scheme", "fhf", "--speedup", "1"], cwd=ROOT, stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
+    try:
+        kids = []
+        end = time.monotonic() + 60
+        while time.monotonic() < end and len(kids) < 2:
+            kids = _children(p.pid)
+            time.sleep(0.1)
+        assert len(kids) == 2, "vehicles not started"
+        time.sleep(3.0)  # inside the flight at real-time speed
+        p.send_signal(signal.SIGINT)
+        _, err = p.communicate(timeout=20)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    assert p.returncode == 130, err
+    time.sleep(0.2)
+    assert not [k for k in kids if Path(f"/proc/{k}").exists() and "Z" not in (Path(f"/proc/{k}") / "stat").read_text().split()[2]]
