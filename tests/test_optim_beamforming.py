@@ -9,7 +9,8 @@ from planner.beams import covariance
 from planner.errors import SolverError
 from planner.model import evaluate_slots
 from planner.optim import solve as solve_mod
-from planner.optim.beam_blocks import raw_secrecy_rate, sc_beams
+from planner.optim.beam_blocks import sc_beams
+from planner.optim.rates import raw_secrecy_rate
 from planner.optim.bcd import mrt_beams
 from planner.optim.beamforming import ScBeamforming, ScsBeamforming, SdrIterate
 from planner.optim.closed_form import alice_closed_form, alternating_warm_start, jack_best_response

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from planner.beams import covariance
-from planner.optim.beam_blocks import raw_secrecy_rate
+from planner.model import evaluate_slots
+from planner.optim.rates import raw_secrecy_rate, secrecy_rates
 from planner.optim.gradients import gain_and_gradient, rate_and_gradients
 
 
@@ -55,3 +56,12 @@ def test_isotropic_beam_gradient_by_hand():
     d2 = 30.0**2 + 40.0**2 + 100.0**2
     assert g[0] == pytest.approx(4 / d2)
     np.testing.assert_allclose(grad[0], -2 * 4 * np.array([30.0, 40.0]) / d2**2, rtol=1e-12)
+
+
+def test_rate_helpers_agree_with_evaluate_slots(setup):
+    sc, ua, uj, Wa, Wj = setup
+    R = 0.1 * Wa
+    met = evaluate_slots(sc, ua, Wa, R, uj, Wj)
+    np.testing.assert_allclose(secrecy_rates(sc, ua, uj, Wa, Wj, R), met.secrecy_rate_bps_hz, rtol=1e-14)
+    raw = np.log2(1 + met.sinr_bob) - np.log2(1 + met.sinr_eve)
+    np.testing.assert_allclose(raw_secrecy_rate(sc, ua, uj, Wa, Wj, R), raw, rtol=1e-14, atol=1e-14)

@@ -21,9 +21,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..beams import covariance, mrt_beam
-from ..model import channel, evaluate_slots, trajectory_report
+from ..model import channel, trajectory_report
 from .beam_blocks import sc_beams
 from .closed_form import alternating_warm_start
+from .rates import asr as _model_asr
+from .rates import secrecy_rates
 from .solve import SolveStats
 from .trajectory import AliceTrajectory, JackTrajectory
 
@@ -71,7 +73,13 @@ class BcdResult:
 
 
 def _asr(sc, alice, jack, w_a, w_j) -> float:
-    return evaluate_slots(sc, alice[1:], covariance(w_a), None, jack[1:], covariance(w_j)).asr_bps_hz
+    return _model_asr(sc, alice[1:], jack[1:], covariance(w_a), covariance(w_j))
+
+
+def _restart(sc, last_radius_m: float) -> float:
+    """Trust radius a trajectory block starts with: one growth step above where the previous
+    block of the same UAV ended (psi <- psi / r), at most ``solver.trust_radius_m``."""
+    return min(sc.trust_radius_m, max(last_radius_m, 1e-2) / sc.trust_shrink)
 
 
 def run_bcd(sc, initial: str, alice0, jack0, stats: SolveStats, log=None, tag: str = "") -> BcdResult:
@@ -89,6 +97,7 @@ def run_bcd(sc, initial: str, alice0, jack0, stats: SolveStats, log=None, tag: s
     alice_p, jack_p = AliceTrajectory.compiled(sc.n_slots), JackTrajectory.compiled(sc.n_slots)
     W_a, W_j = covariance(w_a), covariance(w_j)
     res_a, res_j = np.zeros(len(w_a)), np.zeros(len(w_a))
+    radius = {"alice": sc.trust_radius_m, "jack": sc.trust_radius_m}  # carried across iterations
     it = 0
     for it in range(1, sc.bcd_max_iter + 1):
         asr_start = asr
@@ -97,7 +106,7 @@ def run_bcd(sc, initial: str, alice0, jack0, stats: SolveStats, log=None, tag: s
             wa0, wj0 = warm_beams(sc, alice[1:], jack[1:], w_a, w_j)
             beams = sc_beams(sc, alice[1:], jack[1:], wa0, wj0, stats)
             # keep the incoming beams where neither warm start nor SDR beat them (monotone block)
-            old = evaluate_slots(sc, alice[1:], covariance(w_a), None, jack[1:], covariance(w_j)).secrecy_rate_bps_hz
+            old = secrecy_rates(sc, alice[1:], jack[1:], covariance(w_a), covariance(w_j))
             up = beams.rates_bps_hz >= old
             w_a, w_j = np.where(up[:, None], beams.w_a, w_a), np.where(up[:, None], beams.w_j, w_j)
             W_a = np.where(up[:, None, None], beams.W_a, W_a)
@@ -109,14 +118,14 @@ def run_bcd(sc, initial: str, alice0, jack0, stats: SolveStats, log=None, tag: s
         t1 = time.perf_counter()
         Wa, Wj = covariance(w_a), covariance(w_j)
         with stats.stage("alice_trajectory"):  # (P8.t_2)
-            step = alice_p.optimise(sc, alice, jack, Wa, Wj, stats)
-        alice, asr = step.track_m, step.asr_bps_hz
+            step = alice_p.optimise(sc, alice, jack, Wa, Wj, stats, radius_m=_restart(sc, radius["alice"]))
+        alice, asr, radius["alice"] = step.track_m, step.asr_bps_hz, step.final_radius_m or radius["alice"]
         history.append({"iteration": it, "block": "alice_trajectory", "asr_bps_hz": asr})
         sca["P8"].append(step.iterations)
         t2 = time.perf_counter()
         with stats.stage("jack_trajectory"):  # (P10.t_3)
-            step = jack_p.optimise(sc, jack, alice, Wa, Wj, stats)
-        jack, asr = step.track_m, step.asr_bps_hz
+            step = jack_p.optimise(sc, jack, alice, Wa, Wj, stats, radius_m=_restart(sc, radius["jack"]))
+        jack, asr, radius["jack"] = step.track_m, step.asr_bps_hz, step.final_radius_m or radius["jack"]
         history.append({"iteration": it, "block": "jack_trajectory", "asr_bps_hz": asr})
         sca["P10"].append(step.iterations)
         t3 = time.perf_counter()

@@ -18,12 +18,13 @@ import numpy as np
 
 from ..beams import covariance, extract_beam
 from ..errors import InfeasibleSensingError, SolverError
-from ..model import evaluate_slots, sensing_gain
+from ..model import sensing_gain
 from .beamforming import SENSING_MARGIN, ScBeamforming, ScsBeamforming, SdrIterate, sca_beamforming
+from .rates import raw_secrecy_rate, secrecy_rates
 from .sdr import normalised_slots
 from .solve import SolveStats
 
-__all__ = ["BeamBlock", "sc_beams", "scs_beams", "raw_secrecy_rate", "check_sensing_feasible"]
+__all__ = ["BeamBlock", "sc_beams", "scs_beams", "check_sensing_feasible"]
 
 
 @dataclass
@@ -41,12 +42,6 @@ class BeamBlock:
     rates_bps_hz: np.ndarray  # true secrecy rates of the transmitted beams
     sca_iterations: int
     merit_bps_hz: list
-
-
-def raw_secrecy_rate(sc, alice_m, jack_m, W_a, W_j, R_r=None) -> np.ndarray:
-    """log2(1 + gamma_b) - log2(1 + gamma_e) per slot, without [.]^+ (SINRs from the model)."""
-    met = evaluate_slots(sc, alice_m, W_a, R_r, jack_m, W_j)
-    return np.log2(1.0 + met.sinr_bob) - np.log2(1.0 + met.sinr_eve)
 
 
 def _residual_power(W):
@@ -81,8 +76,8 @@ def sc_beams(sc, alice_m, jack_m, w_a0, w_j0, stats: SolveStats, slot_numbers=No
     W_a, W_j = pa * it.W_a, pj * it.W_j
     w_a, res_a = extract_beam(W_a)
     w_j, res_j = extract_beam(W_j)
-    new = evaluate_slots(sc, alice_m, covariance(w_a), None, jack_m, covariance(w_j)).secrecy_rate_bps_hz
-    old = evaluate_slots(sc, alice_m, covariance(w_a0), None, jack_m, covariance(w_j0)).secrecy_rate_bps_hz
+    new = secrecy_rates(sc, alice_m, jack_m, covariance(w_a), covariance(w_j))
+    old = secrecy_rates(sc, alice_m, jack_m, covariance(w_a0), covariance(w_j0))
     keep = new >= old
     k3, k2 = keep[:, None, None], keep[:, None]
     return BeamBlock(np.where(k3, W_a, covariance(w_a0)), np.where(k3, W_j, covariance(w_j0)),
@@ -129,10 +124,10 @@ def scs_beams(sc, alice_m, jack_m, targets, w_a0, w_j0, R_r0, stats: SolveStats,
     w_a, res_a = extract_beam(W_a)
     w_j, res_j = extract_beam(W_j)
     R_r = R + (W_a - covariance(w_a))  # PSD remainder of W_a joins the sensing signal
-    new = evaluate_slots(sc, alice_m, covariance(w_a), R_r, jack_m, covariance(w_j)).secrecy_rate_bps_hz
+    new = secrecy_rates(sc, alice_m, jack_m, covariance(w_a), covariance(w_j), R_r)
     ok_new = _meets_gamma(sc, alice_m, jack_m, targets, covariance(w_a), R_r, covariance(w_j))
     base_ok = np.zeros(n, bool) if baseline_feasible is None else np.asarray(baseline_feasible, bool)
-    old = evaluate_slots(sc, alice_m, covariance(w_a0), R_r0, jack_m, covariance(w_j0)).secrecy_rate_bps_hz
+    old = secrecy_rates(sc, alice_m, jack_m, covariance(w_a0), covariance(w_j0), R_r0)
     keep = ok_new & (~base_ok | (new >= old))
     lost = ~ok_new & ~base_ok
     if np.any(lost):

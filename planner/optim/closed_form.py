@@ -15,7 +15,7 @@
 :func:`alternating_warm_start` alternates the two (each step accepted per slot only if
 the model's rate improves) and is used as the starting point of the P6 SCA
 (``solver.beam_warm_start: closed_form``); the SCA then polishes the joint solution.
-Every rate here is the model's (:func:`planner.model.evaluate_slots`).
+Every rate here is the model's (:mod:`planner.optim.rates`).
 """
 
 from __future__ import annotations
@@ -23,13 +23,14 @@ from __future__ import annotations
 import numpy as np
 
 from ..beams import covariance
-from ..model import channel, evaluate_slots, quad_form
+from ..model import channel, quad_form
+from .rates import secrecy_rates
 
 __all__ = ["alice_closed_form", "jack_best_response", "alternating_warm_start"]
 
 
 def _rates(sc, alice_m, jack_m, w_a, w_j):
-    return evaluate_slots(sc, alice_m, covariance(w_a), None, jack_m, covariance(w_j)).secrecy_rate_bps_hz
+    return secrecy_rates(sc, alice_m, jack_m, covariance(w_a), covariance(w_j))
 
 
 def alice_closed_form(sc, alice_m, jack_m, W_j):

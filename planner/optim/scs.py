@@ -17,9 +17,9 @@ import numpy as np
 
 from ..beams import add_least_sensing_power, covariance
 from ..errors import InfeasibleSensingError
-from ..model import evaluate_slots
 from ..sensing_slots import select_sensing_slots, weighted_distance
 from .beam_blocks import check_sensing_feasible, scs_beams
+from .rates import secrecy_rates
 from .solve import SolveStats
 
 __all__ = ["ScsResult", "choose_sensing_slots", "scs_phase"]
@@ -92,7 +92,7 @@ def scs_phase(sc, alice_full, jack_full, w_a, w_j, W_a, W_j, residual_a, residua
     for ca, cj in ((w_a, w_j),) + tuple(extra_starts):
         wa_h, R_h, ok = _heuristic(sc, ua, uj, np.asarray(ca)[idx], np.asarray(cj)[idx], tg, scheme)
         wj_h = np.asarray(cj)[idx]
-        rate = evaluate_slots(sc, ua, covariance(wa_h), R_h, uj, covariance(wj_h)).secrecy_rate_bps_hz
+        rate = secrecy_rates(sc, ua, uj, covariance(wa_h), covariance(wj_h), R_h)
         rate = np.where(ok, rate, -np.inf)
         if best is None:
             best = [wa_h, wj_h, R_h, ok, rate]

@@ -32,7 +32,7 @@ import cvxpy as cp
 import numpy as np
 
 from ..errors import SolverError
-from ..model import evaluate_slots
+from .rates import asr as _model_asr
 from .gradients import rate_and_gradients
 from .solve import SolveStats, assert_dpp
 
@@ -86,7 +86,7 @@ class _TrustRegionTrajectory:
 
     def _asr(self, sc, mine_full, other_full, W_a, W_j) -> float:
         a, j = (mine_full, other_full) if self.who == "alice" else (other_full, mine_full)
-        return evaluate_slots(sc, a[1:], W_a, None, j[1:], W_j).asr_bps_hz
+        return _model_asr(sc, a[1:], j[1:], W_a, W_j)
 
     # --- the block ---------------------------------------------------------------------------
     def optimise(self, sc, mine_full, other_full, W_a, W_j, stats: SolveStats, max_iter: int | None = None,

@@ -20,12 +20,12 @@ import numpy as np
 
 from ..beams import covariance
 from ..errors import SolverError
-from ..model import evaluate_slots
 from ..plan import Plan
 from ..trajectory import straight_trajectory
 from ..optim.beam_blocks import sc_beams
 from ..optim.bcd import mrt_beams, run_bcd, warm_beams
 from ..optim.scs import choose_sensing_slots, scs_phase
+from ..optim.rates import secrecy_rates
 from ..optim.solve import SolveStats
 from .benchmarks import fhf_paths
 
@@ -132,4 +132,4 @@ class FhfBeamforming:
 
 
 def _rates(sc, ua, uj, w_a, w_j):
-    return evaluate_slots(sc, ua, covariance(w_a), None, uj, covariance(w_j)).secrecy_rate_bps_hz
+    return secrecy_rates(sc, ua, uj, covariance(w_a), covariance(w_j))
