@@ -100,7 +100,8 @@ class Tolerances:
     altitude_m: float = 0.1
     position_m: float | None = None
     timing_frac_dt: float = 0.1
-    beam_rel: float = 1e-6
+    beam_rel: float = 1e-3  # the table carries float32 weights and R_r as its PSD eigen-beams
+    timing_min_speed_mps: float = 1.0  # slower legs: timing is ill-conditioned, the position check covers them
     telemetry_gap_frac_dt: float = 0.5
 
 
@@ -176,7 +177,7 @@ class VerificationReport:
                                    "flown": [_num(v) for v in self.flown_margins_db]},
             "flown_slots_enu_m": {"alice": self.alice_slots_enu_m.tolist(),
                                   "jack": None if self.jack_slots_enu_m is None else self.jack_slots_enu_m.tolist()},
-            "timing_errors_s": {k: [float(x) for x in v] for k, v in self.timing_errors_s.items()},
+            "timing_errors_s": {k: [_num(x) for x in v] for k, v in self.timing_errors_s.items()},
         }
 
     def table(self) -> str:
@@ -276,7 +277,7 @@ def verify(plan: Plan, alice: FlownTrack, jack: FlownTrack | None, t0_s: float, 
     rs = max(float(np.max(np.abs(plan.R_r))), 1e-30)
     dev = max(dev, float(np.max(np.abs(fb.R_r - plan.R_r))) / rs if np.any(plan.R_r) else float(np.max(np.abs(fb.R_r))))
     tgt_ok = bool(np.array_equal(np.asarray(fb.targets), plan.targets))
-    checks.append(Check("beams_match_plan", dev, tol.beam_rel * 10 if beams is not None else 0.0, "<=", "rel",
+    checks.append(Check("beams_match_plan", dev, tol.beam_rel if beams is not None else 0.0, "<=", "rel",
                         ("read back from the vehicles" if beams is not None else "NOT read back: plan's beams used")
                         + ("" if tgt_ok else "; sensing targets differ")))
     if not tgt_ok:
@@ -327,6 +328,9 @@ def verify(plan: Plan, alice: FlownTrack, jack: FlownTrack | None, t0_s: float, 
         checks.append(Check(f"slot_position_error_{who}", float(np.max(np.linalg.norm(xy - planned, axis=1))), pos_tol,
                             "<=", "m", "max over n of |flown(t0 + n dt) - planned u[n]|"))
         te = timing_errors(alice if who == "alice" else jack, planned, times, 0.5 * dt)
+        legs = np.linalg.norm(np.diff(planned, axis=0), axis=1) / dt
+        speed_at = np.maximum(np.concatenate([[0.0], legs]), np.concatenate([legs, [0.0]]))
+        te = np.where(speed_at >= tol.timing_min_speed_mps, te, np.nan)  # hovers and crawls: position check only
         terr[who] = te
         checks.append(Check(f"slot_timing_error_{who}", float(np.nanmax(np.abs(te))) if np.any(np.isfinite(te)) else math.nan,
                             tol.timing_frac_dt * dt, "<=", "s", "closest approach to each waypoint vs t0 + n dt"))
