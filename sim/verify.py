@@ -215,19 +215,45 @@ def sample_track(track: FlownTrack, times_s) -> np.ndarray:
     return out
 
 
-def timing_errors(track: FlownTrack, planned_xy_m, slot_times_s, window_s: float, step_s: float = 1e-3) -> np.ndarray:
-    """Per slot, the time offset tau (|tau| <= window) at which the flown track comes closest to the planned
-    waypoint; among equally close instants (a hover) the one nearest the slot time.  NaN without telemetry."""
+def timing_errors(track: FlownTrack, planned_xy_m, slot_times_s, window_s: float, step_s: float = 1e-3,
+                  quantum_m: float = 0.02) -> np.ndarray:
+    """Per slot n = 0..N, when the flown track reached waypoint n, minus the slot time t0 + n dt.
+
+    "Reached" is the first instant (within +-``window_s``) at which the along-leg progress
+    on the incoming leg u[n-1] -> u[n] gets to the leg's length, i.e. the track crosses
+    the plane through u[n] perpendicular to the leg.  This is well conditioned also where
+    the UAV stops (the end point, a hover): the closest approach to a stop point is
+    ill-defined when the waypoint is quantised to degE7 and telemetry samples are
+    interpolated.  Waypoints and telemetry are degE7-quantised (< 1 cm per axis each), so
+    the crossing is taken ``quantum_m`` before the leg's end and the time the remaining
+    ``quantum_m`` takes at the leg's planned speed is added back.  Returns -window / +window when the crossing lies before / after the
+    window, NaN for n = 0 and for zero-length legs (their timing is a departure, not an
+    arrival; the position check covers them) and where there is no telemetry.
+    """
+    u = np.asarray(planned_xy_m, dtype=float)
     taus = np.arange(-window_s, window_s + step_s / 2, step_s)
     out = np.full(len(slot_times_s), np.nan)
-    for i, (t, p) in enumerate(zip(slot_times_s, np.asarray(planned_xy_m, dtype=float))):
-        pos = sample_track(track, t + taus)[:, :2]
-        d = np.linalg.norm(pos - p, axis=1)
-        if np.all(np.isnan(d)):
+    for i in range(1, len(u)):
+        leg = u[i] - u[i - 1]
+        length = float(np.linalg.norm(leg))
+        if length < 1e-6:
             continue
-        dmin = np.nanmin(d)
-        near = np.flatnonzero(d <= dmin + 1e-3)
-        out[i] = taus[near[np.argmin(np.abs(taus[near]))]]
+        pos = sample_track(track, slot_times_s[i] + taus)[:, :2]
+        if np.all(np.isnan(pos)):
+            continue
+        progress = (pos - u[i - 1]) @ (leg / length)
+        goal = max(length - quantum_m, 0.5 * length)
+        bias = (length - goal) / (length / (slot_times_s[i] - slot_times_s[i - 1]))
+        done = np.flatnonzero(progress >= goal)
+        if done.size == 0:
+            out[i] = window_s
+        elif done[0] == 0 and not np.isnan(progress[0]):
+            out[i] = -window_s
+        else:
+            k = done[0]  # linear interpolation of the crossing between grid points k-1 and k
+            p0, p1 = progress[k - 1], progress[k]
+            frac = 0.0 if not np.isfinite(p0) or p1 == p0 else (goal - p0) / (p1 - p0)
+            out[i] = (taus[k - 1] + frac * step_s if np.isfinite(p0) else taus[k]) + bias
     return out
 
 
@@ -328,12 +354,11 @@ def verify(plan: Plan, alice: FlownTrack, jack: FlownTrack | None, t0_s: float, 
         checks.append(Check(f"slot_position_error_{who}", float(np.max(np.linalg.norm(xy - planned, axis=1))), pos_tol,
                             "<=", "m", "max over n of |flown(t0 + n dt) - planned u[n]|"))
         te = timing_errors(alice if who == "alice" else jack, planned, times, 0.5 * dt)
-        legs = np.linalg.norm(np.diff(planned, axis=0), axis=1) / dt
-        speed_at = np.maximum(np.concatenate([[0.0], legs]), np.concatenate([legs, [0.0]]))
-        te = np.where(speed_at >= tol.timing_min_speed_mps, te, np.nan)  # hovers and crawls: position check only
+        incoming = np.concatenate([[0.0], np.linalg.norm(np.diff(planned, axis=0), axis=1) / dt])
+        te = np.where(incoming >= tol.timing_min_speed_mps, te, np.nan)  # hovers and crawls: position check only
         terr[who] = te
         checks.append(Check(f"slot_timing_error_{who}", float(np.nanmax(np.abs(te))) if np.any(np.isfinite(te)) else math.nan,
-                            tol.timing_frac_dt * dt, "<=", "s", "closest approach to each waypoint vs t0 + n dt"))
+                            tol.timing_frac_dt * dt, "<=", "s", "arrival at each waypoint (crossing its leg's end plane) vs t0 + n dt"))
     for who, done in (mission_complete or {}).items():
         checks.append(Check(f"mission_complete_{who}", 1.0 if done else 0.0, 1.0, ">=", "", "vehicle reported COMPLETE"))
 
