@@ -45,6 +45,7 @@ def _one(mission: str) -> dict:
                      "stages": {k: s.get("stage_time_s", {}).get(k, 0.0) for k in STAGES},
                      "bcd_iterations": s.get("bcd_iterations_total", 0),
                      "solves": s.get("conic_solves", {}), "violations": plan.violations(),
+                     "failures": s.get("solver_failures_retried", {}),
                      "initial": [(r["initial"], r["asr_bps_hz"], r["bcd_iterations"])
                                  for r in s.get("initial_trajectories", [])]})
     return {"mission": sc.name, "total_s": time.perf_counter() - t0, "rows": rows}
@@ -102,6 +103,8 @@ def main() -> None:
             if r["initial"]:
                 print(f"  {r['scheme']} initial trajectories: " + ", ".join(
                     f"{n} {a:.4f} bps/Hz ({k} BCD iterations)" for n, a, k in r["initial"]))
+            if r["failures"]:
+                print(f"  {r['scheme']} solver failures (retried): {r['failures']}")
             if r["violations"]:
                 ok = False
                 print(f"  {r['scheme']} VIOLATES: {r['violations']}")

@@ -142,7 +142,7 @@ FIELDS: tuple[Field, ...] = (
     Field("initial_trajectories", "solver", "choice_list",
           "BCD initial trajectories to run; the best result is kept and all are reported.",
           default=["straight", "fhf"], choices=("straight", "fhf")),
-    Field("bcd_max_iter", "solver", "int", "Iteration cap of Algorithm 1.", default=30, int_range=(1, 1000)),
+    Field("bcd_max_iter", "solver", "int", "Iteration cap of Algorithm 1.", default=20, int_range=(1, 1000)),
     _f("bcd_tol", "solver", "Stop Algorithm 1 when the ASR improves by less than this (phi_0).",
        Spelling("bcd_tol_bps_hz", "bps/Hz", 0.0, 10.0, lo_open=True), default=1e-3),
     Field("sca_max_iter", "solver", "int", "Iteration cap of each SCA loop (t_1, t_2, t_3, t_4).", default=20, int_range=(1, 1000)),
@@ -155,10 +155,11 @@ FIELDS: tuple[Field, ...] = (
     _f("trust_shrink", "solver", "Shrink factor r_a = r_j of the trust region on a rejected step.",
        Spelling("trust_shrink", "", 0.0, 1.0, lo_open=True), default=0.5),
     Field("beam_warm_start", "solver", "choice",
-          "Starting beams of each P6 SCA: `closed_form` alternates the closed-form best responses of Alice "
-          "(generalised eigenvector) and Jack (eigenvector family) first (beyond the paper; faster, same "
-          "problem); `mrt` starts from the incoming beams (full-power MRT at the first BCD iteration).",
-          default="closed_form", choices=("closed_form", "mrt")),
+          "Where the P6 SCA starts from the closed-form best responses of Alice (generalised eigenvector) and "
+          "Jack (eigenvector family) instead of the incoming beams (beyond the paper): `fixed_paths` only in "
+          "fhf_bf, whose paths are not optimised; `always` also before every BCD beam block; `never` "
+          "(P6 always starts from the incoming beams, full-power MRT at the first BCD iteration).",
+          default="fixed_paths", choices=("fixed_paths", "always", "never")),
     # --- origin --------------------------------------------------------------------
     _f("origin_lat_deg", "origin", "Latitude of the local ENU origin (WGS-84).",
        Spelling("lat_deg", "deg", -90.0, 90.0), default=36.6),

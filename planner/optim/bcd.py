@@ -7,10 +7,14 @@ trajectory blocks accept only steps that raise the ASR.  The ASR after every blo
 recorded (``asr_after_block``); Algorithm 1 stops when an iteration improves it by less
 than ``solver.bcd_tol_bps_hz`` (phi_0) or after ``solver.bcd_max_iter`` iterations.
 
-Initial beams: MRT at full power (Alice towards Bob, Jack towards Eve), improved by the
-closed-form best responses of :mod:`planner.optim.closed_form` when
-``solver.beam_warm_start`` is ``closed_form`` (beyond the paper; ``mrt`` starts the P6
-SCA from MRT itself).
+Initial beams: MRT at full power (Alice towards Bob, Jack towards Eve); every beam
+block's P6 SCA starts from the incoming beams, unless ``solver.beam_warm_start`` is
+``always``: then the closed-form best responses of :mod:`planner.optim.closed_form` run
+first (beyond the paper).  Not the default: the closed form places exact nulls (Jack's
+AN at Bob), which makes the rate so sensitive to position that the fixed-beam
+trajectory blocks barely move; on case 1 BCD ends lower with it (9.54 / 9.73 bps/Hz
+from the straight / FHF start after 20 iterations, against 9.73 / 9.82 without), though
+in a third of the time.
 """
 
 from __future__ import annotations
@@ -40,9 +44,11 @@ def mrt_beams(sc, alice_m, jack_m):
     return w_a, w_j
 
 
-def warm_beams(sc, alice_m, jack_m, w_a, w_j):
-    """The P6 starting beams: the given ones, improved by closed-form best responses if enabled."""
-    if sc.beam_warm_start == "closed_form":
+def warm_beams(sc, alice_m, jack_m, w_a, w_j, fixed_paths: bool = False):
+    """The P6 starting beams: the given ones, improved by the closed-form best responses when
+    ``solver.beam_warm_start`` asks for it (``fixed_paths``: only for paths that are not optimised)."""
+    mode = sc.beam_warm_start
+    if mode == "always" or (mode == "fixed_paths" and fixed_paths):
         w_a, w_j, _ = alternating_warm_start(sc, alice_m, jack_m, w_a, w_j)
     return w_a, w_j
 

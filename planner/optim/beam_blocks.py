@@ -42,6 +42,7 @@ class BeamBlock:
     rates_bps_hz: np.ndarray  # true secrecy rates of the transmitted beams
     sca_iterations: int
     merit_bps_hz: list
+    moved_to_R_r_w: np.ndarray | None = None  # SCS: power of W_a - w_a w_a^H moved into R_r per slot
 
 
 def _residual_power(W):
@@ -138,7 +139,8 @@ def scs_beams(sc, alice_m, jack_m, targets, w_a0, w_j0, R_r0, stats: SolveStats,
     return BeamBlock(np.where(k3, W_a, covariance(w_a0)), np.where(k3, W_j, covariance(w_j0)),
                      np.where(k3, R_r, R_r0), np.where(k2, w_a, w_a0), np.where(k2, w_j, w_j0),
                      np.where(keep, res_a, 0.0), np.where(keep, res_j, 0.0), keep,
-                     np.where(keep, new, old), info["iterations"], info["merit_bps_hz"])
+                     np.where(keep, new, old), info["iterations"], info["merit_bps_hz"],
+                     np.where(keep, np.real(np.trace(W_a - covariance(w_a), axis1=1, axis2=2)), 0.0))
 
 
 def _meets_gamma(sc, alice_m, jack_m, targets, W_a, R_r, W_j) -> np.ndarray:

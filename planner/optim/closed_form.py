@@ -13,8 +13,9 @@
   power.  :func:`jack_best_response` searches that one-parameter family on a grid.
 
 :func:`alternating_warm_start` alternates the two (each step accepted per slot only if
-the model's rate improves) and is used as the starting point of the P6 SCA
-(``solver.beam_warm_start: closed_form``); the SCA then polishes the joint solution.
+the model's rate improves) and is the starting point of the P6 SCA in fhf_bf
+(``solver.beam_warm_start``, see :mod:`planner.optim.bcd`); the SCA then polishes the
+joint solution.
 Every rate here is the model's (:mod:`planner.optim.rates`).
 """
 

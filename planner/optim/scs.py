@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..beams import add_least_sensing_power, covariance
+from ..beams import add_least_sensing_power, covariance, sensing_beams
 from ..errors import InfeasibleSensingError
 from ..sensing_slots import select_sensing_slots, weighted_distance
 from .beam_blocks import check_sensing_feasible, scs_beams
@@ -111,5 +111,8 @@ def scs_phase(sc, alice_full, jack_full, w_a, w_j, W_a, W_j, residual_a, residua
                  "p13_slots_improved": (idx[block.accepted] + 1).tolist(),
                  "start_rates_bps_hz": np.where(np.isfinite(rate0), rate0, np.nan).tolist(),
                  "sensing_rates_bps_hz": block.rates_bps_hz.tolist(),
-                 "sensing_power_w": np.real(np.trace(block.R_r, axis1=1, axis2=2)).tolist()})
+                 "sensing_power_w": np.real(np.trace(block.R_r, axis1=1, axis2=2)).tolist(),
+                 # M_s = rank(R_r): the eigen-beams the sensing signal is sent as (Section II)
+                 "sensing_beams_per_slot": [int(sensing_beams(R).shape[0]) for R in block.R_r],
+                 "w_a_remainder_in_R_r_w": block.moved_to_R_r_w.tolist()})
     return ScsResult(targets, out_Wa, out_Wj, out_R, out_wa, out_wj, res_a, res_j, info)

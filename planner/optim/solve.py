@@ -18,6 +18,9 @@ import cvxpy as cp
 
 __all__ = ["SolveStats", "solve_status", "assert_dpp", "STAGES"]
 
+# Clarabel settings of every solve (its defaults otherwise)
+CLARABEL_OPTIONS: dict = {}
+
 # stage names used in the statistics and in benchmarks/plan_speed.py
 STAGES = ("beamforming", "alice_trajectory", "jack_trajectory", "scs")
 
@@ -34,7 +37,7 @@ def solve_status(problem: cp.Problem) -> str:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # "solution may be inaccurate": we read the status instead
         try:
-            problem.solve(solver=cp.CLARABEL)
+            problem.solve(solver=cp.CLARABEL, **CLARABEL_OPTIONS)
         except cp.error.SolverError as e:  # Clarabel gave up (numerical error, max iterations)
             return f"solver_error ({str(e).splitlines()[0][:80]})"
     return str(problem.status)

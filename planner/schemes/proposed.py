@@ -103,7 +103,7 @@ class FhfBeamforming:
         W_a, W_j = covariance(w_a), covariance(w_j)
         res_a, res_j = np.zeros(sc.n_slots), np.zeros(sc.n_slots)
         # warm start of every slot (the sensing slots' P13 starts from these SC beams too)
-        wa_warm, wj_warm = warm_beams(sc, ua, uj, w_mrt_a, w_mrt_j)
+        wa_warm, wj_warm = warm_beams(sc, ua, uj, w_mrt_a, w_mrt_j, fixed_paths=True)
         info = {}
         if sc_idx.size:
             with stats.stage("beamforming"):
