@@ -10,13 +10,17 @@ last -- nothing can be sent before the vehicle's first datagram), ``udpout:HOST:
 :mod:`.mission_protocol`, :mod:`.beam_table`, :mod:`.command`), one at a time, stopping
 at the first failure.  It sends a GCS HEARTBEAT per link every second, can write a
 ``.tlog`` (8-byte big-endian UNIX microseconds + raw frame, pymavlink's format), and
-repeats an operation that failed midway (the vehicle answered, then the transfer timed
-out or was cancelled) up to ``attempts`` times in all.  An operation whose vehicle never
-answers fails after the spec's budget, (retries + 1) x 1.5 s, with no repeat.
+repeats an operation that timed out or was cancelled while the vehicle is known to be alive
+(it answered this operation, or anything valid was heard from it on this link -- unless it
+signs its traffic and we have no key) up to ``attempts`` times in all.  An operation whose
+vehicle was never heard fails after the spec's budget, (retries + 1) x 1.5 s, with no
+repeat, and the error says what the link saw (nothing at all, rejected signatures, a
+vehicle that signs while we do not).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import errno
 import select
 import socket
@@ -189,7 +193,10 @@ class VehicleLink:
         ts = timestamp_from_unix(time.time()) if signing is not None else None
         self.codec = dialect.codec(source[0], source[1], signing=signing, signing_timestamp=ts)
         self.transport = _Tcp(self.endpoint) if self.endpoint.kind == "tcp" else _Udp(self.endpoint)
+        self.signing = signing
         self.stats = {"sent": 0, "received": 0, "bad": 0, "rejected_signature": 0, "other_source": 0}
+        self.heard_target = False  # any valid message from the target system/component so far
+        self.target_signs = False  # the target's frames carry signatures
 
     def __repr__(self) -> str:
         return f"VehicleLink({self.name!r}, {self.endpoint}, target={self.target})"
@@ -231,8 +238,24 @@ class VehicleLink:
                         self.stats["rejected_signature"] += 1
                     continue
                 self.stats["received"] += 1
+                if (m.get_srcSystem(), m.get_srcComponent()) == self.target:
+                    self.heard_target = True
+                    hdr = getattr(m, "_header", None)
+                    if hdr is not None and getattr(hdr, "incompat_flags", 0) & 0x01:
+                        self.target_signs = True
                 msgs.append(m)
         return chunks, msgs
+
+    def diagnosis(self) -> str:
+        """Why a silent vehicle may be silent, from what the link saw (empty if nothing to say)."""
+        if self.stats["rejected_signature"]:
+            return (f"{self.stats['rejected_signature']} frame(s) from the vehicle were rejected as unsigned or "
+                    "wrongly signed: check the signing key on both sides")
+        if self.target_signs and self.signing is None:
+            return "the vehicle signs its messages, so it probably ignores unsigned ones: give the signing key"
+        if not self.heard_target:
+            return f"nothing at all was received from sysid {self.target[0]} on {self.endpoint}"
+        return ""
 
     def close(self) -> None:
         self.transport.close()
@@ -421,11 +444,17 @@ class GroundStation:
             st.queue.clear()
 
     def _finished(self, st: _LinkState, outcome: Outcome, now: float, attempts: int) -> None:
-        if not outcome.ok and outcome.result in RETRYABLE and outcome.heard and st.attempt < attempts:
+        link = st.link
+        alive = outcome.heard or (link.heard_target and not (link.target_signs and link.signing is None))
+        if not outcome.ok and outcome.result in RETRYABLE and alive and st.attempt < attempts:
             st.attempt += 1
             st.op = st.factory()
             st.waiting_since = now
             return
+        if outcome.result is Result.TIMEOUT and not outcome.heard:
+            why = link.diagnosis()
+            if why:
+                outcome = dataclasses.replace(outcome, detail=f"{outcome.detail}; {why}" if outcome.detail else why)
         st.results.append(JobResult(outcome, st.attempt, now - st.started_at))
         if outcome.ok:
             self._next(st, now)
