@@ -102,3 +102,24 @@ def test_unreachable_gamma_names_slot_target_and_best_gain(small):
                           + sc.p_j_max_w / distance_m(j[3], sc.h_j_m, g) ** 2)
     assert e.best_gain_w == pytest.approx(best, rel=1e-9)
     assert "slot 3 for target 1" in str(e) and "-7.37 dBm" in str(e) and e.best_gain_w < sc.gamma_w
+
+
+@pytest.mark.parametrize("name", ["proposed", "fhf_bf"])
+def test_asr_recomputed_from_the_plain_json_file(plans, name):
+    plan = plans[0][name]
+    doc = json.loads(plan.to_json())
+    sc = plan.scenario
+
+    def cplx(x):
+        a = np.asarray(x, dtype=float)
+        return a[..., 0] + 1j * a[..., 1]
+
+    slots = doc["slots"]
+    ua = np.array([[s["alice"]["x_m"], s["alice"]["y_m"]] for s in slots])
+    uj = np.array([[s["jack"]["x_m"], s["jack"]["y_m"]] for s in slots])
+    w_a, w_j = cplx([s["w_a"] for s in slots]), cplx([s["w_j"] for s in slots])
+    R_r = cplx([s["R_r"] for s in slots])
+    met = evaluate_slots(sc, ua, covariance(w_a), R_r, uj, covariance(w_j))
+    assert doc["asr_bps_hz"] == pytest.approx(met.asr_bps_hz, rel=1e-12)
+    np.testing.assert_allclose([s["secrecy_rate_bps_hz"] for s in slots], met.secrecy_rate_bps_hz, rtol=1e-12)
+    assert doc["scheme"] == name and doc["summary"]["sensing_slots"] == sc.n_sensing

@@ -208,18 +208,29 @@ def sca_beamforming(cls, ch: NormalisedSlots, start: SdrIterate, merit, *, rank_
     prob = cls.compiled(ch.n, ch.g_ab.shape[1], kc)
     kappa = rank_penalty * math.log(2.0)  # bps/Hz -> nats per normalised power unit
     it = start.copy()
-    history = [float(np.mean(merit(it)))]
+    m_it = merit(it)
+    history = [float(np.mean(m_it))]
     n_iter = 0
     for _ in range(sca_max_iter):
         new = _solve_block(prob, cls, ch, it, kappa, stats, slot_numbers)
         n_iter += 1
-        value = float(np.mean(merit(new)))
-        improved = value - history[-1]
-        it = new
-        history.append(value)
-        if improved < sca_tol:
+        m_new = merit(new)
+        # MM cannot lower a slot's merit; a solver inexactness that does keeps the slot's old point
+        worse = m_new < m_it - 1e-9
+        if np.any(worse):
+            new = _merge(new, it, worse)
+            m_new = np.where(worse, m_it, m_new)
+        it, m_it = new, m_new
+        history.append(float(np.mean(m_it)))
+        if history[-1] - history[-2] < sca_tol:
             break
     return it, {"iterations": n_iter, "merit_bps_hz": history}
+
+
+def _merge(new: SdrIterate, old: SdrIterate, use_old: np.ndarray) -> SdrIterate:
+    k = use_old[:, None, None]
+    return SdrIterate(np.where(k, old.W_a, new.W_a), np.where(k, old.W_j, new.W_j),
+                      None if new.R is None else np.where(k, old.R, new.R))
 
 
 def _solve_block(prob, cls, ch, it, kappa, stats, slot_numbers) -> SdrIterate:
