@@ -139,11 +139,18 @@ class _Tcp:
 
     def __init__(self, ep: Endpoint, connect_timeout_s: float = 3.0):
         self.ep = ep
-        try:
-            self.sock = socket.create_connection((ep.host, ep.port), timeout=connect_timeout_s)
-            self.sock.setblocking(False)
-        except OSError as e:
-            raise LinkError(f"{ep}: cannot connect ({e.strerror or e})") from None
+        end = time.monotonic() + connect_timeout_s
+        while True:  # a vehicle that is still starting refuses for a moment: keep trying until the timeout
+            try:
+                self.sock = socket.create_connection((ep.host, ep.port), timeout=max(0.1, end - time.monotonic()))
+                self.sock.setblocking(False)
+                break
+            except ConnectionRefusedError as e:
+                if time.monotonic() >= end:
+                    raise LinkError(f"{ep}: cannot connect ({e.strerror or e})") from None
+                time.sleep(0.05)
+            except OSError as e:
+                raise LinkError(f"{ep}: cannot connect ({e.strerror or e})") from None
         self.closed = False
 
     ready = True
@@ -296,6 +303,7 @@ class GroundStation:
         self._owns_tlog = self._tlog is not None and self._tlog is not tlog
         self._m = dialect.load()
         self._next_hb = {name: 0.0 for name in self.links}
+        self._on_result = None
 
     # --- context --------------------------------------------------------------------------------
     def __enter__(self):
@@ -376,6 +384,7 @@ class GroundStation:
         last result of a list tells whether all of it succeeded.
         """
         t0 = self.clock()
+        self._on_result = on_result
         states = {name: _LinkState(self.links[name], list(fs)) for name, fs in jobs.items()}
         for st in states.values():
             self._next(st, t0)
@@ -387,19 +396,16 @@ class GroundStation:
                 for p in out.progress:
                     progress(st.link.name, p)
             if out.done is not None:
-                n = len(st.results)
                 self._finished(st, out.done, now, attempts)
-                if on_result is not None and len(st.results) > n:
-                    on_result(st.link.name, st.results[-1])
 
         while any(st.op is not None for st in states.values()):
             now = self.clock()
             if deadline_s is not None and now - t0 > deadline_s:
                 for st in states.values():
                     if st.op is not None:
-                        st.results.append(JobResult(Outcome(st.op.label, Result.TIMEOUT, "overall deadline",
-                                                            f"{deadline_s:g} s passed", heard=st.op.heard,
-                                                            target=st.link.target), st.attempt, now - st.started_at))
+                        self._record(st, Outcome(st.op.label, Result.TIMEOUT, "overall deadline",
+                                                 f"{deadline_s:g} s passed", heard=st.op.heard,
+                                                 target=st.link.target), now)
                         st.op = None
                 break
             self._heartbeats(now)
@@ -420,6 +426,12 @@ class GroundStation:
                     handle(st, st.op.tick(now), now)
         return {name: st.results for name, st in states.items()}
 
+    def _record(self, st: _LinkState, outcome: Outcome, now: float) -> None:
+        res = JobResult(outcome, st.attempt, now - st.started_at)
+        st.results.append(res)
+        if self._on_result is not None:
+            self._on_result(st.link.name, res)
+
     def _next(self, st: _LinkState, now: float) -> None:
         st.op = None
         if not st.queue:
@@ -439,7 +451,7 @@ class GroundStation:
         if now - st.waiting_since > budget:
             outcome = Outcome(st.op.label, Result.TIMEOUT, f"waiting for the vehicle's first datagram on {st.link.endpoint}",
                               f"nothing received in {budget:g} s", target=st.link.target)
-            st.results.append(JobResult(outcome, st.attempt, now - st.started_at))
+            self._record(st, outcome, now)
             st.op = None
             st.queue.clear()
 
@@ -455,7 +467,7 @@ class GroundStation:
             why = link.diagnosis()
             if why:
                 outcome = dataclasses.replace(outcome, detail=f"{outcome.detail}; {why}" if outcome.detail else why)
-        st.results.append(JobResult(outcome, st.attempt, now - st.started_at))
+        self._record(st, outcome, now)
         if outcome.ok:
             self._next(st, now)
         else:

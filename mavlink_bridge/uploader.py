@@ -120,7 +120,8 @@ def upload_plan(plan, targets, *, signing=None, timeouts: Timeouts = Timeouts(),
 
     ``targets``: :class:`VehicleTarget` per UAV of the plan.  ``signing``: a
     :class:`~mavlink_bridge.signing.Signing` used on every link (link ids 0, 1, ...).
-    ``progress(label, Progress)``: per item; ``on_result(label, JobResult)`` per operation.  ``attempts``: see :class:`~mavlink_bridge.link.GroundStation`.
+    ``progress(label, Progress)``: per item; ``on_result(label, JobResult)`` per operation;
+    ``attempts``: see :class:`~mavlink_bridge.link.GroundStation`; ``tlog``: path of a .tlog.
     """
     targets = list(targets)
     names = uav_names(plan)

@@ -266,3 +266,51 @@ def test_cli_upload_and_failure_exit_codes(plan, fleet, tmp_path, capsys):
     assert main(["upload", str(path), "--alice", alice.conn, "--jack", jack.conn, "--signing-key", str(key)]) == 2
     assert main(["upload", str(path), "--alice", alice.conn]) == 2
     assert "give --jack" in capsys.readouterr().err
+
+
+def _free_tcp_port():
+    with contextlib.closing(socket.socket(socket.AF_INET, socket.SOCK_STREAM)) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class OutboundVehicle(SimVehicle):
+    """A sim vehicle that connects out (udpout / tcpin) instead of listening on a free UDP port."""
+
+    def __init__(self, sysid, scenario, connect, timeouts=FAST):
+        from sim.endpoint import EndpointOptions, run_endpoint
+        from sim.vehicle import Vehicle, VehicleConfig
+
+        cfg = VehicleConfig(sysid=sysid, home_lat_deg=scenario.origin_lat_deg, home_lon_deg=scenario.origin_lon_deg,
+                            home_alt_m=scenario.origin_alt_m)
+        self.vehicle = Vehicle(cfg, dialect.load(), mission_server=MissionServer(sysid, 1, timeouts=timeouts),
+                               table_server=BeamTableServer(sysid, 1, timeouts=timeouts), sim_now=0.0,
+                               wall_now=time.monotonic())
+        self.stop = threading.Event()
+        self.counters = {}
+        self.thread = threading.Thread(target=lambda: self.counters.update(run_endpoint(
+            self.vehicle, EndpointOptions(connect), self.stop)), daemon=True)
+        self.thread.start()
+
+
+@pytest.mark.parametrize("transport", ["udpin", "tcp"])
+def test_gcs_listening_on_udp_and_tcp_connections_work_too(plan, transport):
+    sc = plan.scenario
+    slow = Timeouts(default_s=0.5, item_s=0.05, retries=5)  # udpin waits for the vehicle's 1 Hz heartbeat
+    vehicles, targets = [], []
+    try:
+        for name, sysid in (("alice", sc.alice_sysid), ("jack", sc.jack_sysid)):
+            if transport == "udpin":
+                port = _free_udp_port()
+                vehicles.append(OutboundVehicle(sysid, sc, f"udpout:127.0.0.1:{port}", slow))
+                targets.append(VehicleTarget(name, f"udpin:127.0.0.1:{port}", sysid))
+            else:
+                port = _free_tcp_port()
+                vehicles.append(OutboundVehicle(sysid, sc, f"tcpin:127.0.0.1:{port}", slow))  # link retries connect
+                targets.append(VehicleTarget(name, f"tcp:127.0.0.1:{port}", sysid))
+        report = upload_plan(plan, targets, timeouts=slow)
+        assert report.ok, report.lines()
+        assert vehicles[1].vehicle.mission_server.items() == encode_mission(plan, "jack")
+    finally:
+        for v in vehicles:
+            v.close()
