@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import assume, given, settings
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from mavlink_bridge.beam_table import (NO_TARGET, ROLE_INFORMATION, ROLE_JAMMING, ROLE_SENSING, BeamEntry, BeamTable,
