@@ -41,7 +41,7 @@ __all__ = ["MissionFormatError", "TimedTrack", "encode_track", "encode_mission",
 
 HOVER_EPS_M = 1e-6
 MIN_ACCEPTANCE_M = 0.01
-SPEED_SLACK = 1.002  # degE7 rounding may lengthen a V_max leg by ~0.15 %
+SPEED_SLACK = 1.0 + 1e-6  # on the planned legs: the tolerance of planner.model.constraint_violations
 
 
 class MissionFormatError(A2GError, ValueError):
@@ -127,9 +127,12 @@ def encode_track(xy_m, alt_m: float, origin: Origin, dt_s: float, *, v_max_mps: 
             waypoint(n, dt_s, max(MIN_ACCEPTANCE_M, acceptance_radius_m))
             continue
         v = leg / dt_s
-        if v_max_mps is not None and v > v_max_mps * SPEED_SLACK:
-            raise MissionFormatError(f"{label}: slot {n} needs {v:.3f} m/s ({leg:.3f} m in {dt_s:g} s), above "
-                                     f"v_max {v_max_mps:g} m/s")
+        planned = float(np.linalg.norm(xy[n] - xy[n - 1]))
+        # the limit applies to the plan; degE7 rounding of the two ends may add up to ~1.6 cm to a leg
+        # (0.2 % of a 10 m leg, 0.8 % of a 2 m one), which the vehicle's speed margin absorbs
+        if v_max_mps is not None and planned > v_max_mps * dt_s * SPEED_SLACK:
+            raise MissionFormatError(f"{label}: slot {n} needs {planned / dt_s:.3f} m/s ({planned:.3f} m in {dt_s:g} s), "
+                                     f"above v_max {v_max_mps:g} m/s")
         if v_cmd is None or abs(err + leg / v_cmd - dt_s) > timing_tolerance_s:
             v_cmd = f32(v)
             add(frame=MAV_FRAME_MISSION, command=MAV_CMD_DO_CHANGE_SPEED, param1=1.0, param2=v_cmd, param3=-1.0,
