@@ -23,6 +23,7 @@ from __future__ import annotations
 import dataclasses
 import errno
 import select
+import ipaddress
 import socket
 import struct
 import time
@@ -92,7 +93,11 @@ class _Udp:
                 self.sock.bind(self.addr)
                 self.peer = None
             else:
-                self.sock.bind(("::" if fam == socket.AF_INET6 else "0.0.0.0", 0))
+                # a loopback peer gets a loopback-only socket: nothing off this machine can reach it
+                loop = ipaddress.ip_address(self.addr[0].split("%")[0]).is_loopback
+                any_addr = "::" if fam == socket.AF_INET6 else "0.0.0.0"
+                local = ("::1" if fam == socket.AF_INET6 else "127.0.0.1") if loop else any_addr
+                self.sock.bind((local, 0))
                 self.peer = self.addr
         except OSError as e:
             raise LinkError(f"{ep}: cannot open ({e.strerror or e})") from None

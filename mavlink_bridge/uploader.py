@@ -9,6 +9,8 @@ table has the uploaded CRC32 and identical entries.
 
 from __future__ import annotations
 
+import os
+
 from dataclasses import dataclass, field
 
 from planner.errors import A2GError
@@ -129,9 +131,19 @@ def upload_plan(plan, targets, *, signing=None, timeouts: Timeouts = Timeouts(),
     if missing:
         raise A2GError(f"plan {plan.scheme!r} has {', '.join(names)}; no connection given for {', '.join(missing)}")
     payloads = {t.name: payload_for(plan, t.name, t.home_at_seq0) for t in targets}
-    links = [VehicleLink(t.label, t.connection, t.sysid, t.compid,
-                         signing=None if signing is None else signing.with_link_id(i))
-             for i, t in enumerate(targets)]
+    if tlog is not None and isinstance(tlog, (str, os.PathLike)):
+        parent = os.path.dirname(os.path.abspath(tlog))
+        if not os.path.isdir(parent) or not os.access(parent, os.W_OK) or os.path.isdir(tlog):
+            raise A2GError(f"--tlog: got {str(tlog)!r}; allowed: a file path in an existing, writable directory")
+    links = []
+    try:
+        for i, t in enumerate(targets):
+            links.append(VehicleLink(t.label, t.connection, t.sysid, t.compid,
+                                     signing=None if signing is None else signing.with_link_id(i)))
+    except BaseException:
+        for link in links:  # do not leak the sockets already opened
+            link.close()
+        raise
     jobs = {}
     for t, link in zip(targets, links):
         p = payloads[t.name]

@@ -17,7 +17,8 @@ from .plan import Plan
 from .scenario import load_scenario
 from .schemes import DEFAULT_SCHEMES, get_scheme
 
-__all__ = ["register", "run_schemes", "write_outputs", "format_summary", "stderr_logger"]
+__all__ = ["register", "run_schemes", "write_outputs", "format_summary", "stderr_logger", "atomic_write", "check_out_dir",
+           "make_out_dir"]
 
 
 def register(sub) -> None:
@@ -71,7 +72,9 @@ _UMASK = os.umask(0)
 os.umask(_UMASK)
 
 
-def _atomic_write(path: Path, write) -> None:
+def atomic_write(path: Path, write) -> None:
+    """Call ``write(tmp)`` on a temporary file beside ``path``, then rename it into place:
+    a reader (or an interrupted run) never sees a half-written file."""
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix + ".tmp")
     os.close(fd)
     try:
@@ -83,18 +86,37 @@ def _atomic_write(path: Path, write) -> None:
         raise
 
 
+def check_out_dir(out: Path, flag: str = "-o/--out") -> None:
+    """Fail early (before any work) if ``out`` cannot become a writable directory."""
+    probe = out
+    while not probe.exists():
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    if probe.exists() and not probe.is_dir():
+        raise A2GError(f"{flag}: got {str(out)!r}; allowed: a directory path ({str(probe)!r} is a file)")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise A2GError(f"{flag}: got {str(out)!r}; allowed: a directory you can write to ({str(probe)!r} is not writable)")
+
+
+def make_out_dir(out: Path, flag: str = "-o/--out") -> None:
+    check_out_dir(out, flag)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise A2GError(f"{flag}: got {str(out)!r}; allowed: a directory that can be created ({e.strerror})") from None
+
+
 def write_outputs(plans, out_dir: str | Path) -> list[Path]:
     """plan-<scheme>.json, summary.csv and the two PNG plots; each file written atomically."""
     from .plots import plot_secrecy_rates, plot_trajectories
 
     out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise A2GError(f"-o/--out: got {str(out)!r}; allowed: a directory (this is a file)")
-    out.mkdir(parents=True, exist_ok=True)
+    make_out_dir(out)
     written = []
     for p in plans:
         path = out / f"plan-{p.scheme}.json"
-        _atomic_write(path, lambda t, p=p: t.write_text(p.to_json() + "\n", encoding="utf-8"))
+        atomic_write(path, lambda t, p=p: t.write_text(p.to_json() + "\n", encoding="utf-8"))
         written.append(path)
 
     def summary_csv(t: Path):
@@ -108,9 +130,9 @@ def write_outputs(plans, out_dir: str | Path) -> list[Path]:
                             "" if s["min_sensing_margin_db"] is None else f"{s['min_sensing_margin_db']:.4f}",
                             s["sensing_slots"]])
 
-    _atomic_write(out / "summary.csv", summary_csv)
-    _atomic_write(out / "trajectories.png", lambda t: plot_trajectories(plans, t))
-    _atomic_write(out / "secrecy-rates.png", lambda t: plot_secrecy_rates(plans, t))
+    atomic_write(out / "summary.csv", summary_csv)
+    atomic_write(out / "trajectories.png", lambda t: plot_trajectories(plans, t))
+    atomic_write(out / "secrecy-rates.png", lambda t: plot_secrecy_rates(plans, t))
     written += [out / "summary.csv", out / "trajectories.png", out / "secrecy-rates.png"]
     return written
 
@@ -118,8 +140,7 @@ def write_outputs(plans, out_dir: str | Path) -> list[Path]:
 def cmd_plan(args: argparse.Namespace) -> int:
     sc = load_scenario(args.mission)
     out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise A2GError(f"-o/--out: got {args.out!r}; allowed: a directory (this is a file)")
+    check_out_dir(out)
     names = args.scheme or list(DEFAULT_SCHEMES)
     plans = run_schemes(sc, names, stderr_logger(args.quiet))
     files = write_outputs(plans, out)

@@ -40,8 +40,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.func(args) or 0)
     except A2GError as e:
+        # user mistakes exit 2; an operation that failed at run time (a vehicle that does not
+        # answer, an upload that fails) carries exit_code = 1
         print(f"a2g-isac {args.command}: error: {e}", file=sys.stderr)
-        return 2
+        return int(getattr(e, "exit_code", 2))
     except KeyboardInterrupt:
         print(f"a2g-isac {args.command}: interrupted", file=sys.stderr)
         return 130

@@ -71,6 +71,22 @@ def parse_triple(text: str) -> tuple[float, float, float]:
     return vals
 
 
+_CONNECT_KINDS = ("udpin", "udpout", "udp", "tcp", "tcpin")
+
+
+def check_connect(text: str) -> str:
+    """Validate a vehicle connection string before any socket is opened."""
+    allowed = "udpout:HOST:PORT, udpin:HOST:PORT, udp:HOST:PORT, tcp:HOST:PORT or tcpin:HOST:PORT (port 1..65535)"
+    kind, sep, rest = text.partition(":")
+    if not sep or kind not in _CONNECT_KINDS:
+        raise A2GError(f"--connect: got {text!r}; allowed: {allowed}")
+    rest = rest[2:] if rest.startswith("//") else rest
+    host, sep, port = rest.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 1 <= int(port) <= 65535:
+        raise A2GError(f"--connect: got {text!r}; allowed: {allowed}")
+    return text
+
+
 def _params(pairs) -> dict:
     from .params import PARAMS
 
@@ -99,6 +115,7 @@ def cmd_vehicle(args: argparse.Namespace) -> int:
                         format=f"vehicle {args.sysid}: %(levelname)s %(message)s")
     if not 1 <= args.sysid <= 254:
         raise A2GError(f"--sysid: got {args.sysid}; allowed: 1..254")
+    check_connect(args.connect)
     if not args.speedup > 0:
         raise A2GError(f"--speedup: got {args.speedup}; allowed: > 0")
     params = _params(args.param)
@@ -121,8 +138,9 @@ def cmd_vehicle(args: argparse.Namespace) -> int:
     try:
         run_endpoint(vehicle, EndpointOptions(args.connect, args.speedup, epoch, key),
                      ready=lambda conn: print(f"vehicle {args.sysid} ready on {args.connect}", file=sys.stderr, flush=True))
-    except OSError as e:
-        raise A2GError(f"--connect {args.connect}: {e.strerror or e}") from None
+    except (OSError, ValueError, OverflowError) as e:
+        raise A2GError(f"--connect: got {args.connect!r}; allowed: an address this machine can open "
+                       f"({getattr(e, 'strerror', None) or e})") from None
     return 0
 
 

@@ -57,8 +57,27 @@ def open_transport(connect: str, sysid: int, compid: int):
     os.environ.setdefault("MAVLINK20", "1")
     from pymavlink import mavutil
 
-    return mavutil.mavlink_connection(connect, source_system=sysid, source_component=compid, dialect="common",
+    conn = mavutil.mavlink_connection(connect, source_system=sysid, source_component=compid, dialect="common",
                                       autoreconnect=True)
+    _bind_loopback_if_local(conn)
+    return conn
+
+
+def _bind_loopback_if_local(conn) -> None:
+    """udpout to a loopback address: bind the (otherwise auto-bound 0.0.0.0) socket to 127.0.0.1,
+    so nothing off this machine can send to the vehicle."""
+    import ipaddress
+    import socket
+
+    dest = getattr(conn, "destination_addr", None)
+    port = getattr(conn, "port", None)
+    if getattr(conn, "udp_server", True) or dest is None or port is None or port.family != socket.AF_INET:
+        return
+    try:
+        if ipaddress.ip_address(socket.gethostbyname(dest[0])).is_loopback and port.getsockname()[1] == 0:
+            port.bind(("127.0.0.1", 0))
+    except (OSError, ValueError):
+        pass
 
 
 def _is_stream(conn) -> bool:

@@ -16,7 +16,15 @@ import subprocess
 import sys
 import time
 
-__all__ = ["VehicleProcesses", "vehicle_command"]
+from planner.errors import A2GError
+
+__all__ = ["VehicleProcesses", "vehicle_command", "RunError"]
+
+
+class RunError(A2GError):
+    """A step of `a2g-isac run` failed at run time (names the vehicle and the step); exit code 1."""
+
+    exit_code = 1
 
 
 def _pdeathsig():  # runs in the child between fork and exec
@@ -78,9 +86,7 @@ class VehicleProcesses:
     def check_alive(self) -> None:
         for name, p in self.procs.items():
             if p.poll() is not None:
-                from planner.errors import A2GError
-
-                raise A2GError(f"vehicle {name} exited early with code {p.returncode}"
+                raise RunError(f"vehicle {name} exited early with code {p.returncode}"
                                + (f" (see {self.log_dir}/vehicle-{name}.log)" if self.log_dir else ""))
 
     def stop(self) -> dict[str, int]:

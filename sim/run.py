@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
 import socket
 import sys
 import tempfile
@@ -34,11 +35,9 @@ import numpy as np
 
 from planner.errors import A2GError
 
+from .procs import RunError  # a step of `run` failed at run time: exit code 1
+
 __all__ = ["run_mission", "fly_over_udp", "RunError"]
-
-
-class RunError(A2GError):
-    """A step of `run` failed (names the vehicle and the step)."""
 
 
 def _log(quiet):
@@ -49,21 +48,22 @@ def _log(quiet):
 
 
 def run_mission(args) -> int:
-    from planner.cli import run_schemes, stderr_logger, write_outputs
+    from planner.cli import atomic_write, check_out_dir, run_schemes, stderr_logger, write_outputs
     from planner.scenario import load_scenario
     from planner.schemes import SCHEMES
 
     log = _log(args.quiet)
     sc = load_scenario(args.mission)
     if args.scheme not in SCHEMES:
-        raise A2GError(f"--scheme: got {args.scheme!r}; allowed: {', '.join(SCHEMES)}"
-                       + (" (the proposed scheme is not available in this build)" if args.scheme == "proposed" else ""))
+        raise A2GError(f"--scheme: got {args.scheme!r}; allowed: {', '.join(SCHEMES)}")
     if not args.speedup > 0:
         raise A2GError(f"--speedup: got {args.speedup}; allowed: > 0")
+    for flag in ("accel_limit", "accel_cost"):
+        v = getattr(args, flag)
+        if v is not None and not (v >= 0 and math.isfinite(v)):
+            raise A2GError(f"--{flag.replace('_', '-')}: got {v}; allowed: a finite number >= 0 (m/s^2)")
     out = Path(args.out or Path("out") / sc.name)
-    if out.exists() and not out.is_dir():
-        raise A2GError(f"-o/--out: got {str(out)!r}; allowed: a directory (this is a file)")
-    out.mkdir(parents=True, exist_ok=True)
+    check_out_dir(out)  # every argument is checked before anything is written
     key = None
     if args.signing_key:
         from mavlink_bridge.signing import load_key
@@ -90,7 +90,8 @@ def run_mission(args) -> int:
            "speedup": args.speedup, "accel_limit_mps2": accel, "t0_s": flight["t0_s"],
            "verification": report.to_dict(), "transfers": flight["transfers"], "links": flight["links"],
            "vehicle_exit_codes": flight["exit_codes"], "acceleration_cost": cost}
-    (out / "report.json").write_text(json.dumps(_clean(doc), indent=1, allow_nan=False, default=_jsonable) + "\n")
+    text = json.dumps(_clean(doc), indent=1, allow_nan=False, default=_jsonable) + "\n"
+    atomic_write(out / "report.json", lambda t: t.write_text(text))
     from .plots import plot_flown_rates, plot_flown_tracks
 
     plot_flown_tracks(plan, report, flight["tracks"], out / "flown-tracks.png")
@@ -142,8 +143,8 @@ def acceleration_cost(plan, accel_mps2: float, ideal_report=None) -> dict:
             continue
         tr = f.tracks[uav]
         d = np.linalg.norm(tr.enu_m[:, :2] - end, axis=1)
-        hit = np.flatnonzero((d <= max(sc.acceptance_radius_m, 0.05)) & (tr.t_s >= f.t0_s + sc.t_s - sc.dt_s - 1e-9)
-                             | (d <= max(sc.acceptance_radius_m, 0.05)) & (tr.t_s >= f.t0_s + 0.5 * sc.t_s))
+        # first arrival at the end point in the second half of the mission (start and end may coincide)
+        hit = np.flatnonzero((d <= max(sc.acceptance_radius_m, 0.05)) & (tr.t_s >= f.t0_s + 0.5 * sc.t_s))
         late.append(float(tr.t_s[hit[0]] - (f.t0_s + sc.t_s)) if hit.size else math.inf)
     pos_err = max(rep.check(f"slot_position_error_{u}").value for u in f.tracks)
     return {"accel_mps2": accel_mps2, "method": "lockstep model run of the same vehicle code",
@@ -282,6 +283,7 @@ def fly_over_udp(plan, out_dir, *, speedup: float = 50.0, accel_max_mps2: float 
             exit_codes = procs.stop()
     finally:
         gs.close()
+    shutil.rmtree(log_dir, ignore_errors=True)  # kept only when a step failed (the error names it)
     link_stats = {l.name: dict(l.stats) for l in links}
     return {"tracks": {u: recs[u].track() for u in uavs}, "tables": read_back, "t0_s": t0,
             "complete": {u: recs[u].complete for u in uavs}, "transfer_checks": tuple(checks), "transfers": transfers,

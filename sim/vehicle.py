@@ -562,11 +562,9 @@ class Vehicle:
 
 
 def _default_table_server(config: VehicleConfig):
-    """The bridge's beamformer-table server (None while the bridge has none)."""
-    try:
-        from mavlink_bridge.beam_table import TableServer
-    except ImportError:
-        return None
+    """The bridge's beamformer-table server."""
+    from mavlink_bridge.beam_table import TableServer
+
     return TableServer(config.sysid, config.compid)
 
 

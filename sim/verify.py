@@ -303,7 +303,9 @@ def verify(plan: Plan, alice: FlownTrack, jack: FlownTrack | None, t0_s: float, 
     rs = max(float(np.max(np.abs(plan.R_r))), 1e-30)
     dev = max(dev, float(np.max(np.abs(fb.R_r - plan.R_r))) / rs if np.any(plan.R_r) else float(np.max(np.abs(fb.R_r))))
     tgt_ok = bool(np.array_equal(np.asarray(fb.targets), plan.targets))
-    checks.append(Check("beams_match_plan", dev, tol.beam_rel if beams is not None else 0.0, "<=", "rel",
+    # without read-back tables there is nothing to compare: the check fails (NaN) rather than
+    # comparing the plan's beams with themselves
+    checks.append(Check("beams_match_plan", dev if beams is not None else math.nan, tol.beam_rel, "<=", "rel",
                         ("read back from the vehicles" if beams is not None else "NOT read back: plan's beams used")
                         + ("" if tgt_ok else "; sensing targets differ")))
     if not tgt_ok:

@@ -67,7 +67,7 @@ def test_upload_resends_the_count_and_gives_up_after_five_retries_naming_the_ste
     assert types(op.start(0.0).send) == ["MISSION_COUNT"]
     resent = []
     t = 0.0
-    while not op.done:
+    while not op.done and t < 60.0:  # bounded: a stuck machine fails the test, not CI
         t += 0.01
         out = op.tick(t)
         resent += out.send
@@ -174,7 +174,7 @@ def test_download_re_requests_a_lost_item_and_gives_up_after_five():
     assert types(out.send) == ["MISSION_REQUEST_INT"]
     sends = []
     t = 0.1
-    while not op.done:
+    while not op.done and t < 60.0:  # bounded: a stuck machine fails the test, not CI
         t += 0.01
         sends += op.tick(t).send
     assert [m.seq for m in sends] == [0] * 5
@@ -225,7 +225,7 @@ def test_server_re_requests_then_cancels_and_keeps_the_old_plan():
     _begin_upload(srv)
     srv.receive(_item(0), 0.0)
     sent, t = [], 0.0
-    while srv.busy:
+    while srv.busy and t < 60.0:  # bounded: a stuck machine fails the test, not CI
         t += 0.01
         sent += srv.tick(t).send
     assert [(m.get_type(), getattr(m, "seq", None)) for m in sent] == [("MISSION_REQUEST_INT", 1)] * 5 + \
@@ -271,7 +271,7 @@ def test_lost_final_ack_is_recovered_by_repeating_the_last_item():
     pending = W.up(op.start(0.0).send)
     t = 0.0
     dropped = False
-    while not op.done:
+    while not op.done and t < 60.0:  # bounded: a stuck machine fails the test, not CI
         t += 0.01
         replies = []
         for m in pending:
@@ -468,7 +468,7 @@ def test_command_client_retries_waits_in_progress_and_maps_results():
     quiet = command.mission_start_op(V, timeouts=Timeouts(0.1, 0.05, 2))
     quiet.start(0.0)
     t = 0.0
-    while not quiet.done:
+    while not quiet.done and t < 60.0:  # bounded: a stuck machine fails the test, not CI
         t += 0.01
         quiet.tick(t)
     assert quiet.outcome.result is Result.TIMEOUT and t == pytest.approx(0.3, abs=0.02)

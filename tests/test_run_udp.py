@@ -33,15 +33,17 @@ def a2g(*args, timeout=120, cwd=None):
 def test_run_passes_every_check_with_flown_asr_within_one_percent(case, tmp_path):
     out = tmp_path / case
     extra = [] if case == "case1" else ["--accel-cost", "0"]
-    r = a2g("run", str(ROOT / "missions" / f"{case}.yaml"), "-o", str(out), "--scheme", "fhf", "--speedup", "50",
-            "--quiet", *extra)
+    # the default scheme (proposed), as the README's first command runs it
+    r = a2g("run", str(ROOT / "missions" / f"{case}.yaml"), "-o", str(out), "--speedup", "50", "--quiet", *extra,
+            timeout=600)
     assert r.returncode == 0, r.stdout + r.stderr
     rep = json.loads((out / "report.json").read_text())
     ver = rep["verification"]
     assert ver["passed"] and ver["asr_rel_error"] < 0.01
     assert all(c["passed"] for c in ver["checks"])
     assert set(rep["vehicle_exit_codes"]) == {"alice", "jack"}  # both processes were waited for
-    for f in ("plan-fhf.json", "gcs.tlog", "flown-tracks.png", "flown-rates.png"):
+    assert rep["scheme"] == "proposed"
+    for f in ("plan-proposed.json", "gcs.tlog", "flown-tracks.png", "flown-rates.png"):
         assert (out / f).stat().st_size > 0
     if case == "case1":
         cost = rep["acceleration_cost"]
@@ -51,6 +53,7 @@ def test_run_passes_every_check_with_flown_asr_within_one_percent(case, tmp_path
     os.environ.setdefault("MAVLINK20", "1")
     from pymavlink import mavutil
 
+    dialect.register_with_mavutil()  # pymavlink's own tools then decode the table messages too
     log = mavutil.mavlink_connection(str(out / "gcs.tlog"))
     types = set()
     for _ in range(200_000):
@@ -58,7 +61,8 @@ def test_run_passes_every_check_with_flown_asr_within_one_percent(case, tmp_path
         if msg is None:
             break
         types.add(msg.get_type())
-    assert {"HEARTBEAT", "GLOBAL_POSITION_INT", "MISSION_ITEM_INT", "MISSION_ACK", "COMMAND_ACK"} <= types
+    assert {"HEARTBEAT", "GLOBAL_POSITION_INT", "MISSION_ITEM_INT", "MISSION_ACK", "COMMAND_ACK",
+            "A2G_BEAM_TABLE_ENTRY", "A2G_BEAM_TABLE_ACK"} <= types
 
 
 def test_run_rejects_an_unknown_scheme_with_a_one_line_error(tmp_path):

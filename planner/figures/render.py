@@ -16,6 +16,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from ..cli import atomic_write  # noqa: E402
 from ..plan import Plan  # noqa: E402
 from ..plots import plot_secrecy_rates, plot_trajectories  # noqa: E402
 from .spec import METRICS, FigureSpec, Point  # noqa: E402
@@ -40,13 +41,13 @@ def write_figure(spec: FigureSpec, points: list[Point], results: list[dict], out
     out_dir.mkdir(parents=True, exist_ok=True)
     csv_path, png_path = out_dir / f"{spec.name}.csv", out_dir / f"{spec.name}.png"
     if spec.kind == "sweep":
-        _sweep_csv(spec, points, results, csv_path)
-        _sweep_png(spec, points, results, png_path)
+        atomic_write(csv_path, lambda t: _sweep_csv(spec, points, results, t))
+        atomic_write(png_path, lambda t: _sweep_png(spec, points, results, t))
     else:
         plans = [Plan.from_dict(r["plan"]) for r in results if r["feasible"]]
         infeasible = [(p.scheme, r["reason"]) for p, r in zip(points, results) if not r["feasible"]]
-        _plan_csv(spec, plans, infeasible, csv_path)
-        _plan_png(spec, plans, infeasible, png_path)
+        atomic_write(csv_path, lambda t: _plan_csv(spec, plans, infeasible, t))
+        atomic_write(png_path, lambda t: _plan_png(spec, plans, infeasible, t))
     return csv_path, png_path
 
 

@@ -17,6 +17,7 @@ import json
 import os
 import sys
 import tempfile
+import threading
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
@@ -49,15 +50,28 @@ def point_key(point: Point, fingerprint: str) -> str:
     return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()
 
 
+# The optimiser keeps one compiled cvxpy problem per shape per process and writes Parameter
+# values into it before each solve: two threads planning at once (a Dask worker runs several
+# tasks in threads by default) would overwrite each other's values mid-solve. Planning is
+# therefore serialised within a process; processes (pool workers, Dask worker processes)
+# give the parallelism.
+_PLANNING = threading.Lock()
+
+
 def run_point(scenario: dict, scheme: str, keep_plan: bool = False, invalid: str | None = None) -> dict:
     """Plan ``scheme`` on ``scenario``; infeasibility is a result, not an exception."""
     from ..scenario import scenario_from_dict
     from ..schemes import get_scheme
 
-    t0 = time.perf_counter()
     base = {"feasible": False, "reason": "", "asr_bps_hz": None, "sum_rate_bps_hz": None, "plan": None}
     if invalid is not None:
         return {**base, "reason": invalid, "runtime_s": 0.0}
+    with _PLANNING:
+        return _plan_point(scenario, scheme, keep_plan, base, scenario_from_dict, get_scheme)
+
+
+def _plan_point(scenario, scheme, keep_plan, base, scenario_from_dict, get_scheme) -> dict:
+    t0 = time.perf_counter()
     try:
         plan = get_scheme(scheme).plan(scenario_from_dict(scenario))
     except InfeasibleSensingError as e:
@@ -85,9 +99,13 @@ class PointCache:
 
     def put(self, key: str, result: dict) -> None:
         fd, tmp = tempfile.mkstemp(dir=self.dir, prefix=".", suffix=".tmp")
-        with os.fdopen(fd, "w") as f:
-            json.dump(result, f)
-        os.replace(tmp, self.dir / f"{key}.json")
+        try:
+            with os.fdopen(fd, "w") as f:
+                json.dump(result, f)
+            os.replace(tmp, self.dir / f"{key}.json")
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
 
 
 @dataclass
