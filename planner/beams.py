@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import InfeasibleSensingError
-from .model import distance_m, steering_vector
+from .model import distance_m, sensing_gain, sensing_gain_bound_w, steering_vector
 
 __all__ = ["mrt_beam", "covariance", "extract_beam", "sensing_beams", "add_least_sensing_power"]
 
@@ -62,47 +62,53 @@ def sensing_beams(R_r, rel_tol: float = 1e-9):
     return (np.sqrt(lam[keep][order])[:, None] * vec[:, keep][:, order].T).astype(complex)
 
 
-def add_least_sensing_power(sc, alice_m, w_info, targets_per_slot, jack_m=None, W_j=None, scheme=""):
+def add_least_sensing_power(sc, alice_m, w_info, targets_per_slot, jack_m=None, W_j=None, scheme="", R_r=None):
     """DESIGN reading 10: keep the information beam's direction and move the least power into
     sensing beams so that zeta (18) reaches Gamma.
 
-    ``alice_m``: (N, 2) slot positions; ``w_info``: (N, M) beams at full power P_a;
-    ``targets_per_slot``: (N,) target index or -1.  The sensing beam towards target k is
-    ``sqrt(p_k / M) a_ak``; the information beam keeps P_a - sum_k p_k.  The constraint
-    covers the slot's target, or every target when ``sc.sensing_constraint == "all"``.
-    Returns ``(w_a, R_r)``; raises :class:`InfeasibleSensingError` naming the slot, the
-    target and the best gain there (all of P_a towards the target) when Gamma is out of reach.
+    ``alice_m``: (N, 2) slot positions; ``w_info``: (N, M) information beams (the benchmarks
+    pass MRT at the full P_a); ``targets_per_slot``: (N,) target index or -1; ``R_r``: a
+    sensing covariance already transmitted (default none).  The sensing beam towards
+    target k is ``sqrt(p_k / M) a_ak`` and its power p_k comes out of the information beam.
+    The constraint covers the slot's target, or every target when
+    ``sc.sensing_constraint == "all"``.  Returns ``(w_a, R_r)``; raises
+    :class:`InfeasibleSensingError` naming the slot, the target and the best gain there
+    (all of P_a towards the target) when Gamma is out of reach.
     """
-    M = sc.antennas
+    M, s = sc.antennas, sc.spacing_wavelengths
     w_a = np.array(w_info, dtype=complex)
-    R_r = np.zeros(w_a.shape + (M,), dtype=complex)
+    R_out = np.zeros(w_a.shape + (M,), dtype=complex) if R_r is None else np.array(R_r, dtype=complex)
+    zero = np.zeros_like(R_out)
+    # the parts of zeta (18) that stay fixed: Jack's AN and the sensing covariance already sent
+    jack = (sensing_gain(alice_m, sc.h_a_m, sc.targets_m, zero, None, M, s, jack_m, sc.h_j_m, W_j)
+            if jack_m is not None else np.zeros((len(w_a), sc.n_targets)))
+    sent = sensing_gain(alice_m, sc.h_a_m, sc.targets_m, zero, R_out, M, s)
     P = sc.p_a_max_w
     for n in np.flatnonzero(np.asarray(targets_per_slot) >= 0):  # only the N_s sensing slots
         ks = np.arange(sc.n_targets) if sc.sensing_constraint == "all" else np.array([targets_per_slot[n]])
         g = sc.targets_m[ks]
-        A = steering_vector(alice_m[n], sc.h_a_m, g, M, sc.spacing_wavelengths)  # (k, M)
-        d2 = distance_m(alice_m[n], sc.h_a_m, g) ** 2
-        jack = np.zeros(len(ks))
-        if jack_m is not None:
-            Aj = steering_vector(jack_m[n], sc.h_j_m, g, M, sc.spacing_wavelengths)
-            jack = np.real(np.einsum("ki,ij,kj->k", Aj.conj(), W_j[n], Aj)) / distance_m(jack_m[n], sc.h_j_m, g) ** 2
-        best = jack + P * M / d2  # the most any covariance with trace P_a gives target k
+        A = steering_vector(alice_m[n], sc.h_a_m, g, M, s)  # (k, M)
+        d = distance_m(alice_m[n], sc.h_a_m, g)
+        best = jack[n, ks] + sensing_gain_bound_w(P, M, d)  # the most Alice's whole budget can add
         if np.any(best < sc.gamma_w * (1 - 1e-12)):
             i = int(np.argmin(best - sc.gamma_w))
             raise InfeasibleSensingError(int(n) + 1, int(ks[i]), float(best[i]), sc.gamma_w, scheme)
-        c_info = np.abs(A.conj() @ w_a[n]) ** 2 / P  # gain at each target per watt of information beam
+        pw = float(np.real(np.vdot(w_a[n], w_a[n])))  # the power the information beam can give up
+        d2 = d**2
+        c_info = np.abs(A.conj() @ w_a[n]) ** 2 / max(pw, 1e-300)  # gain at each target per watt of it
         G = np.abs(A.conj() @ A.T) ** 2 / M  # G[k, l]: gain at target k per watt of the beam towards l
-        # zeta_k(p) = (P - sum p) c_k / d_k^2 + sum_l p_l G[k, l] / d_k^2 + jack_k >= Gamma, linear in p
+        # zeta_k(p) = (pw - sum p) c_k / d_k^2 + sum_l p_l G[k, l] / d_k^2 + fixed_k >= Gamma, linear in p
         slope = (G - c_info[:, None]) / d2[:, None]
-        rhs = sc.gamma_w - P * c_info / d2 - jack
-        p = _least_powers(slope, rhs, P)
+        rhs = sc.gamma_w - pw * c_info / d2 - jack[n, ks] - sent[n, ks]
+        p = _least_powers(slope, rhs, pw)
         if p is None:
-            i = int(np.argmin(P * c_info / d2 + jack + np.max(slope, axis=1) * P - sc.gamma_w))
+            i = int(np.argmin(pw * c_info / d2 + jack[n, ks] + sent[n, ks] + np.max(slope, axis=1) * pw - sc.gamma_w))
             raise InfeasibleSensingError(int(n) + 1, int(ks[i]), float(best[i]), sc.gamma_w, scheme)
-        w_a[n] *= np.sqrt(max(P - p.sum(), 0.0) / P)
+        if pw > 0:
+            w_a[n] *= np.sqrt(max(pw - p.sum(), 0.0) / pw)
         B = np.sqrt(p / M)[:, None] * A
-        R_r[n] = B.T @ B.conj()
-    return w_a, R_r
+        R_out[n] = R_out[n] + B.T @ B.conj()
+    return w_a, R_out
 
 
 def _least_powers(slope, rhs, budget):

@@ -27,6 +27,7 @@ __all__ = [
     "secrecy_rate",
     "average_secrecy_rate",
     "sensing_gain",
+    "sensing_gain_bound_w",
     "SlotMetrics",
     "evaluate_slots",
     "TrajectoryReport",
@@ -109,6 +110,12 @@ def sensing_gain(alice_m, h_a_m, targets_m, W_a, R_r, antennas, spacing_waveleng
         a_jk = steering_vector(uj, h_j_m, g, antennas, spacing_wavelengths)
         zeta = zeta + np.real(np.einsum("nki,nij,nkj->nk", np.conj(a_jk), W_j, a_jk)) / distance_m(uj, h_j_m, g) ** 2
     return zeta
+
+
+def sensing_gain_bound_w(power_w, antennas: int, d_m):
+    """The largest term of (18) one UAV can give a target at 3-D distance ``d_m`` with total
+    power ``power_w``: a^H W a <= tr(W) ||a||^2 = P M (all power in a beam along a)."""
+    return np.asarray(power_w, dtype=float) * antennas / np.asarray(d_m, dtype=float) ** 2
 
 
 @dataclass(frozen=True)

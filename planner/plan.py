@@ -188,6 +188,8 @@ class Plan:
         if len(slots) != sc.n_slots:
             raise PlanFormatError(f"slots: {len(slots)} entries, but the scenario has N = {sc.n_slots} slots")
         start = doc["start"]
+        if not isinstance(start, dict) or not all(isinstance(x, dict) for x in slots):
+            raise PlanFormatError("start, slots[*]: expected JSON objects")
 
         def xy(p, where):
             try:
@@ -195,10 +197,11 @@ class Plan:
             except (TypeError, KeyError, ValueError):
                 raise PlanFormatError(f"{where}: expected {{x_m, y_m, alt_m}}, got {p!r}") from None
 
-        alice = np.array([xy(start["alice"], "start.alice")] + [xy(s["alice"], f"slots[{i}].alice") for i, s in enumerate(slots)])
+        alice = np.array([xy(start.get("alice"), "start.alice")]
+                         + [xy(s.get("alice"), f"slots[{i}].alice") for i, s in enumerate(slots)])
         has_jack = start.get("jack") is not None
-        jack = (np.array([xy(start["jack"], "start.jack")] + [xy(s["jack"], f"slots[{i}].jack") for i, s in enumerate(slots)])
-                if has_jack else None)
+        jack = (np.array([xy(start.get("jack"), "start.jack")]
+                         + [xy(s.get("jack"), f"slots[{i}].jack") for i, s in enumerate(slots)]) if has_jack else None)
 
         def stack(key):
             try:
@@ -206,7 +209,10 @@ class Plan:
             except (TypeError, KeyError, ValueError, IndexError):
                 raise PlanFormatError(f"slots[*].{key}: expected nested [re, im] pairs") from None
 
-        targets = np.array([-1 if s.get("target") is None else int(s["target"]) for s in slots], dtype=int)
+        try:
+            targets = np.array([-1 if s.get("target") is None else int(s["target"]) for s in slots], dtype=int)
+        except (TypeError, ValueError):
+            raise PlanFormatError("slots[*].target: expected an integer or null") from None
         return cls(doc["scheme"], sc, alice, jack, stack("W_a"), stack("W_j"), stack("R_r"), stack("w_a"),
                    stack("w_j"), targets, doc.get("solver", {}))
 

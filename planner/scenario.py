@@ -320,6 +320,7 @@ def _check_cross_fields(sc: Scenario) -> None:
     if sc.alice_sysid == sc.jack_sysid:
         raise ScenarioError("mavlink.jack_sysid", sc.jack_sysid, f"a system id different from mavlink.alice_sysid = {sc.alice_sysid}")
     if sc.n_sensing > 0:
+        from .model import distance_m, sensing_gain_bound_w
         from .trajectory import closest_reachable_points  # local: trajectory imports nothing from here
 
         best = np.zeros(sc.n_targets)
@@ -327,8 +328,8 @@ def _check_cross_fields(sc: Scenario) -> None:
         for k, g in enumerate(sc.targets_m):
             pa = closest_reachable_points(sc.alice_start_m, sc.alice_end_m, g, n, sc.d_max_m)[1:]
             pj = closest_reachable_points(sc.jack_start_m, sc.jack_end_m, g, n, sc.d_max_m)[1:]
-            ga = sc.p_a_max_w * m / (np.sum((pa - g) ** 2, axis=1) + sc.h_a_m**2)
-            gj = sc.p_j_max_w * m / (np.sum((pj - g) ** 2, axis=1) + sc.h_j_m**2)
+            ga = sensing_gain_bound_w(sc.p_a_max_w, m, distance_m(pa, sc.h_a_m, g))
+            gj = sensing_gain_bound_w(sc.p_j_max_w, m, distance_m(pj, sc.h_j_m, g))
             best[k] = float(np.max(ga + gj))
         worst = int(np.argmin(best))
         if sc.gamma_w > best[worst] * (1 + 1e-9):

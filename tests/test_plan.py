@@ -86,6 +86,9 @@ def test_benchmark_plans_are_feasible(plan):
     (lambda d: d["slots"].pop(), "slots: 19 entries"),
     (lambda d: d["slots"][3].update(n=7), r"slots\[3\].n"),
     (lambda d: d["slots"][0].update(w_a=[[1, 2, 3]]), "w_a"),
+    (lambda d: d["slots"][2].pop("alice"), r"slots\[2\].alice"),
+    (lambda d: d.update(start=[1, 2]), "start"),
+    (lambda d: d["slots"][1].update(target="x"), "target"),
 ])
 def test_malformed_files_are_rejected(case1, edit, msg):
     doc = json.loads(get_scheme("fhf").plan(case1).to_json())

@@ -16,9 +16,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..beams import covariance, extract_beam
+from ..beams import add_least_sensing_power, covariance, extract_beam
 from ..errors import InfeasibleSensingError, SolverError
-from ..model import sensing_gain
+from ..model import sensing_gain, steering_vector
 from .beamforming import SENSING_MARGIN, ScBeamforming, ScsBeamforming, SdrIterate, sca_beamforming
 from .rates import raw_secrecy_rate, secrecy_rates
 from .sdr import normalised_slots
@@ -51,16 +51,21 @@ def _residual_power(W):
     return np.sum(lam, axis=-1) - lam[..., -1]
 
 
-def _run(sc, cls, alice_m, jack_m, ch, start: SdrIterate, stats: SolveStats, slot_numbers):
+def _run(sc, cls, alice_m, jack_m, ch, start: SdrIterate, stats: SolveStats, slot_numbers, penalty_scale=1.0):
     pa, pj = sc.p_a_max_w, sc.p_j_max_w
+    penalty = sc.rank_penalty * penalty_scale
 
     def merit(it: SdrIterate):
         R = None if it.R is None else pa * it.R
         rate = raw_secrecy_rate(sc, alice_m, jack_m, pa * it.W_a, pj * it.W_j, R)
-        return rate - sc.rank_penalty * (_residual_power(it.W_a) + _residual_power(it.W_j))
+        return rate - penalty * (_residual_power(it.W_a) + _residual_power(it.W_j))
 
-    return sca_beamforming(cls, ch, start, merit, rank_penalty=sc.rank_penalty, sca_tol=sc.sca_tol,
+    return sca_beamforming(cls, ch, start, merit, rank_penalty=penalty, sca_tol=sc.sca_tol,
                            sca_max_iter=sc.sca_max_iter, stats=stats, slot_numbers=slot_numbers)
+
+
+# P13 is re-solved with a stiffer rank-one penalty when the extracted beams cannot be repaired
+_P13_PENALTY_SCALES = (1.0, 10.0, 100.0)
 
 
 def sc_beams(sc, alice_m, jack_m, w_a0, w_j0, stats: SolveStats, slot_numbers=None) -> BeamBlock:
@@ -116,31 +121,95 @@ def scs_beams(sc, alice_m, jack_m, targets, w_a0, w_j0, R_r0, stats: SolveStats,
     pa, pj = sc.p_a_max_w, sc.p_j_max_w
     ch = normalised_slots(sc, alice_m, jack_m, targets)
     start = SdrIterate(covariance(w_a0) / pa, covariance(w_j0) / pj, np.asarray(R_r0) / pa)
-    try:
-        it, info = _run(sc, ScsBeamforming, alice_m, jack_m, ch, start, stats, slot_numbers)
-    except SolverError:
-        _joint_best(sc, ch, targets, slot_numbers, scheme)  # raises InfeasibleSensingError if that is the cause
-        raise
-    W_a, W_j, R = pa * it.W_a, pj * it.W_j, pa * it.R
-    w_a, res_a = extract_beam(W_a)
-    w_j, res_j = extract_beam(W_j)
-    R_r = R + (W_a - covariance(w_a))  # PSD remainder of W_a joins the sensing signal
-    new = secrecy_rates(sc, alice_m, jack_m, covariance(w_a), covariance(w_j), R_r)
-    ok_new = _meets_gamma(sc, alice_m, jack_m, targets, covariance(w_a), R_r, covariance(w_j))
     base_ok = np.zeros(n, bool) if baseline_feasible is None else np.asarray(baseline_feasible, bool)
+    for scale in _P13_PENALTY_SCALES:
+        try:
+            it, info = _run(sc, ScsBeamforming, alice_m, jack_m, ch, start, stats, slot_numbers, scale)
+        except SolverError:
+            _joint_best(sc, ch, targets, slot_numbers, scheme)  # raises InfeasibleSensingError if that is the cause
+            raise
+        W_a, W_j, R = pa * it.W_a, pj * it.W_j, pa * it.R
+        w_a, res_a = extract_beam(W_a)
+        w_j, res_j = extract_beam(W_j)
+        R_r = R + (W_a - covariance(w_a))  # PSD remainder of W_a joins the sensing signal
+        ok_new = _meets_gamma(sc, alice_m, jack_m, targets, covariance(w_a), R_r, covariance(w_j))
+        if np.all(ok_new | base_ok):
+            break
+        # the beam extraction dropped the lambda_2 part of W_j that the sensing gain relied on
+        w_a, w_j, R_r = _repair_sensing(sc, alice_m, jack_m, targets, ~ok_new, w_a, w_j, R_r, scheme)
+        ok_new = _meets_gamma(sc, alice_m, jack_m, targets, covariance(w_a), R_r, covariance(w_j))
+        if np.all(ok_new | base_ok):
+            break
+    info["penalty_scale"] = scale
+    new = secrecy_rates(sc, alice_m, jack_m, covariance(w_a), covariance(w_j), R_r)
     old = secrecy_rates(sc, alice_m, jack_m, covariance(w_a0), covariance(w_j0), R_r0)
     keep = ok_new & (~base_ok | (new >= old))
     lost = ~ok_new & ~base_ok
     if np.any(lost):
         i = int(np.flatnonzero(lost)[0])
         raise SolverError(f"P13 beamforming: the rank-one beams miss Gamma in slot {int(slot_numbers[i])} "
-                          f"(rank residual of W_j {res_j[i]:.2e}); raise solver.rank_penalty")
+                          f"(rank residual of W_j {res_j[i]:.2e} with the rank penalty raised {scale:g}x); "
+                          "raise solver.rank_penalty")
     k3, k2 = keep[:, None, None], keep[:, None]
     return BeamBlock(np.where(k3, W_a, covariance(w_a0)), np.where(k3, W_j, covariance(w_j0)),
                      np.where(k3, R_r, R_r0), np.where(k2, w_a, w_a0), np.where(k2, w_j, w_j0),
                      np.where(keep, res_a, 0.0), np.where(keep, res_j, 0.0), keep,
                      np.where(keep, new, old), info["iterations"], info["merit_bps_hz"],
                      np.where(keep, np.real(np.trace(W_a - covariance(w_a), axis1=1, axis2=2)), 0.0))
+
+
+def _repair_sensing(sc, alice_m, jack_m, targets, miss, w_a, w_j, R_r, scheme):
+    """Rank-one beams that miss Gamma in the slots ``miss``: the better (by the model's secrecy
+    rate) of two repairs that keep everything else: (a) the least power from Alice's
+    information beam into a sensing beam (reading 10); (b) Jack's beam turned towards the
+    slot's weakest target just far enough (a 1-D search between its direction and the
+    target's steering vector, evaluated with the model).  Slots neither repairs stay missed.
+    """
+    w_a, w_j, R_r = w_a.copy(), w_j.copy(), R_r.copy()
+    for i in np.flatnonzero(miss):
+        ua, uj = alice_m[i:i + 1], jack_m[i:i + 1]
+        t = np.array([targets[i]])
+        cands = []
+        try:  # (a)
+            wa_i, R_i = add_least_sensing_power(sc, ua, w_a[i:i + 1], t, uj, covariance(w_j[i:i + 1]), scheme,
+                                                R_r=R_r[i:i + 1])
+            cands.append((wa_i[0], w_j[i], R_i[0]))
+        except InfeasibleSensingError:
+            pass
+        wj_i = _turn_jack(sc, ua, uj, t, w_a[i:i + 1], R_r[i:i + 1], w_j[i])  # (b)
+        if wj_i is not None:
+            cands.append((w_a[i], wj_i, R_r[i]))
+        ok = [c for c in cands if _meets_gamma(sc, ua, uj, t, covariance(c[0][None]), c[2][None],
+                                               covariance(c[1][None]))[0]]
+        if ok:
+            rates = [secrecy_rates(sc, ua, uj, covariance(c[0][None]), covariance(c[1][None]), c[2][None])[0]
+                     for c in ok]
+            w_a[i], w_j[i], R_r[i] = ok[int(np.argmax(rates))]
+    return w_a, w_j, R_r
+
+
+def _turn_jack(sc, ua, uj, t, w_a, R_r, w_j, steps: int = 101):
+    """Jack's beam (1 slot) blended towards the target's steering vector; the feasible blend with
+    the best secrecy rate, or None."""
+    M, s = sc.antennas, sc.spacing_wavelengths
+    zeta = sensing_gain(ua, sc.h_a_m, sc.targets_m, covariance(w_a), R_r, M, s, uj, sc.h_j_m,
+                        covariance(w_j[None]))[0]
+    ks = np.arange(sc.n_targets) if sc.sensing_constraint == "all" else t
+    k = int(ks[np.argmin(zeta[ks])])
+    a = steering_vector(uj[0], sc.h_j_m, sc.targets_m[k], M, s)
+    a /= np.linalg.norm(a)
+    wn = np.linalg.norm(w_j)
+    w_hat = w_j / wn if wn > 0 else a
+    w_hat = w_hat * np.exp(-1j * np.angle(np.vdot(a, w_hat)))  # in phase with a: the blend cannot cancel
+    th = np.linspace(0.0, 1.0, steps)[:, None]
+    c = (1 - th) * w_hat + th * a
+    c *= np.sqrt(sc.p_j_max_w) / np.linalg.norm(c, axis=1, keepdims=True)
+    rep = lambda x: np.repeat(x, steps, axis=0)  # noqa: E731
+    ok = _meets_gamma(sc, rep(ua), rep(uj), rep(t), rep(covariance(w_a)), rep(R_r), covariance(c))
+    if not np.any(ok):
+        return None
+    rates = secrecy_rates(sc, rep(ua), rep(uj), rep(covariance(w_a)), covariance(c), rep(R_r))
+    return c[int(np.argmax(np.where(ok, rates, -np.inf)))]
 
 
 def _meets_gamma(sc, alice_m, jack_m, targets, W_a, R_r, W_j) -> np.ndarray:

@@ -211,12 +211,16 @@ def sca_beamforming(cls, ch: NormalisedSlots, start: SdrIterate, merit, *, rank_
     m_it = merit(it)
     history = [float(np.mean(m_it))]
     n_iter = 0
+    # the start need not satisfy P13's sensing constraint (54b); a slot may only fall back to a
+    # point that does (the solver's iterates do), else a better-rate infeasible start would win
+    keepable = sensing_feasible(ch, it) if cls.sensing else np.ones(ch.n, dtype=bool)
     for _ in range(sca_max_iter):
         new = _solve_block(prob, cls, ch, it, kappa, stats, slot_numbers)
         n_iter += 1
         m_new = merit(new)
         # MM cannot lower a slot's merit; a solver inexactness that does keeps the slot's old point
-        worse = m_new < m_it - 1e-9
+        worse = (m_new < m_it - 1e-9) & keepable
+        keepable = np.ones(ch.n, dtype=bool)
         if np.any(worse):
             new = _merge(new, it, worse)
             m_new = np.where(worse, m_it, m_new)
@@ -225,6 +229,16 @@ def sca_beamforming(cls, ch: NormalisedSlots, start: SdrIterate, merit, *, rank_
         if history[-1] - history[-2] < sca_tol:
             break
     return it, {"iterations": n_iter, "merit_bps_hz": history}
+
+
+def sensing_feasible(ch: NormalisedSlots, it: SdrIterate, rtol: float = 1e-9) -> np.ndarray:
+    """(n,) bool: every constrained target of the slot gets zeta >= Gamma (54b) from ``it``."""
+    if ch.s_a.shape[1] == 0:
+        return np.ones(ch.n, dtype=bool)
+    cov_a = it.W_a if it.R is None else it.W_a + it.R
+    ratio = (np.real(np.einsum("nki,nij,nkj->nk", np.conj(ch.s_a), cov_a, ch.s_a))
+             + np.real(np.einsum("nki,nij,nkj->nk", np.conj(ch.s_j), it.W_j, ch.s_j)))  # zeta / Gamma
+    return np.all(ratio >= 1.0 - rtol, axis=1)
 
 
 def _merge(new: SdrIterate, old: SdrIterate, use_old: np.ndarray) -> SdrIterate:
