@@ -33,8 +33,16 @@ _NOT_RESULT_CODE = ("figures", "cli.py", "plots.py")  # source that cannot chang
 
 
 def code_fingerprint() -> str:
-    """SHA-256 over the planner's source files that determine a point's result."""
+    """SHA-256 over the planner's source files that determine a point's result and the versions
+    of the numerical libraries underneath (a new solver release may move the numbers)."""
+    from importlib.metadata import PackageNotFoundError, version
+
     h = hashlib.sha256()
+    for pkg in ("numpy", "scipy", "cvxpy", "clarabel"):
+        try:
+            h.update(f"{pkg}=={version(pkg)}".encode())
+        except PackageNotFoundError:  # pragma: no cover - all are dependencies
+            h.update(f"{pkg}==?".encode())
     for f in sorted(_PLANNER.rglob("*.py")):
         rel = f.relative_to(_PLANNER).as_posix()
         if rel.startswith(_NOT_RESULT_CODE):

@@ -175,7 +175,7 @@ class _SdrBeamforming:
         return stats.solve(self.problem, self.block)
 
 
-@lru_cache(maxsize=None)
+@lru_cache(maxsize=64)  # one compiled problem per (block, slots, antennas, targets) shape
 def _compiled(cls, n_slots, antennas, n_constrained):
     return cls(n_slots, antennas, n_constrained)
 

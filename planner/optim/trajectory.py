@@ -157,7 +157,7 @@ class _TrustRegionTrajectory:
         return bool(np.all(sep2 >= (sc.d_min_m * (1 - 1e-7)) ** 2))
 
 
-@lru_cache(maxsize=None)
+@lru_cache(maxsize=64)  # one compiled problem per (UAV, N) shape
 def _compiled(cls, n_slots):
     return cls(n_slots)
 
