@@ -6,18 +6,20 @@
 transfers.  A lost command or ACK is repeated after ``timeouts.default_s`` with the
 ``confirmation`` field incremented, at most ``timeouts.retries`` times; MAV_RESULT_IN_PROGRESS
 keeps waiting.  Helpers build the usual commands (arm, mission start, set mode).
+:class:`ParamSetOp` is the same request/reply pattern for PARAM_SET -> PARAM_VALUE.
 """
 
 from __future__ import annotations
 
 import enum
+import struct
 
 from planner.errors import A2GError
 
 from . import dialect
 from .mission_protocol import GCS_COMPID, GCS_SYSID, NOTHING, Outcome, Output, Result, Timeouts
 
-__all__ = ["CommandResult", "CommandError", "CommandClient", "convert_result", "arm_op", "mission_start_op",
+__all__ = ["CommandResult", "CommandError", "RequestOp", "CommandClient", "ParamSetOp", "convert_result", "arm_op", "mission_start_op",
            "MAV_RESULT_NAMES"]
 
 MAV_RESULT_NAMES = {0: "MAV_RESULT_ACCEPTED", 1: "MAV_RESULT_TEMPORARILY_REJECTED", 2: "MAV_RESULT_DENIED",
@@ -56,18 +58,20 @@ class CommandError(A2GError):
         super().__init__(f"{vehicle}: {outcome.message()}")
 
 
-class CommandClient:
-    """One COMMAND_LONG to one vehicle, until its COMMAND_ACK."""
+class RequestOp:
+    """A single request repeated until the vehicle's reply, the pattern of the command and
+    parameter protocols (sans-IO, run by :class:`mavlink_bridge.link.GroundStation`).
 
-    def __init__(self, command: int, params=(), target=(1, 1), *, name: str | None = None,
-                 source=(GCS_SYSID, GCS_COMPID), timeouts: Timeouts = Timeouts()):
-        p = [float(x) for x in params] + [0.0] * (7 - len(params))
-        self.command = int(command)
-        self.params = p[:7]
+    Subclasses give ``_msg()`` (the request, rebuilt on every repeat), ``label``, ``step``
+    (what is awaited, for the error message) and ``receive``; the request is repeated after
+    ``timeouts.default_s`` at most ``timeouts.retries`` times, then the op ends with TIMEOUT.
+    """
+
+    step = "waiting for a reply"
+
+    def __init__(self, target, timeouts: Timeouts):
         self.target = (int(target[0]), int(target[1]))
-        self.source = (int(source[0]), int(source[1]))
         self.timeouts = timeouts
-        self.label = f"command {name or self.command}"
         self.deadline: float | None = None
         self.retries = 0
         self.heard = False
@@ -79,9 +83,8 @@ class CommandClient:
     def done(self) -> bool:
         return self.outcome is not None
 
-    def _msg(self):
-        return self._m.MAVLink_command_long_message(self.target[0], self.target[1], self.command,
-                                                    min(self.retries, 255), *self.params)
+    def _msg(self):  # pragma: no cover - abstract
+        raise NotImplementedError
 
     def start(self, now: float) -> Output:
         if self._started:
@@ -89,6 +92,42 @@ class CommandClient:
         self._started = True
         self.deadline = now + self.timeouts.default_s
         return Output(send=(self._msg(),))
+
+    def tick(self, now: float) -> Output:
+        if not self._started:
+            return self.start(now)
+        if self.done or now < self.deadline:
+            return NOTHING
+        if self.retries >= self.timeouts.retries:
+            return self._finish(Result.TIMEOUT, f"gave up after {self.timeouts.retries} retries, "
+                                                f"{self.timeouts.default_s:g} s each")
+        self.retries += 1
+        self.deadline = now + self.timeouts.default_s
+        return Output(send=(self._msg(),))
+
+    def _finish(self, result, detail) -> Output:
+        self.deadline = None
+        self.outcome = Outcome(self.label, result, self.step, detail, heard=self.heard, target=self.target)
+        return Output(done=self.outcome, handled=True)
+
+
+class CommandClient(RequestOp):
+    """One COMMAND_LONG to one vehicle, until its COMMAND_ACK."""
+
+    step = "waiting for COMMAND_ACK"
+
+    def __init__(self, command: int, params=(), target=(1, 1), *, name: str | None = None,
+                 source=(GCS_SYSID, GCS_COMPID), timeouts: Timeouts = Timeouts()):
+        super().__init__(target, timeouts)
+        p = [float(x) for x in params] + [0.0] * (7 - len(params))
+        self.command = int(command)
+        self.params = p[:7]
+        self.source = (int(source[0]), int(source[1]))
+        self.label = f"command {name or self.command}"
+
+    def _msg(self):
+        return self._m.MAVLink_command_long_message(self.target[0], self.target[1], self.command,
+                                                    min(self.retries, 255), *self.params)
 
     def receive(self, msg, now: float) -> Output:
         if self.done or not self._started or msg.get_type() != "COMMAND_ACK":
@@ -105,23 +144,31 @@ class CommandClient:
             return Output(handled=True)
         return self._finish(_FROM_MAV_RESULT.get(r, Result.ERROR), "" if r == 0 else MAV_RESULT_NAMES.get(r, str(r)))
 
-    def tick(self, now: float) -> Output:
-        if not self._started:
-            return self.start(now)
-        if self.done or now < self.deadline:
-            return NOTHING
-        if self.retries >= self.timeouts.retries:
-            return self._finish(Result.TIMEOUT, f"gave up after {self.timeouts.retries} retries, "
-                                                f"{self.timeouts.default_s:g} s each")
-        self.retries += 1
-        self.deadline = now + self.timeouts.default_s
-        return Output(send=(self._msg(),))
 
-    def _finish(self, result, detail) -> Output:
-        self.deadline = None
-        self.outcome = Outcome(self.label, result, "waiting for COMMAND_ACK", detail, heard=self.heard,
-                               target=self.target)
-        return Output(done=self.outcome, handled=True)
+class ParamSetOp(RequestOp):
+    """PARAM_SET until the vehicle echoes PARAM_VALUE for the parameter (float32 compare)."""
+
+    step = "waiting for PARAM_VALUE"
+
+    def __init__(self, name: str, value: float, target, *, timeouts: Timeouts = Timeouts()):
+        super().__init__(target, timeouts)
+        self.name, self.value = name, float(value)
+        self.label = f"set parameter {name}"
+
+    def _msg(self):
+        return self._m.MAVLink_param_set_message(self.target[0], self.target[1], self.name.encode("ascii"),
+                                                 self.value, self._m.MAV_PARAM_TYPE_REAL32)
+
+    def receive(self, msg, now: float) -> Output:
+        if self.done or msg.get_type() != "PARAM_VALUE" or msg.get_srcSystem() != self.target[0]:
+            return NOTHING
+        pid = msg.param_id.decode() if isinstance(msg.param_id, bytes) else str(msg.param_id)
+        if pid.rstrip("\x00") != self.name:
+            return NOTHING
+        self.heard = True
+        if struct.unpack("f", struct.pack("f", msg.param_value)) == struct.unpack("f", struct.pack("f", self.value)):
+            return self._finish(Result.SUCCESS, "")
+        return self._finish(Result.INVALID, f"vehicle kept {self.name} = {msg.param_value:g} (asked {self.value:g})")
 
 
 def arm_op(target, arm: bool = True, **kw) -> CommandClient:

@@ -11,7 +11,7 @@ spelling has its own range, checked in the unit the user wrote.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from .units import db_to_ratio, dbm_to_w
 

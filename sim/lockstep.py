@@ -9,7 +9,6 @@ elsewhere); commands (arm, MISSION_START) go through the vehicle's command handl
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 __all__ = ["LockstepFlight", "fly_lockstep", "aligned_rate_hz", "vehicle_config_for"]

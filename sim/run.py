@@ -161,14 +161,13 @@ def fly_over_udp(plan, out_dir, *, speedup: float = 50.0, accel_max_mps2: float 
                  telemetry_hz: float = 10.0) -> dict:
     """Steps 2-5 of the module docstring; returns tracks, tables read back, t0, completion, transfer checks."""
     from mavlink_bridge import beam_table, mission
-    from mavlink_bridge.command import CommandClient, arm_op, mission_start_op
+    from mavlink_bridge.command import CommandClient, ParamSetOp, arm_op, mission_start_op
     from mavlink_bridge.geodesy import Origin
     from mavlink_bridge.items import compare_items
     from mavlink_bridge.link import GroundStation, VehicleLink
     from mavlink_bridge.mission_encoding import encode_mission, uav_names
     from mavlink_bridge.signing import Signing
 
-    from .gcs_ops import ParamSetOp
     from .lockstep import aligned_rate_hz, vehicle_config_for
     from .procs import VehicleProcesses, vehicle_command
     from .telemetry import TrackRecorder

@@ -277,7 +277,7 @@ def verify(plan: Plan, alice: FlownTrack, jack: FlownTrack | None, t0_s: float, 
     vehicles reported (MISSION_CURRENT state COMPLETE).
     """
     sc = plan.scenario
-    n, dt = sc.n_slots, sc.dt_s
+    dt = sc.dt_s
     times = t0_s + sc.slot_times_s
     two = plan.jack_m is not None and jack is not None
     pos_tol = sc.acceptance_radius_m if tol.position_m is None else tol.position_m

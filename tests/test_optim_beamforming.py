@@ -19,13 +19,6 @@ from planner.optim.solve import SolveStats
 from planner.schemes.benchmarks import fhf_paths
 
 
-@pytest.fixture(scope="module")
-def small(case1):
-    """N = 6, M = 2: case 1 shortened to 3 s (end points pulled in to stay reachable)."""
-    return case1.with_overrides({"timing.t_s": 3, "uav.alice_end_m": [50, 0], "uav.jack_end_m": [50, 0],
-                                 "radio.antennas": 2, "sensing.delta_ns": 1})
-
-
 def _random_cov(rng, n, m, trace=1.0, rank=None):
     rank = m if rank is None else rank
     G = rng.normal(size=(n, m, rank)) + 1j * rng.normal(size=(n, m, rank))

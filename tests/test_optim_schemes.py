@@ -13,12 +13,6 @@ from planner.schemes import DEFAULT_SCHEMES, SCHEMES, get_scheme
 
 
 @pytest.fixture(scope="module")
-def small(case1):
-    return case1.with_overrides({"timing.t_s": 3, "uav.alice_end_m": [50, 0], "uav.jack_end_m": [50, 0],
-                                 "radio.antennas": 2, "sensing.delta_ns": 1})
-
-
-@pytest.fixture(scope="module")
 def plans(small):
     lines = []
     out = {name: get_scheme(name).plan(small, log=lines.append) for name in DEFAULT_SCHEMES}

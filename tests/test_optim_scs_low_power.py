@@ -7,7 +7,6 @@
   the part aimed at the target; the extracted beams are then repaired, not rejected.
 """
 
-import numpy as np
 import pytest
 
 from planner.schemes import get_scheme

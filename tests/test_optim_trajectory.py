@@ -13,12 +13,6 @@ from planner.schemes.proposed import initial_tracks
 
 
 @pytest.fixture(scope="module")
-def small(case1):
-    return case1.with_overrides({"timing.t_s": 3, "uav.alice_end_m": [50, 0], "uav.jack_end_m": [50, 0],
-                                 "radio.antennas": 2, "sensing.delta_ns": 1})
-
-
-@pytest.fixture(scope="module")
 def crossing(case1):
     """(3) binds: H_a - H_j = 10 m < d_min = 30 m, Bob on Jack's line and Eve on Alice's; M = 1, so
     only distances matter (no null steering) and each UAV is drawn towards the other's line."""

@@ -1,6 +1,5 @@
 """Mission files: the shipped cases load in SI units; every validation rule names key, value, allowed."""
 
-import copy
 import math
 
 import numpy as np
