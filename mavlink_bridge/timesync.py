@@ -1,0 +1,173 @@
+"""Clock alignment between the ground station and a vehicle: the TIMESYNC protocol, GCS side.
+
+MAVLink's TIMESYNC (common.xml, msg 111): a request carries ``tc1 = 0`` and
+``ts1 = sender time [ns]``; the receiver answers with ``tc1 = its own time [ns]`` and
+``ts1`` echoed.  PX4 and ArduPilot answer with their boot clock; the emulated vehicle
+answers with its simulated time (seconds since boot x 1e9).
+
+:class:`TimesyncOp` is a sans-IO operation (``start``/``receive``/``tick``, ``deadline``,
+``outcome``) that :class:`mavlink_bridge.link.GroundStation` runs like a transfer.  It sends
+``samples`` requests ``interval_s`` apart (ts1 = the GCS clock in ns), matches each reply by
+its echoed ts1, and for each computes, in the vehicle's clock,
+
+    offset = tc1 - rate * (t_send + t_receive) / 2,       rtt = t_receive - t_send,
+
+i.e. the vehicle's time minus the GCS time at the midpoint of the round trip (``rate``
+is how many vehicle seconds pass per GCS second: 1 for a real vehicle, the speedup for
+an emulated one on a fast clock).  The sample with the smallest round trip wins (NTP's
+rule: its midpoint assumption errs by at most rtt / 2).  The result is a :class:`ClockMap`
+``vehicle_s = offset_s + rate * gcs_s``, which the offboard streamer uses to compute
+each setpoint for the vehicle time at which it is sent.  A vehicle's own TIMESYNC
+requests (tc1 = 0) are answered with the GCS time, as ground stations do.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from . import dialect
+from .mission_protocol import NOTHING, Outcome, Output, Result, Timeouts
+
+__all__ = ["ClockMap", "TimesyncSample", "TimesyncResult", "TimesyncOp"]
+
+
+@dataclass(frozen=True)
+class ClockMap:
+    """``vehicle_s = offset_s + rate * gcs_s`` (seconds; ``rate`` vehicle seconds per GCS second)."""
+
+    offset_s: float = 0.0
+    rate: float = 1.0
+
+    def vehicle_s(self, gcs_s: float) -> float:
+        return self.offset_s + self.rate * gcs_s
+
+    def gcs_s(self, vehicle_s: float) -> float:
+        return (vehicle_s - self.offset_s) / self.rate
+
+
+@dataclass(frozen=True)
+class TimesyncSample:
+    """One round trip: GCS send/receive times [s], the vehicle's tc1 [s], offset and RTT [s]."""
+
+    sent_s: float
+    received_s: float
+    vehicle_s: float
+    offset_s: float
+
+    @property
+    def rtt_s(self) -> float:
+        return self.received_s - self.sent_s
+
+
+@dataclass(frozen=True)
+class TimesyncResult:
+    """The best sample's offset and round trip, plus every sample (see the module docstring)."""
+
+    offset_s: float
+    rtt_s: float
+    rate: float
+    samples: tuple
+
+    @property
+    def clock(self) -> ClockMap:
+        return ClockMap(self.offset_s, self.rate)
+
+    @property
+    def uncertainty_s(self) -> float:
+        """Bound on the offset's error from the midpoint assumption, in vehicle seconds: rate x rtt / 2."""
+        return self.rate * self.rtt_s / 2.0
+
+    def to_dict(self) -> dict:
+        return {"offset_s": self.offset_s, "rtt_s": self.rtt_s, "rate": self.rate,
+                "uncertainty_s": self.uncertainty_s, "samples": len(self.samples)}
+
+
+class TimesyncOp:
+    """TIMESYNC requests to one vehicle until ``samples`` replies (or the last one timed out)."""
+
+    step = "waiting for TIMESYNC replies"
+
+    def __init__(self, target, *, samples: int = 10, interval_s: float = 0.05, reply_timeout_s: float = 1.0,
+                 rate: float = 1.0, min_samples: int = 1, timeouts: Timeouts = Timeouts()):
+        if samples < 1 or min_samples < 1 or min_samples > samples:
+            raise ValueError(f"samples: got {samples} (min {min_samples}); allowed: 1 <= min_samples <= samples")
+        if not (rate > 0 and math.isfinite(rate)):
+            raise ValueError(f"rate: got {rate}; allowed: > 0")
+        self.target = (int(target[0]), int(target[1]))
+        self.n, self.interval_s, self.reply_timeout_s = int(samples), float(interval_s), float(reply_timeout_s)
+        self.rate, self.min_samples = float(rate), int(min_samples)
+        self.timeouts = timeouts
+        self.label = "timesync"
+        self.deadline: float | None = None
+        self.heard = False
+        self.outcome: Outcome | None = None
+        self.result: TimesyncResult | None = None
+        self._sent: dict[int, float] = {}  # ts1 ns -> GCS send time s
+        self._samples: list[TimesyncSample] = []
+        self._next_send = 0.0
+        self._n_sent = 0
+        self._started = False
+        self._m = dialect.load()
+
+    @property
+    def done(self) -> bool:
+        return self.outcome is not None
+
+    def _request(self, now: float):
+        ts1 = int(round(now * 1e9))
+        while ts1 in self._sent:  # the clock did not move between two requests
+            ts1 += 1
+        self._sent[ts1] = now
+        self._n_sent += 1
+        self._next_send = now + self.interval_s
+        self.deadline = self._next_send if self._n_sent < self.n else now + self.reply_timeout_s
+        return self._m.MAVLink_timesync_message(0, ts1)
+
+    def start(self, now: float) -> Output:
+        if self._started:
+            return NOTHING
+        self._started = True
+        return Output(send=(self._request(now),))
+
+    def receive(self, msg, now: float) -> Output:
+        if self.done or not self._started or msg.get_type() != "TIMESYNC":
+            return NOTHING
+        if (msg.get_srcSystem(), msg.get_srcComponent()) != self.target:
+            return NOTHING
+        if int(msg.tc1) == 0:  # the vehicle's own request: answer with our clock
+            return Output(send=(self._m.MAVLink_timesync_message(int(round(now * 1e9)), int(msg.ts1)),), handled=True)
+        sent = self._sent.pop(int(msg.ts1), None)
+        if sent is None:  # not ours, or a duplicate
+            return NOTHING
+        self.heard = True
+        vehicle_s = int(msg.tc1) / 1e9
+        self._samples.append(TimesyncSample(sent, now, vehicle_s, vehicle_s - self.rate * (sent + now) / 2.0))
+        if len(self._samples) >= self.n:
+            return self._finish()
+        return Output(handled=True)
+
+    def tick(self, now: float) -> Output:
+        if not self._started:
+            return self.start(now)
+        if self.done:
+            return NOTHING
+        if self._n_sent < self.n and now >= self._next_send:
+            return Output(send=(self._request(now),))
+        if self._n_sent >= self.n and now >= self.deadline:
+            return self._finish()
+        return NOTHING
+
+    def _finish(self) -> Output:
+        self.deadline = None
+        if len(self._samples) < self.min_samples:
+            self.outcome = Outcome(self.label, Result.TIMEOUT, self.step,
+                                   f"{len(self._samples)} of {self.n} requests answered (need {self.min_samples})",
+                                   heard=self.heard, target=self.target)
+        else:
+            best = min(self._samples, key=lambda s: s.rtt_s)
+            self.result = TimesyncResult(best.offset_s, best.rtt_s, self.rate, tuple(self._samples))
+            self.outcome = Outcome(self.label, Result.SUCCESS, self.step,
+                                   f"offset {best.offset_s:.6f} s, rtt {1e3 * best.rtt_s:.3f} ms, "
+                                   f"{len(self._samples)}/{self.n} replies", heard=True, target=self.target)
+        return Output(done=self.outcome, handled=True)
