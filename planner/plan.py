@@ -23,6 +23,7 @@ import numpy as np
 
 from .beams import covariance
 from .errors import PlanFormatError
+from .reference import CUBIC, LINEAR, Reference
 from .model import SlotMetrics, TrajectoryReport, constraint_violations, evaluate_slots, trajectory_report
 from .scenario import Scenario, scenario_from_dict
 from .units import ratio_to_db
@@ -94,6 +95,17 @@ class Plan:
     @property
     def asr_bps_hz(self) -> float:
         return self.metrics.asr_bps_hz
+
+    def reference(self, uav: str) -> Reference:
+        """The continuous reference of ``uav`` ("alice" | "jack") between its slot points (:mod:`planner.reference`)."""
+        sc = self.scenario
+        if uav == "alice":
+            track, alt, v0, v1 = self.alice_m, sc.h_a_m, sc.alice_start_velocity_mps, sc.alice_end_velocity_mps
+        elif uav == "jack" and self.jack_m is not None:
+            track, alt, v0, v1 = self.jack_m, sc.h_j_m, sc.jack_start_velocity_mps, sc.jack_end_velocity_mps
+        else:
+            raise ValueError(f"uav: got {uav!r}; this {self.scheme} plan has " + ("alice, jack" if self.jack_m is not None else "alice"))
+        return Reference.build(CUBIC if sc.has_dynamics_limits else LINEAR, track, sc.dt_s, alt, v0, v1)
 
     @cached_property
     def trajectory(self) -> TrajectoryReport:

@@ -46,6 +46,12 @@ class Scenario:
     jack_end_m: np.ndarray
     v_max_mps: float
     d_min_m: float
+    a_max_mps2: float | None
+    j_max_mps3: float | None
+    alice_start_velocity_mps: np.ndarray
+    alice_end_velocity_mps: np.ndarray
+    jack_start_velocity_mps: np.ndarray
+    jack_end_velocity_mps: np.ndarray
     bob_m: np.ndarray
     eve_m: np.ndarray
     targets_m: np.ndarray
@@ -106,6 +112,11 @@ class Scenario:
     def d_max_m(self) -> float:
         """D_max = V_max * dt, the largest displacement per slot (2)."""
         return self.v_max_mps * self.dt_s
+
+    @property
+    def has_dynamics_limits(self) -> bool:
+        """True when an acceleration or jerk limit is set: plans are then C2 splines (planner.dynamics)."""
+        return self.a_max_mps2 is not None or self.j_max_mps3 is not None
 
     @property
     def slot_times_s(self) -> np.ndarray:
@@ -210,6 +221,8 @@ def _parse_field(f: Field, sec_dict: dict, path_prefix: str):
     if not present:
         if f.required:
             raise ScenarioError(path_prefix + f.primary, "<missing>", f"a value ({f.doc})")
+        if f.optional:  # absent stays absent (the paper's missions keep their normalised dict)
+            return None if f.default is None else (np.array(f.default, dtype=float) if f.kind == "xy" else f.default)
         key, value = f.primary, copy.deepcopy(f.default)
         sec_dict[key] = value  # fill the default into the normalised dict
     else:
@@ -293,6 +306,49 @@ def _spelled(sc: Scenario, section: str, attr: str) -> str:
     return f"{section}.{key}"
 
 
+def _check_dynamics(sc: Scenario) -> None:
+    """Boundary velocities need a limit and V_max; each end must be reachable under the limits (planner.dynamics)."""
+    for who in ("alice", "jack"):
+        for end in ("start", "end"):
+            key = f"{who}_{end}_velocity_mps"
+            v = getattr(sc, key)
+            if key not in sc.raw.get("uav", {}):
+                continue
+            if not sc.has_dynamics_limits and np.any(v != 0):
+                raise ScenarioError(f"uav.{key}", sc.raw["uav"][key], "[0, 0] unless uav.a_max_mps2 or uav.j_max_mps3 "
+                                    "is set (the paper's ideal kinematics change velocity instantly)")
+            if float(np.linalg.norm(v)) > sc.v_max_mps:
+                raise ScenarioError(f"uav.{key}", sc.raw["uav"][key], f"a speed of at most uav.v_max_mps = {sc.v_max_mps:g} m/s")
+    if not sc.has_dynamics_limits:
+        return
+    from dataclasses import replace
+
+    from .dynamics import limits_for, shortest_feasible_slots
+
+    for who in ("alice", "jack"):
+        lim = limits_for(sc, who)
+        start, end = getattr(sc, f"{who}_start_m"), getattr(sc, f"{who}_end_m")
+        n_ok = shortest_feasible_slots(sc.n_slots, sc.dt_s, lim, start, end)
+        if n_ok is None:
+            continue
+        names = [f"v_max {sc.v_max_mps:g} m/s"]
+        if lim.a_max_mps2 is not None:
+            names.append(f"uav.a_max_mps2 = {lim.a_max_mps2:g} m/s^2")
+        if lim.j_max_mps3 is not None:
+            names.append(f"uav.j_max_mps3 = {lim.j_max_mps3:g} m/s^3")
+        binding = "the acceleration limit"
+        if lim.a_max_mps2 is not None and lim.j_max_mps3 is not None:
+            if shortest_feasible_slots(sc.n_slots, sc.dt_s, replace(lim, j_max_mps3=None), start, end) is None:
+                binding = "the jerk limit"
+        elif lim.j_max_mps3 is not None:
+            binding = "the jerk limit"
+        shortest = "no mission up to 4096 slots" if n_ok < 0 else f"T >= {n_ok * sc.dt_s:g} s ({n_ok} slots)"
+        raise ScenarioError("timing.t_s", sc.raw["timing"]["t_s"],
+                            f"{shortest}: uav.{who}_end_m is not reachable from uav.{who}_start_m in "
+                            f"{sc.n_slots} slots under {', '.join(names)} and the boundary velocities "
+                            f"({binding} binds)")
+
+
 def _check_cross_fields(sc: Scenario) -> None:
     ratio = sc.t_s / sc.dt_s
     if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio) or round(ratio) < 1:
@@ -311,6 +367,7 @@ def _check_cross_fields(sc: Scenario) -> None:
             raise ScenarioError(f"uav.{who}_end_m", sc.raw["uav"][f"{who}_end_m"],
                                 f"a point within N * v_max * dt = {reach:g} m of uav.{who}_start_m "
                                 f"(it is {dist:.2f} m away)")
+    _check_dynamics(sc)
     dh = sc.h_a_m - sc.h_j_m
     end_sep = math.sqrt(float(np.sum((sc.alice_end_m - sc.jack_end_m) ** 2)) + dh * dh)
     if end_sep < sc.d_min_m * (1 - 1e-12):

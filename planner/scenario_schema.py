@@ -49,6 +49,7 @@ class Field:
     required: bool = False
     choices: tuple[str, ...] = ()
     int_range: tuple[int, int] | None = None
+    optional: bool = False  # absent -> attribute ``default`` (or None), nothing filled into the normalised dict
 
     @property
     def keys(self) -> tuple[str, ...]:
@@ -59,8 +60,14 @@ class Field:
         return self.keys[0]
 
 
-def _f(attr, section, doc, *spellings, default=None, required=False):
-    return Field(attr, section, "float", doc, tuple(spellings), default, required)
+def _f(attr, section, doc, *spellings, default=None, required=False, optional=False):
+    return Field(attr, section, "float", doc, tuple(spellings), default, required, optional=optional)
+
+
+_LIMIT_SOURCES = ("Typical multirotor values (defaults of the autopilots' parameter definitions): PX4 "
+                  "`MPC_ACC_HOR_MAX` = 5 m/s^2 (`MPC_ACC_HOR` = 3 m/s^2 in auto modes), `MPC_JERK_AUTO` = 4 m/s^3, "
+                  "`MPC_JERK_MAX` = 8 m/s^3; ArduPilot Copter `WPNAV_ACCEL` = 250 cm/s^2, `WPNAV_JERK` = 1 m/s^3, "
+                  "`PSC_JERK_XY` = 5 m/s^3. The shipped *-flyable missions use 5 m/s^2 and 10 m/s^3.")
 
 
 def _dbm(key, lo_dbm, hi_dbm, lo_w, hi_w):
@@ -103,6 +110,21 @@ FIELDS: tuple[Field, ...] = (
     _f("v_max_mps", "uav", "Maximum horizontal speed V_max; D_max = V_max * dt (2).",
        Spelling("v_max_mps", "m/s", 0.0, 200.0, lo_open=True), default=20.0),
     _f("d_min_m", "uav", "Minimum 3-D separation between the UAVs (3).", Spelling("d_min_m", "m", 0.0, 1000.0), default=20.0),
+    _f("a_max_mps2", "uav", "Horizontal acceleration limit of both UAVs (beyond the paper). Absent: the paper's ideal "
+       "kinematics (only V_max). Set: every plan is a C2 cubic spline through the slot points whose peak "
+       "acceleration is at most this (docs/plan-format.md, 'reference'). " + _LIMIT_SOURCES,
+       Spelling("a_max_mps2", "m/s^2", 0.0, 100.0, lo_open=True), optional=True),
+    _f("j_max_mps3", "uav", "Horizontal jerk limit of both UAVs (beyond the paper; piecewise-constant jerk of the "
+       "spline). Absent: no jerk limit. Setting it alone also makes plans splines (continuous acceleration).",
+       Spelling("j_max_mps3", "m/s^3", 0.0, 1000.0, lo_open=True), optional=True),
+    Field("alice_start_velocity_mps", "uav", "xy", "Alice's horizontal velocity at u_a[0] (only with a_max_mps2 or "
+          "j_max_mps3; default: start from hover).", default=[0.0, 0.0], optional=True),
+    Field("alice_end_velocity_mps", "uav", "xy", "Alice's horizontal velocity at u_a[N] (only with limits; default: "
+          "end in hover).", default=[0.0, 0.0], optional=True),
+    Field("jack_start_velocity_mps", "uav", "xy", "Jack's horizontal velocity at u_j[0] (only with limits).",
+          default=[0.0, 0.0], optional=True),
+    Field("jack_end_velocity_mps", "uav", "xy", "Jack's horizontal velocity at u_j[N] (only with limits).",
+          default=[0.0, 0.0], optional=True),
     # --- ground --------------------------------------------------------------------
     Field("bob_m", "ground", "xy", "Bob's horizontal position v_b.", required=True),
     Field("eve_m", "ground", "xy", "Eve's horizontal position v_e.", required=True),
@@ -226,7 +248,10 @@ def render_markdown() -> str:
         "",
         "Checks across fields: `timing.t_s / timing.dt_s` is an integer N; `K * sensing.delta_ns <= N`;",
         "each UAV's end point is reachable, `|end - start| <= N * v_max_mps * dt_s`; the end points",
-        "keep `d_min_m` (3) at slot N; `sensing.gamma_*` is not above the largest gain (18) any",
+        "keep `d_min_m` (3) at slot N; with `a_max_mps2`/`j_max_mps3` set, each end point is reachable",
+        "from its start under the speed, acceleration and jerk limits and the boundary velocities (the",
+        "error names the limit and the shortest mission time that works); boundary velocities need a",
+        "limit and must not exceed `v_max_mps`; `sensing.gamma_*` is not above the largest gain (18) any",
         "reachable positions allow (both UAVs at their closest reachable point to the target, full",
         "power on it); `mavlink.alice_sysid != mavlink.jack_sysid`. A violation is reported as one",
         "line naming the key path, the value and what is allowed (exit code 2).",
@@ -242,8 +267,10 @@ def render_markdown() -> str:
                 continue
             keys = " / ".join(f"`{k}`" for k in f.keys)
             default = _fmt_default(f)
-            if f.kind == "float" and not f.required and f.spellings:
+            if f.kind == "float" and not f.required and f.spellings and f.default is not None:
                 default = f"`{f.primary}: {f.default:g}`"
+            elif f.optional and f.default is None:
+                default = "absent"
             out.append(f"| {keys} | {f.doc} | {default} | {_fmt_allowed(f)} |")
         out.append("")
     return "\n".join(out)

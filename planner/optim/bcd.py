@@ -100,7 +100,7 @@ def run_bcd(sc, initial: str, alice0, jack0, stats: SolveStats, log=None, tag: s
         why = f"initial trajectory violates (3): min separation {rep.min_separation_m:.3f} m < d_min = {sc.d_min_m:g} m"
         return BcdResult(initial, alice, jack, w_a, w_j, covariance(w_a), covariance(w_j), np.zeros(len(w_a)),
                          np.zeros(len(w_a)), asr, history, 0, sca, skipped=why)
-    alice_p, jack_p = AliceTrajectory.compiled(sc.n_slots), JackTrajectory.compiled(sc.n_slots)
+    alice_p, jack_p = AliceTrajectory.for_scenario(sc), JackTrajectory.for_scenario(sc)
     W_a, W_j = covariance(w_a), covariance(w_j)
     res_a, res_j = np.zeros(len(w_a)), np.zeros(len(w_a))
     radius = {"alice": sc.trust_radius_m, "jack": sc.trust_radius_m}  # carried across iterations

@@ -31,6 +31,7 @@ from functools import lru_cache
 import cvxpy as cp
 import numpy as np
 
+from ..dynamics import limits_for, spline_constraints, track_feasible
 from ..errors import SolverError
 from .rates import asr as _model_asr
 from .gradients import rate_and_gradients
@@ -58,9 +59,10 @@ class _TrustRegionTrajectory:
     block = ""
     who = ""  # "alice" | "jack"
 
-    def __init__(self, n_slots: int):
+    def __init__(self, n_slots: int, use_a: bool = False, use_j: bool = False):
         k = n_slots - 1
         self.n_slots = n_slots
+        self.limited = use_a or use_j
         self.U = cp.Variable((k, 2))
         self.p = {
             "rho": cp.Parameter((k, 2)), "u_t": cp.Parameter((k, 2)), "psi": cp.Parameter(nonneg=True),
@@ -68,14 +70,37 @@ class _TrustRegionTrajectory:
         }
         p = self.p
         full = cp.vstack([cp.reshape(p["start"], (1, 2), order="C"), self.U, cp.reshape(p["end"], (1, 2), order="C")])
-        cons = [cp.norm(full[1:] - full[:-1], 2, axis=1) <= 1.0,  # (2) in units of D_max
-                cp.norm(self.U - p["u_t"], 2, axis=1) <= p["psi"],  # (43)/(49)
+        cons = [cp.norm(self.U - p["u_t"], 2, axis=1) <= p["psi"],  # (43)/(49)
                 cp.sum(cp.multiply(p["sep_g"], self.U), axis=1) >= p["sep_c"]]  # (42)/(48)
+        if self.limited:  # flyable plans: the C2 spline's speed/acceleration/jerk cones (planner.dynamics)
+            self.V = cp.Variable((n_slots + 1, 2))
+            p.update({"v0": cp.Parameter(2), "v1": cp.Parameter(2)})
+            self.a = cp.Parameter(nonneg=True) if use_a else None
+            self.j = cp.Parameter(nonneg=True) if use_j else None
+            cons += [self.V[0] == p["v0"], self.V[-1] == p["v1"]]
+            cons += spline_constraints(full, self.V, self.a, self.j)
+        else:
+            cons.append(cp.norm(full[1:] - full[:-1], 2, axis=1) <= 1.0)  # (2) in units of D_max
         self.problem = assert_dpp(cp.Problem(cp.Maximize(cp.sum(cp.multiply(p["rho"], self.U))), cons), self.block)
 
     @classmethod
-    def compiled(cls, n_slots: int):
-        return _compiled(cls, n_slots)
+    def compiled(cls, n_slots: int, use_a: bool = False, use_j: bool = False):
+        return _compiled(cls, n_slots, use_a, use_j)
+
+    @classmethod
+    def for_scenario(cls, sc):
+        return cls.compiled(sc.n_slots, sc.a_max_mps2 is not None, sc.j_max_mps3 is not None)
+
+    def _set_limits(self, sc) -> None:
+        if not self.limited:
+            return
+        lim = limits_for(sc, self.who)
+        vm = sc.v_max_mps
+        self.p["v0"].value, self.p["v1"].value = lim.v_start_mps / vm, lim.v_end_mps / vm
+        if self.a is not None:
+            self.a.value = lim.a_max_mps2 * sc.dt_s / vm
+        if self.j is not None:
+            self.j.value = lim.j_max_mps3 * sc.dt_s**2 / vm
 
     # --- the moving UAV's view of the scenario --------------------------------------------
     def _ends(self, sc):
@@ -100,6 +125,7 @@ class _TrustRegionTrajectory:
             return TrajectoryStep(mine, asr, 0, 0, 0.0)  # a single feasible track (or none free)
         p = self.p
         p["start"].value, p["end"].value = start / D, end / D
+        self._set_limits(sc)
         psi = sc.trust_radius_m if radius_m is None else radius_m
         max_iter = sc.sca_max_iter if max_iter is None else max_iter
         dh2 = (sc.h_a_m - sc.h_j_m) ** 2
@@ -149,17 +175,19 @@ class _TrustRegionTrajectory:
         return TrajectoryStep(mine, asr, iters, accepted, psi)
 
     def _feasible(self, sc, mine, other) -> bool:
-        """(2) and (3) on the candidate, with the model's tolerances."""
+        """(2) and (3) on the candidate, with the model's tolerances; the dynamics limits when set."""
         step = np.linalg.norm(np.diff(mine, axis=0), axis=1)
         if np.any(step > sc.d_max_m * (1 + 1e-7) + 1e-7):
+            return False
+        if self.limited and not track_feasible(mine, sc.dt_s, limits_for(sc, self.who)):
             return False
         sep2 = np.sum((mine[1:] - other[1:]) ** 2, axis=1) + (sc.h_a_m - sc.h_j_m) ** 2
         return bool(np.all(sep2 >= (sc.d_min_m * (1 - 1e-7)) ** 2))
 
 
-@lru_cache(maxsize=64)  # one compiled problem per (UAV, N) shape
-def _compiled(cls, n_slots):
-    return cls(n_slots)
+@lru_cache(maxsize=64)  # one compiled problem per (UAV, N, limits) shape
+def _compiled(cls, n_slots, use_a=False, use_j=False):
+    return cls(n_slots, use_a, use_j)
 
 
 class AliceTrajectory(_TrustRegionTrajectory):

@@ -27,13 +27,18 @@ from ..optim.bcd import mrt_beams, run_bcd, warm_beams
 from ..optim.scs import choose_sensing_slots, scs_phase
 from ..optim.rates import secrecy_rates
 from ..optim.solve import SolveStats
-from .benchmarks import fhf_paths
+from .benchmarks import _flyable_info, fhf_paths
 
 __all__ = ["Proposed", "FhfBeamforming", "initial_tracks"]
 
 
 def initial_tracks(sc, name: str):
     """The BCD starting tracks (N+1, 2) of Alice and Jack: ``straight`` or ``fhf``."""
+    if name == "straight" and sc.has_dynamics_limits:
+        from ..flyable import flyable_straight
+
+        alice = flyable_straight(sc, "alice")
+        return alice, flyable_straight(sc, "jack", other_m=alice)
     if name == "straight":
         return (straight_trajectory(sc.alice_start_m, sc.alice_end_m, sc.n_slots),
                 straight_trajectory(sc.jack_start_m, sc.jack_end_m, sc.n_slots))
@@ -94,7 +99,8 @@ class FhfBeamforming:
 
     def plan(self, scenario, log=None) -> Plan:
         sc, t0, stats = scenario, time.perf_counter(), SolveStats()
-        alice, jack = fhf_paths(sc)
+        how: dict = {}
+        alice, jack = fhf_paths(sc, how)
         ua, uj = alice[1:], jack[1:]
         targets = choose_sensing_slots(sc, alice, jack)
         w_mrt_a, w_mrt_j = mrt_beams(sc, ua, uj)
@@ -123,7 +129,7 @@ class FhfBeamforming:
             scs = scs_phase(sc, alice, jack, w_a, w_j, W_a, W_j, res_a, res_j, stats, scheme=self.name,
                             targets=targets, extra_starts=((w_mrt_a, w_mrt_j),))
         extra = {"method": "FHF paths, greedy sensing slots (Algorithm 2), P6 in SC slots, P13 in sensing slots",
-                 **info}
+                 **info, **_flyable_info(how, True, self.name, log)}
         plan = _finish(self.name, sc, alice, jack, scs, stats, t0, extra)
         if log:
             log(f"[{self.name}] ASR {plan.asr_bps_hz:.4f} bps/Hz ({stats.n_solves} conic solves, "
