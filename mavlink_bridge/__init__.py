@@ -6,7 +6,10 @@ Layering: imports :mod:`planner`, never :mod:`sim`.  Modules:
 - :mod:`.dialect` -- the a2g-isac MAVLink 2 dialect (XML + mavgen cache), codec helpers
 - :mod:`.geodesy` -- local ENU <-> WGS-84 around the mission origin (pymap3d)
 - :mod:`.items`, :mod:`.mission_encoding` -- MissionItem values; Plan -> timed items and back
-- :mod:`.mission_protocol` -- sans-IO mission transfer machines (GCS client, vehicle server)
+- :mod:`.transfer_results`, :mod:`.transfer_kinds` -- what the transfer machines share: results,
+  outputs, events, timeouts; how each service spells its messages
+- :mod:`.transfer_client`, :mod:`.transfer_server` -- sans-IO transfer machines (GCS, vehicle)
+- :mod:`.mission_server` -- the mission service's vehicle side; :mod:`.mission_protocol` re-exports all
 - :mod:`.beam_table` -- beamformer-table entries, CRC32 and its transfer service
 - :mod:`.mission`, :mod:`.command` -- GCS-side service results and errors
 - :mod:`.vehicle_side` -- everything an (emulated) vehicle needs, in one object

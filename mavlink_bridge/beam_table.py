@@ -11,7 +11,8 @@ as the 136-byte little-endian record ``<HHBBBB16f16f``: seq, slot, role, beam, t
 n_antennas, re[16], im[16] -- the float32 values the wire carries -- so the GCS and the
 vehicle compute it bit-identically.
 
-Transfer: :class:`TableKind` runs on :mod:`mavlink_bridge.mission_protocol`'s machines.
+Transfer: :class:`TableKind` runs on the mission transfer machines
+(:mod:`mavlink_bridge.transfer_client`, :mod:`mavlink_bridge.transfer_server`).
 
 Vehicle side (stable API, used by ``sim``)::
 
@@ -21,7 +22,7 @@ Vehicle side (stable API, used by ``sim``)::
     events: Stored(service="beam table", items=entries, checksum=crc32, ...), Cleared, Aborted
 
 GCS side: :func:`upload_op`, :func:`download_op`, :func:`clear_op` build
-:class:`~mavlink_bridge.mission_protocol.TransferClient` operations; :class:`BeamTableResult`
+:class:`~mavlink_bridge.transfer_client.TransferClient` operations; :class:`BeamTableResult`
 and :class:`BeamTableError` are the service-level results.
 """
 
@@ -38,8 +39,10 @@ import numpy as np
 from planner.errors import A2GError
 
 from .items import f32
-from .mission_protocol import (ACCEPTED, INVALID, INVALID_PARAM1, Kind, Outcome, Result, Timeouts, TransferClient,
-                               TransferServer)
+from .transfer_client import TransferClient
+from .transfer_kinds import Kind
+from .transfer_results import ACCEPTED, INVALID, INVALID_PARAM1, Outcome, Result, Timeouts
+from .transfer_server import TransferServer
 
 __all__ = ["ROLE_INFORMATION", "ROLE_JAMMING", "ROLE_SENSING", "ROLE_NAMES", "MAX_ANTENNAS", "NO_TARGET",
            "BeamEntry", "BeamTable", "table_from_plan", "table_crc32", "TableKind", "TABLE", "BeamTableServer", "TableServer", "validate_entry",

@@ -1,7 +1,7 @@
 """The command protocol, GCS side: COMMAND_LONG with retries, COMMAND_ACK results.
 
 :class:`CommandClient` is a sans-IO operation like
-:class:`~mavlink_bridge.mission_protocol.TransferClient` (``start``/``receive``/``tick``,
+:class:`~mavlink_bridge.transfer_client.TransferClient` (``start``/``receive``/``tick``,
 ``deadline``, ``outcome``), so :class:`mavlink_bridge.link.GroundStation` runs it next to
 transfers.  A lost command or ACK is repeated after ``timeouts.default_s`` with the
 ``confirmation`` field incremented, at most ``timeouts.retries`` times; MAV_RESULT_IN_PROGRESS
@@ -17,7 +17,7 @@ import struct
 from planner.errors import A2GError
 
 from . import dialect
-from .mission_protocol import GCS_COMPID, GCS_SYSID, NOTHING, Outcome, Output, Result, Timeouts
+from .transfer_results import GCS_COMPID, GCS_SYSID, NOTHING, Outcome, Output, Result, Timeouts
 
 __all__ = ["CommandResult", "CommandError", "RequestOp", "CommandClient", "ParamSetOp", "convert_result", "arm_op", "mission_start_op",
            "MAV_RESULT_NAMES"]

@@ -1,7 +1,7 @@
 """The mission service, GCS side: operations, service-level results and errors.
 
-The transfer machines (:mod:`mavlink_bridge.mission_protocol`) report a transfer
-:class:`~mavlink_bridge.mission_protocol.Result`; this module maps it to a
+The transfer machines (:mod:`mavlink_bridge.transfer_client`) report a transfer
+:class:`~mavlink_bridge.transfer_results.Result`; this module maps it to a
 :class:`MissionResult` with an explicit table (:func:`convert_result`) and raises
 :class:`MissionError`, which names the vehicle, the operation and the step.
 """
@@ -13,7 +13,9 @@ import enum
 from planner.errors import A2GError
 
 from .items import MAV_MISSION_TYPE_MISSION
-from .mission_protocol import MissionKind, Outcome, Result, TransferClient
+from .transfer_client import TransferClient
+from .transfer_kinds import MissionKind
+from .transfer_results import Outcome, Result
 
 __all__ = ["MissionResult", "MissionError", "convert_result", "upload_op", "download_op", "clear_op",
            "set_current_op"]

@@ -1,7 +1,7 @@
 """Everything a vehicle needs from the bridge, behind one object (stable API, used by ``sim``).
 
 :class:`VehicleProtocols` bundles the vehicle-side machines -- missions/fences/rally
-(:class:`~mavlink_bridge.mission_protocol.MissionServer`) and beamformer tables
+(:class:`~mavlink_bridge.mission_server.MissionServer`) and beamformer tables
 (:class:`~mavlink_bridge.beam_table.BeamTableServer`) -- and a codec helper.  It is
 sans-IO like them: the emulated vehicle owns the socket and the clock.
 
@@ -38,7 +38,8 @@ partner while one is running is answered MAV_MISSION_DENIED.
 from __future__ import annotations
 
 from .beam_table import BeamTableServer
-from .mission_protocol import DEFAULT_MISSION_COMMANDS, MissionServer, Output, Timeouts
+from .mission_server import DEFAULT_MISSION_COMMANDS, MissionServer
+from .transfer_results import Output, Timeouts
 
 __all__ = ["VehicleProtocols"]
 
