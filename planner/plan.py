@@ -24,14 +24,16 @@ import numpy as np
 from .beams import covariance
 from .errors import PlanFormatError
 from .reference import CUBIC, LINEAR, Reference
+from .dynamics import dynamics_report, dynamics_violations, limits_for
 from .model import SlotMetrics, TrajectoryReport, constraint_violations, evaluate_slots, trajectory_report
 from .scenario import Scenario, scenario_from_dict
 from .units import ratio_to_db
 
-__all__ = ["Plan", "FORMAT", "VERSION", "load_plan"]
+__all__ = ["Plan", "FORMAT", "VERSION", "READ_VERSIONS", "load_plan"]
 
 FORMAT = "a2g-isac-plan"
-VERSION = 1
+VERSION = 2
+READ_VERSIONS = (1, 2)  # version 1: no velocities, accelerations or reference section
 
 
 @dataclass(frozen=True, eq=False)
@@ -111,11 +113,24 @@ class Plan:
     def trajectory(self) -> TrajectoryReport:
         return trajectory_report(self.scenario, self.alice_m, self.jack_m)
 
+    @property
+    def uavs(self) -> tuple[str, ...]:
+        return ("alice",) if self.jack_m is None else ("alice", "jack")
+
+    @cached_property
+    def dynamics(self) -> dict:
+        """Peak speed, acceleration and jerk of each UAV's continuous reference (:func:`planner.dynamics.dynamics_report`)."""
+        return {u: dynamics_report(self.reference(u)) for u in self.uavs}
+
     def violations(self) -> list[str]:
-        """Violations of (1)-(3) and the power budgets (empty for a feasible plan)."""
+        """Violations of (1)-(3), the power budgets and the dynamics limits (empty for a feasible plan)."""
         jack = self.jack_m
-        return constraint_violations(self.scenario, self.alice_m, covariance(self.w_a), self.R_r,
-                                     jack, None if jack is None else covariance(self.w_j))
+        out = constraint_violations(self.scenario, self.alice_m, covariance(self.w_a), self.R_r,
+                                    jack, None if jack is None else covariance(self.w_j))
+        if self.scenario.has_dynamics_limits:
+            for u in self.uavs:
+                out += dynamics_violations(self.reference(u), limits_for(self.scenario, u), u.capitalize())
+        return out
 
     def sensing_margins_db(self) -> np.ndarray:
         """10 log10(zeta / Gamma) for each constrained (slot, target) pair of the SCS slots."""
@@ -137,7 +152,14 @@ class Plan:
     def summary(self) -> dict:
         tr = self.trajectory
         speeds = [tr.max_speed_alice_mps] + ([tr.max_speed_jack_mps] if tr.max_speed_jack_mps is not None else [])
+        dyn = self.dynamics.values()
+        cubic = self.scenario.has_dynamics_limits
+        # linear (ideal) plans: the velocity jump at a slot point over dt is the acceleration they imply
+        acc = max(d.max_accel_mps2 if cubic else d.max_velocity_jump_mps / self.scenario.dt_s for d in dyn)
+        if cubic:  # the continuous peak (between slot points too), not only the chords
+            speeds = [d.max_speed_sampled_mps for d in dyn]
         return {"scheme": self.scheme, "asr_bps_hz": self.asr_bps_hz, "max_speed_mps": max(speeds),
+                "max_accel_mps2": acc, "max_jerk_mps3": max(d.max_jerk_mps3 for d in dyn) if cubic else None,
                 "min_separation_m": tr.min_separation_m, "min_sensing_margin_db": self.min_sensing_margin_db,
                 "sensing_slots": int(np.sum(self.targets >= 0))}
 
@@ -146,15 +168,23 @@ class Plan:
         sep = "n/a" if s["min_separation_m"] is None else f"{s['min_separation_m']:.2f} m"
         mar = "n/a" if s["min_sensing_margin_db"] is None else f"{s['min_sensing_margin_db']:.2f} dB"
         return (f"Plan({self.scheme!r} for {self.scenario.name!r}: ASR {s['asr_bps_hz']:.4f} bps/Hz, "
-                f"max speed {s['max_speed_mps']:.2f} m/s, min separation {sep}, min sensing margin {mar})")
+                f"max speed {s['max_speed_mps']:.2f} m/s, max accel {s['max_accel_mps2']:.2f} m/s^2, "
+                f"min separation {sep}, min sensing margin {mar})")
 
     # --- JSON --------------------------------------------------------------------------------
     def to_dict(self) -> dict:
         sc, met = self.scenario, self.metrics
         t = sc.slot_times_s
 
-        def pos(xy, alt):
-            return {"x_m": float(xy[0]), "y_m": float(xy[1]), "alt_m": float(alt)}
+        refs = {u: self.reference(u) for u in self.uavs}
+        states = {u: (r.vel_mps, r.acc_mps2) for u, r in refs.items()}
+
+        def pos(xy, alt, uav=None, n=None):
+            d = {"x_m": float(xy[0]), "y_m": float(xy[1]), "alt_m": float(alt)}
+            if uav is not None:
+                v, a = states[uav][0][n], states[uav][1][n]
+                d.update({"vx_mps": float(v[0]), "vy_mps": float(v[1]), "ax_mps2": float(a[0]), "ay_mps2": float(a[1])})
+            return d
 
         slots = []
         for i in range(self.n_slots):
@@ -163,8 +193,8 @@ class Plan:
                 "t_s": float(t[i + 1]),
                 "phase": "SCS" if self.targets[i] >= 0 else "SC",
                 "target": int(self.targets[i]) if self.targets[i] >= 0 else None,
-                "alice": pos(self.alice_m[i + 1], sc.h_a_m),
-                "jack": None if self.jack_m is None else pos(self.jack_m[i + 1], sc.h_j_m),
+                "alice": pos(self.alice_m[i + 1], sc.h_a_m, "alice", i + 1),
+                "jack": None if self.jack_m is None else pos(self.jack_m[i + 1], sc.h_j_m, "jack", i + 1),
                 "W_a": _enc(self.W_a[i]), "W_j": _enc(self.W_j[i]), "R_r": _enc(self.R_r[i]),
                 "w_a": _enc(self.w_a[i]), "w_j": _enc(self.w_j[i]),
                 "sinr_bob": float(met.sinr_bob[i]), "sinr_eve": float(met.sinr_eve[i]),
@@ -179,8 +209,11 @@ class Plan:
             "summary": _jsonable(self.summary()),
             "scenario": sc.to_dict(),
             "solver": _jsonable(self.solver),
-            "start": {"alice": pos(self.alice_m[0], sc.h_a_m),
-                      "jack": None if self.jack_m is None else pos(self.jack_m[0], sc.h_j_m)},
+            "start": {"alice": pos(self.alice_m[0], sc.h_a_m, "alice", 0),
+                      "jack": None if self.jack_m is None else pos(self.jack_m[0], sc.h_j_m, "jack", 0)},
+            "reference": {"kind": refs["alice"].kind, "dt_s": sc.dt_s,
+                          "interpolant": _INTERPOLANT[refs["alice"].kind],
+                          "jerk_mps3": {u: _jsonable(r.jerk_mps3) for u, r in refs.items()}},
             "slots": slots,
         }
 
@@ -225,8 +258,11 @@ class Plan:
             targets = np.array([-1 if s.get("target") is None else int(s["target"]) for s in slots], dtype=int)
         except (TypeError, ValueError):
             raise PlanFormatError("slots[*].target: expected an integer or null") from None
-        return cls(doc["scheme"], sc, alice, jack, stack("W_a"), stack("W_j"), stack("R_r"), stack("w_a"),
+        plan = cls(doc["scheme"], sc, alice, jack, stack("W_a"), stack("W_j"), stack("R_r"), stack("w_a"),
                    stack("w_j"), targets, doc.get("solver", {}))
+        if doc["version"] >= 2:
+            _check_states(plan, start, slots)
+        return plan
 
     @classmethod
     def from_json(cls, text: str) -> "Plan":
@@ -252,8 +288,8 @@ def _check_doc(doc) -> None:
         raise PlanFormatError("top level: expected a JSON object")
     if doc.get("format") != FORMAT:
         raise PlanFormatError(f"format: got {doc.get('format')!r}; allowed: {FORMAT!r}")
-    if doc.get("version") != VERSION:
-        raise PlanFormatError(f"version: got {doc.get('version')!r}; allowed: {VERSION}")
+    if doc.get("version") not in READ_VERSIONS or isinstance(doc.get("version"), bool):
+        raise PlanFormatError(f"version: got {doc.get('version')!r}; allowed: {', '.join(map(str, READ_VERSIONS))}")
     for key in ("scheme", "scenario", "start", "slots"):
         if key not in doc:
             raise PlanFormatError(f"{key}: missing")
@@ -262,6 +298,35 @@ def _check_doc(doc) -> None:
     for i, s in enumerate(doc["slots"]):
         if not isinstance(s, dict) or s.get("n") != i + 1:
             raise PlanFormatError(f"slots[{i}].n: expected {i + 1}")
+
+
+_INTERPOLANT = {
+    LINEAR: "straight legs at constant velocity between slot points; the slot's velocity is that of the leg arriving there",
+    CUBIC: "on [t_n, t_n+1]: the cubic Hermite segment of the position and velocity at both slot points "
+           "(a C2 spline: acceleration continuous, jerk constant per interval)",
+}
+
+
+def _check_states(plan: Plan, start: dict, slots: list) -> None:
+    """Version 2: the stored velocities/accelerations must be the ones the positions imply (one truth)."""
+    sc = plan.scenario
+    for u in plan.uavs:
+        ref = plan.reference(u)
+        rows = [start.get(u)] + [s.get(u) for s in slots]
+        for what, keys, want, scale in (("velocity", ("vx_mps", "vy_mps"), ref.vel_mps, sc.v_max_mps),
+                                        ("acceleration", ("ax_mps2", "ay_mps2"), ref.acc_mps2, None)):
+            try:
+                got = np.array([[float(r[k]) for k in keys] for r in rows])
+            except (TypeError, KeyError, ValueError):
+                raise PlanFormatError(f"slots[*].{u}.{keys[0]}: missing or not a number (plan version 2)") from None
+            tol = 1e-6 * max(scale or float(np.max(np.abs(want), initial=0.0)), 1.0)
+            bad = np.flatnonzero(np.any(~np.isfinite(got) | (np.abs(got - want) > tol), axis=1))
+            if bad.size:
+                n = int(bad[0])
+                raise PlanFormatError(f"slots[{n - 1}].{u}.{keys[0]}: {got[n].tolist()} is not the {what} "
+                                      f"{want[n].tolist()} that the positions imply ({ref.kind} reference)"
+                                      if n > 0 else f"start.{u}.{keys[0]}: {got[n].tolist()} is not the {what} "
+                                      f"{want[n].tolist()} that the positions imply")
 
 
 def _enc(a: np.ndarray):

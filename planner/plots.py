@@ -18,15 +18,31 @@ __all__ = ["plot_trajectories", "plot_secrecy_rates"]
 _COLORS = plt.rcParams["axes.prop_cycle"].by_key()["color"]
 
 
-def plot_trajectories(plans, path: str | Path, title: str | None = None) -> Path:
-    """Alice (solid) and Jack (dashed) tracks of each plan, Bob, Eve, targets; sensing slots circled."""
+def plot_trajectories(plans, path: str | Path, title: str | None = None, dynamics: bool = True) -> Path:
+    """Alice (solid) and Jack (dashed) tracks of each plan, Bob, Eve, targets; sensing slots circled.
+
+    With ``dynamics``: two panels on the right with speed and acceleration over time, taken
+    from each plan's continuous reference (:meth:`Plan.reference`) and the limits drawn in.
+    """
     sc = plans[0].scenario
-    fig, ax = plt.subplots(figsize=(7, 6))
+    if dynamics:
+        fig = plt.figure(figsize=(12, 6))
+        grid = fig.add_gridspec(2, 2, width_ratios=(1.25, 1))
+        ax = fig.add_subplot(grid[:, 0])
+        _plot_dynamics(plans, fig.add_subplot(grid[0, 1]), fig.add_subplot(grid[1, 1]))
+    else:
+        fig, ax = plt.subplots(figsize=(7, 6))
     for i, p in enumerate(plans):
         c = _COLORS[i % len(_COLORS)]
-        ax.plot(*p.alice_m.T, "-", color=c, marker=".", ms=4, label=f"{p.scheme}: Alice")
+        ref = p.reference("alice")
+        dense = ref.sample(np.linspace(0.0, ref.duration_s, 8 * sc.n_slots + 1))[0]
+        ax.plot(*dense[:, :2].T, "-", color=c, lw=1.2, label=f"{p.scheme}: Alice")
+        ax.plot(*p.alice_m.T, ".", color=c, ms=4)
         if p.jack_m is not None:
-            ax.plot(*p.jack_m.T, "--", color=c, marker="x", ms=3, label=f"{p.scheme}: Jack")
+            ref = p.reference("jack")
+            dense = ref.sample(np.linspace(0.0, ref.duration_s, 8 * sc.n_slots + 1))[0]
+            ax.plot(*dense[:, :2].T, "--", color=c, lw=1.0, label=f"{p.scheme}: Jack")
+            ax.plot(*p.jack_m.T, "x", color=c, ms=3)
         sens = np.flatnonzero(p.targets >= 0) + 1
         if sens.size:
             ax.plot(*p.alice_m[sens].T, "o", mfc="none", mec=c, ms=9)
@@ -48,6 +64,33 @@ def plot_trajectories(plans, path: str | Path, title: str | None = None) -> Path
     fig.savefig(out, dpi=120, format="png")
     plt.close(fig)
     return out
+
+
+def _plot_dynamics(plans, ax_v, ax_a) -> None:
+    """Speed and acceleration magnitude of every UAV's reference over time (limits dashed)."""
+    sc = plans[0].scenario
+    t = np.linspace(0.0, sc.t_s, 16 * sc.n_slots + 1)
+    for i, p in enumerate(plans):
+        c = _COLORS[i % len(_COLORS)]
+        for u, ls in zip(p.uavs, ("-", "--")):
+            _, v, a = p.reference(u).sample(t)
+            ax_v.plot(t, np.linalg.norm(v, axis=1), ls, color=c, lw=1.0, label=f"{p.scheme}: {u}")
+            if p.reference(u).kind == "linear":  # velocity jumps: show the acceleration they imply
+                legs = np.linalg.norm(np.diff(np.vstack([np.zeros((1, 2)), np.diff(p.reference(u).pos_m, axis=0),
+                                                         np.zeros((1, 2))]) / sc.dt_s, axis=0), axis=1) / sc.dt_s
+                ax_a.step(sc.slot_times_s, legs, ls, where="mid", color=c, lw=1.0)
+            else:
+                ax_a.plot(t, np.linalg.norm(a, axis=1), ls, color=c, lw=1.0)
+    ax_v.axhline(sc.v_max_mps, color="k", ls=":", lw=0.8)
+    if sc.a_max_mps2 is not None:
+        ax_a.axhline(sc.a_max_mps2, color="k", ls=":", lw=0.8)
+    ax_v.set_ylabel("speed [m/s]")
+    ax_a.set_ylabel("|acceleration| [m/s^2]" + ("" if sc.has_dynamics_limits else " (jump/dt)"))
+    ax_a.set_xlabel("time since t0 [s]")
+    for a in (ax_v, ax_a):
+        a.grid(True, alpha=0.3)
+        a.set_ylim(bottom=0.0)
+    ax_v.legend(fontsize=6, loc="best")
 
 
 def plot_secrecy_rates(plans, path: str | Path, title: str | None = None) -> Path:

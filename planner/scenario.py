@@ -131,7 +131,7 @@ class Scenario:
         """A new, re-validated scenario with ``{"section.key": value}`` overrides applied.
 
         A key may name another spelling of a field (``radio.p_a_max_w`` replaces
-        ``radio.p_a_max_dbm``).
+        ``radio.p_a_max_dbm``); ``None`` for an optional key removes it.
         """
         d = self.to_dict()
         for path, value in overrides.items():
@@ -143,6 +143,8 @@ class Scenario:
             if field is not None:
                 for k in field.keys:
                     target.pop(k, None)
+                if value is None and field.optional:
+                    continue  # null removes an optional key (e.g. back to the paper's ideal kinematics)
             target[key] = value
         return scenario_from_dict(d, source=self.source)
 

@@ -9,7 +9,8 @@ schemes; ``quick`` gives a coarse grid and short missions for smoke runs.  Keys:
 to the figure file), ``overrides`` (``{"section.key": value}``), ``x`` (``key`` - one
 override path or a list of paths set to the same value, or ``ground.n_targets`` for
 "the first K targets of the base" - ``label`` and ``values``), ``series`` (list of
-``{label, overrides}``), ``metric`` (``asr`` or ``sum_rate``), ``schemes``, ``quick``
+``{label, overrides}``; a series' overrides win over the swept key, so a series that
+sets it, e.g. to null, is a flat reference line), ``metric`` (``asr`` or ``sum_rate``), ``schemes``, ``quick``
 (``values``, ``overrides``).
 """
 
@@ -81,11 +82,12 @@ class FigureSpec:
         values = self.quick_values if quick and self.quick_values is not None else self.x_values
         for label, ov in self.series:
             for x in values:
-                over = {**fixed, **ov}
+                over = dict(fixed)
                 if self.x_keys == (N_TARGETS_KEY,):
                     over["ground.targets_m"] = base.to_dict()["ground"]["targets_m"][: int(x)]
                 else:
                     over.update({k: x for k in self.x_keys})
+                over.update(ov)  # a series that sets the swept key itself is a reference line (e.g. "ideal")
                 try:
                     sc = base.with_overrides(over)
                 except A2GError as e:  # a sweep point the model rejects is infeasible, not a crash
