@@ -23,6 +23,7 @@ Without limits the paper's kinematics hold: only (2).
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -166,7 +167,9 @@ class _Reach:
         if self.j is not None:
             self.j.value = lim.j_max_mps3 * sc_dt**2 / vm
         try:
-            self.problem.solve(solver=cp.CLARABEL)
+            with warnings.catch_warnings():  # "inaccurate" near the feasibility edge: the status says it
+                warnings.simplefilter("ignore", UserWarning)
+                self.problem.solve(solver=cp.CLARABEL)
         except cp.SolverError:
             return False
         return self.problem.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)

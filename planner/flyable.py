@@ -34,6 +34,20 @@ __all__ = ["flyable_straight", "flyable_fhf", "flyable_paths", "degradation_note
 
 _EPS_SMOOTH = 1e-4  # tie-break towards small velocities (a unique hover among equal-distance solutions)
 _SEP_ROUNDS = 4
+HOVER_RADIUS_M = 1.0  # "over the node": within this horizontal distance (braking overshoot included)
+
+
+def _longest_run(mask: np.ndarray) -> list[int] | None:
+    """[first, last] slot of the longest run of True (None if there is none)."""
+    best, start = None, None
+    for i, m in enumerate(list(mask) + [False]):
+        if m and start is None:
+            start = i
+        elif not m and start is not None:
+            if best is None or i - 1 - start > best[1] - best[0]:
+                best = [start, i - 1]
+            start = None
+    return best
 
 
 class _FlyableTrack:
@@ -118,10 +132,8 @@ def flyable_fhf(sc, uav: str, node_m, other_m: np.ndarray | None = None) -> tupl
     goal = np.broadcast_to(np.asarray(node_m, float), (sc.n_slots - 1, 2))
     track = _get(sc, "hover").solve(sc, uav, np.array(goal), other_m, "FHF")
     dist = np.linalg.norm(track - np.asarray(node_m, float), axis=1)
-    on = np.flatnonzero(dist <= 0.05)
     info = {"node_m": np.asarray(node_m, float).tolist(), "closest_m": float(np.min(dist)),
-            "closest_slot": int(np.argmin(dist)),
-            "hover_slots": [int(on[0]), int(on[-1])] if on.size else None}
+            "closest_slot": int(np.argmin(dist)), "hover_slots": _longest_run(dist <= HOVER_RADIUS_M)}
     return track, info
 
 
@@ -144,5 +156,5 @@ def degradation_note(info: dict) -> str:
                          f"{i['closest_slot']})")
         else:
             a, b = i["hover_slots"]
-            parts.append(f"{who} hovers over {node} in slots {a}..{b}")
+            parts.append(f"{who} hovers over {node} (within {HOVER_RADIUS_M:g} m) in slots {a}..{b}")
     return "; ".join(parts)
