@@ -21,7 +21,7 @@ from pathlib import Path
 
 import yaml
 
-from ..errors import A2GError
+from ..errors import A2GError, ScenarioError
 from ..scenario import load_scenario
 
 __all__ = ["FigureSpecError", "FigureSpec", "Point", "load_figure", "figure_files", "KINDS", "METRICS"]
@@ -91,10 +91,17 @@ class FigureSpec:
                 try:
                     sc = base.with_overrides(over)
                 except A2GError as e:  # a sweep point the model rejects is infeasible, not a crash
-                    out += [Point(self.name, label, x, s, over, False, str(e)) for s in use]
+                    out += [Point(self.name, label, x, s, over, False, _reason(e, self.base)) for s in use]
                     continue
                 out += [Point(self.name, label, x, s, sc.to_dict(), False) for s in use]
         return out
+
+
+def _reason(e: A2GError, base: Path) -> str:
+    """Why a point is infeasible, naming the base mission by file name (no machine paths in committed CSVs)."""
+    if isinstance(e, ScenarioError):
+        return f"{base.name}: {e.path}: got {e.value!r}; allowed: {e.allowed}"
+    return str(e).replace(str(base), base.name)
 
 
 def _need(src, d, key, kind, allowed):
