@@ -53,16 +53,19 @@ def test_file_asr_equals_model_on_the_files_own_positions_and_beams(plan):
 
 def test_structure_follows_plan_format_doc(plan):
     doc = json.loads(plan.to_json())
-    assert doc["format"] == "a2g-isac-plan" and doc["version"] == 1
-    assert {"scheme", "asr_bps_hz", "summary", "scenario", "solver", "start", "slots"} <= set(doc)
+    assert doc["format"] == "a2g-isac-plan" and doc["version"] == 2
+    assert {"scheme", "asr_bps_hz", "summary", "scenario", "solver", "start", "reference", "slots"} <= set(doc)
+    assert doc["reference"]["kind"] == "linear"  # no dynamics limits in this scenario: the paper's legs
     sc = plan.scenario
     assert len(doc["slots"]) == sc.n_slots
-    assert doc["start"]["alice"] == {"x_m": 0.0, "y_m": 0.0, "alt_m": 120.0}
+    start = doc["start"]["alice"]
+    assert {k: start[k] for k in ("x_m", "y_m", "alt_m")} == {"x_m": 0.0, "y_m": 0.0, "alt_m": 120.0}
+    assert (start["vx_mps"], start["vy_mps"]) == pytest.approx(tuple(plan.alice_m[1] - plan.alice_m[0]) / np.float64(sc.dt_s))
     for i, s in enumerate(doc["slots"]):
         assert s["n"] == i + 1 and s["t_s"] == pytest.approx((i + 1) * sc.dt_s)
         assert s["phase"] in ("SC", "SCS")
         assert (s["target"] is None) == (s["phase"] == "SC")
-        assert set(s["alice"]) == {"x_m", "y_m", "alt_m"}
+        assert set(s["alice"]) == {"x_m", "y_m", "alt_m", "vx_mps", "vy_mps", "ax_mps2", "ay_mps2"}
         for key in ("W_a", "W_j", "R_r"):
             assert np.shape(s[key]) == (4, 4, 2)
         for key in ("w_a", "w_j"):
