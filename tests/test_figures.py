@@ -18,9 +18,12 @@ PAPER_FIGURES = {"trajectories_case1", "trajectories_case2", "sensing_slots_case
                  "asr_vs_pa", "asr_vs_pj", "asr_vs_antennas"}
 
 
+BEYOND_PAPER = {"asr_vs_accel"}  # figures of our own (docs/results.md, "Beyond the paper")
+
+
 def test_twelve_figure_files_load_and_expand():
     files = figure_files(FIGURES_DIR)
-    assert set(files) == PAPER_FIGURES
+    assert set(files) == PAPER_FIGURES | BEYOND_PAPER
     for name, path in files.items():
         spec = load_figure(path, known_schemes=None)
         for quick in (False, True):
@@ -95,3 +98,14 @@ def test_cli_user_errors(tmp_path, capsys):
     assert "NAME: got 'no_such_figure'" in capsys.readouterr().err
     assert main(["figures", "asr_vs_pa", "--out", str(tmp_path), "--jobs", "0"]) == 2
     assert main(["figures", "asr_vs_pa", "--out", str(tmp_path), "--scheme", "warp"]) == 2
+
+
+def test_accel_sweep_has_an_ideal_reference_line_and_infeasible_low_limits():
+    spec = load_figure(FIGURES_DIR / "asr_vs_accel.yaml")
+    pts = [p for p in spec.points() if p.scheme == "fhf"]
+    ideal = [p for p in pts if p.series == "ideal kinematics"]
+    assert ideal and all("a_max_mps2" not in p.scenario["uav"] for p in ideal)  # series wins over x: null = absent
+    low = [p for p in pts if p.series != "ideal kinematics" and p.x <= 3]
+    assert low and all(p.invalid and p.invalid.startswith("case1-flyable.yaml: timing.t_s") for p in low)
+    assert all("/" not in p.invalid.split(":")[0] for p in low)  # the file by name, no machine path
+
