@@ -30,13 +30,16 @@ It follows PX4's offboard rules (and ArduPilot's GUIDED ones):
 Every setpoint is computed when it is sent, for the vehicle time ``clock.vehicle_s(now)``
 (a :class:`~mavlink_bridge.timesync.ClockMap` from TIMESYNC); nothing is queued, so a late
 wake-up of the GCS never sends a stale setpoint.  ``time_boot_ms`` carries that vehicle
-time.  **Rate**: ``rate_hz`` (default 20) in the vehicle's time, i.e. ``rate_hz x
+time; the state is the reference at that time plus ``lead_s`` (default half a period):
+PX4 holds a setpoint until the next one, so a setpoint aimed at the middle of the period
+it is held for has no mean lag (v / (2 f) = 0.5 m at 20 m/s and 20 Hz otherwise).  Sends
+are scheduled on the grid t0 + k / rate of the vehicle's clock, so they line up with the
+slot times.  **Rate**: ``rate_hz`` (default 20) in the vehicle's time, i.e. ``rate_hz x
 clock.rate`` per wall second for a vehicle on a fast simulated clock, capped at
 ``max_wall_hz`` (default 250 Hz per vehicle; above the cap the vehicle-time rate drops to
 ``max_wall_hz / clock.rate`` -- at speedup 50 that is 5 Hz, still above PX4's 2 Hz
 minimum but a coarse reference; fly offboard at 1x, which is what `a2g-isac run` does).
-A send is scheduled on a fixed grid; a late tick sends one setpoint and skips the missed
-grid points rather than bursting.
+A late tick sends one setpoint and skips the missed grid points rather than bursting.
 
 Test hooks: ``drop_fraction`` (seeded by ``seed``) drops that fraction of setpoint
 datagrams before they reach the link; ``cut_at_s``/``cut_for_s`` (vehicle time since t0)
@@ -266,7 +269,8 @@ class OffboardStreamer:
                  rate_hz: float = 20.0, max_wall_hz: float = 250.0, prestream_s: float = 1.5, tail_s: float = 1.0,
                  autopilot: str = "generic", frame: str = "local_ned", origin: Origin | None = None,
                  drop_fraction: float = 0.0, seed: int = 0, cut_at_s: float | None = None,
-                 cut_for_s: float = math.inf, timeouts: Timeouts = Timeouts(), yaw: float | None = None):
+                 cut_for_s: float = math.inf, timeouts: Timeouts = Timeouts(), yaw: float | None = None,
+                 lead_s: float | None = None):
         if not (rate_hz > 0 and max_wall_hz > 0):
             raise ValueError(f"rate_hz / max_wall_hz: got {rate_hz} / {max_wall_hz}; allowed: > 0")
         if not 0.0 <= drop_fraction < 1.0:
@@ -284,6 +288,9 @@ class OffboardStreamer:
         self.frame, self.origin, self.yaw = frame, origin, yaw
         self.wall_hz = min(rate_hz * clock.rate, max_wall_hz)
         self.period_wall_s = 1.0 / self.wall_hz
+        self.period_s = self.period_wall_s * clock.rate  # vehicle time
+        # a vehicle holds each setpoint until the next (PX4): aim it at the middle of the period it is held for
+        self.lead_s = 0.5 * self.period_s if lead_s is None else float(lead_s)
         self.prestream_s, self.tail_s = float(prestream_s), float(tail_s)
         self.drop_fraction, self.cut_at_s, self.cut_for_s = float(drop_fraction), cut_at_s, float(cut_for_s)
         self._rng = np.random.default_rng(seed)
@@ -323,6 +330,7 @@ class OffboardStreamer:
                                                       f"(now {tv:.3f} s): choose t0 later")
         self._stream_from_s = tv
         self._next_send = now
+        self._k = math.floor((tv - self.t0_s) / self.period_s)  # grid index of the first send
         return self.tick(now)
 
     def receive(self, msg, now: float) -> Output:
@@ -372,9 +380,10 @@ class OffboardStreamer:
             sp = self._setpoint(now, tv)
             if sp is not None:
                 send.append(sp)
-            # fixed grid; a late tick skips the missed grid points instead of bursting
-            k = max(1, math.floor((now - self._next_send) / self.period_wall_s) + 1)
-            self._next_send += k * self.period_wall_s
+            # a fixed grid t0 + k period in vehicle time (so sends line up with the slot times); a late
+            # tick skips the missed grid points instead of bursting
+            self._k = max(self._k + 1, math.floor((tv - self.t0_s) / self.period_s + 1e-9) + 1)
+            self._next_send = self.clock.gcs_s(self.t0_s + self._k * self.period_s)
         self._set_deadline()
         return Output(send=tuple(send), handled=bool(send))
 
@@ -396,7 +405,7 @@ class OffboardStreamer:
         if self.drop_fraction and self._rng.random() < self.drop_fraction:
             self._counts["dropped"] += 1
             return None
-        pos, vel, acc = (x[0] for x in self.reference.sample(t))
+        pos, vel, acc = (x[0] for x in self.reference.sample(t + self.lead_s))
         ms = int(round(tv * 1000.0))
         if self.frame == "global_int":
             msg = setpoint_global_int(self._m, self.target, ms, pos, vel, acc, self.origin, yaw=self.yaw)

@@ -5,6 +5,13 @@ back and compare.  Verify passes when the downloaded mission equals the uploaded
 within tolerance (degE7 +-1, floats to float32 precision, frames 3 ~ 6, seq 0 ignored
 with home-at-seq-0 since the vehicle reports its own home there) and the downloaded
 table has the uploaded CRC32 and identical entries.
+
+This is the one GCS path for plans: `a2g-isac upload` calls :func:`upload_plan` with its
+own links; `a2g-isac run` and `a2g-isac fly` pass their :class:`GroundStation` (``gs=``,
+links named by the UAV name or the target's label), so telemetry keeps flowing to them;
+`fly`, which flies an already-uploaded plan, runs it with ``upload=False`` (download and
+compare only: the vehicles must hold this very plan).  :func:`open_links` opens the
+links the same way for all three.
 """
 
 from __future__ import annotations
@@ -24,7 +31,7 @@ from .mission_encoding import encode_mission, uav_names
 from .mission_protocol import Timeouts
 
 __all__ = ["VehicleTarget", "Payload", "VehicleReport", "UploadReport", "UploadError", "payload_for", "upload_plan",
-           "verify_downloads"]
+           "verify_downloads", "open_links", "upload_jobs", "check_plan_targets"]
 
 
 @dataclass(frozen=True)
@@ -64,6 +71,8 @@ class VehicleReport:
     mismatches: list = field(default_factory=list)
     errors: list = field(default_factory=list)
     elapsed_s: float = 0.0
+    downloaded_items: tuple | None = None  # the mission as read back (verify)
+    downloaded_table: BeamTable | None = None  # the table as read back (verify)
 
     @property
     def ok(self) -> bool:
@@ -81,6 +90,9 @@ class UploadReport:
     @property
     def ok(self) -> bool:
         return all(v.ok for v in self.vehicles)
+
+    def vehicle(self, name: str) -> VehicleReport:
+        return next(v for v in self.vehicles if v.target.name == name)
 
     def lines(self) -> list[str]:
         out = []
@@ -115,62 +127,100 @@ def verify_downloads(target: VehicleTarget, payload: Payload, mission_items, tab
     return out
 
 
+def check_plan_targets(plan, targets) -> None:
+    """Every UAV of the plan has a target (raises :class:`A2GError` naming the missing ones)."""
+    names = uav_names(plan)
+    missing = [n for n in names if n not in {t.name for t in targets}]
+    if missing:
+        raise A2GError(f"plan {plan.scheme!r} has {', '.join(names)}; no connection given for {', '.join(missing)}")
+
+
+def open_links(targets, *, signing=None, name=lambda t: t.label) -> list[VehicleLink]:
+    """One :class:`VehicleLink` per target (signing link ids 0, 1, ...); closes what it opened on failure."""
+    links = []
+    try:
+        for i, t in enumerate(targets):
+            links.append(VehicleLink(name(t), t.connection, t.sysid, t.compid,
+                                     signing=None if signing is None else signing.with_link_id(i)))
+    except BaseException:
+        for link in links:  # do not leak the sockets already opened
+            link.close()
+        raise
+    return links
+
+
+def upload_jobs(payload: Payload, target: VehicleTarget, *, timeouts: Timeouts = Timeouts(), upload: bool = True,
+                verify: bool = True) -> list:
+    """The operation factories of one vehicle: upload mission, upload table, download both (verify)."""
+    tgt = (target.sysid, target.compid)
+    ops = []
+    if upload:
+        ops += [lambda: upload_op(payload.mission, tgt, timeouts=timeouts),
+                lambda: table_upload_op(payload.table, tgt, timeouts=timeouts)]
+    if verify:
+        ops += [lambda: download_op(tgt, timeouts=timeouts),
+                lambda: table_download_op(tgt, timeouts=timeouts)]
+    return ops
+
+
 def upload_plan(plan, targets, *, signing=None, timeouts: Timeouts = Timeouts(), verify: bool = True,
                 progress=None, on_result=None, attempts: int = 3, tlog=None,
-                raise_on_error: bool = True) -> UploadReport:
+                raise_on_error: bool = True, gs: GroundStation | None = None, upload: bool = True,
+                on_message=None, deadline_s: float | None = None) -> UploadReport:
     """Upload ``plan`` to every target concurrently (and verify).  Raises :class:`UploadError`.
 
     ``targets``: :class:`VehicleTarget` per UAV of the plan.  ``signing``: a
     :class:`~mavlink_bridge.signing.Signing` used on every link (link ids 0, 1, ...).
     ``progress(label, Progress)``: per item; ``on_result(label, JobResult)`` per operation;
     ``attempts``: see :class:`~mavlink_bridge.link.GroundStation`; ``tlog``: path of a .tlog.
+    ``gs``: run on this ground station instead of opening links (its links are named by
+    the UAV name or the target label; ``signing``/``tlog`` are then the station's);
+    ``upload=False``: only download and compare; ``on_message``: every message received.
     """
     targets = list(targets)
-    names = uav_names(plan)
-    missing = [n for n in names if n not in {t.name for t in targets}]
-    if missing:
-        raise A2GError(f"plan {plan.scheme!r} has {', '.join(names)}; no connection given for {', '.join(missing)}")
+    check_plan_targets(plan, targets)
+    if not upload and not verify:
+        raise A2GError("upload_plan: nothing to do (upload and verify both off)")
     payloads = {t.name: payload_for(plan, t.name, t.home_at_seq0) for t in targets}
-    if tlog is not None and isinstance(tlog, (str, os.PathLike)):
-        parent = os.path.dirname(os.path.abspath(tlog))
-        if not os.path.isdir(parent) or not os.access(parent, os.W_OK) or os.path.isdir(tlog):
-            raise A2GError(f"--tlog: got {str(tlog)!r}; allowed: a file path in an existing, writable directory")
-    links = []
+    own = gs is None
+    if own:
+        if tlog is not None and isinstance(tlog, (str, os.PathLike)):
+            parent = os.path.dirname(os.path.abspath(tlog))
+            if not os.path.isdir(parent) or not os.access(parent, os.W_OK) or os.path.isdir(tlog):
+                raise A2GError(f"--tlog: got {str(tlog)!r}; allowed: a file path in an existing, writable directory")
+        links = open_links(targets, signing=signing)
+        gs = GroundStation(links, tlog=tlog)
+        names = {t.name: t.label for t in targets}
+    else:
+        names = {t.name: (t.name if t.name in gs.links else t.label) for t in targets}
+        unknown = [n for n in names.values() if n not in gs.links]
+        if unknown:
+            raise A2GError(f"upload_plan: the ground station has no link named {', '.join(unknown)}")
+    jobs = {names[t.name]: upload_jobs(payloads[t.name], t, timeouts=timeouts, upload=upload, verify=verify)
+            for t in targets}
     try:
-        for i, t in enumerate(targets):
-            links.append(VehicleLink(t.label, t.connection, t.sysid, t.compid,
-                                     signing=None if signing is None else signing.with_link_id(i)))
-    except BaseException:
-        for link in links:  # do not leak the sockets already opened
-            link.close()
-        raise
-    jobs = {}
-    for t, link in zip(targets, links):
-        p = payloads[t.name]
-        tgt = (t.sysid, t.compid)
-        ops = [lambda p=p, tgt=tgt: upload_op(p.mission, tgt, timeouts=timeouts),
-               lambda p=p, tgt=tgt: table_upload_op(p.table, tgt, timeouts=timeouts)]
-        if verify:
-            ops += [lambda tgt=tgt: download_op(tgt, timeouts=timeouts),
-                    lambda tgt=tgt: table_download_op(tgt, timeouts=timeouts)]
-        jobs[link.name] = ops
-    with GroundStation(links, tlog=tlog) as gs:
-        results = gs.run(jobs, progress=progress, on_result=on_result, attempts=attempts)
+        results = gs.run(jobs, progress=progress, on_result=on_result, attempts=attempts, on_message=on_message,
+                         deadline_s=deadline_s)
+    finally:
+        if own:
+            gs.close()
     reports = []
-    for t, link in zip(targets, links):
+    for t in targets:
         p = payloads[t.name]
-        res: list[JobResult] = results[link.name]
+        res: list[JobResult] = results[names[t.name]]
         rep = VehicleReport(t, len(p.mission), len(p.table.entries), p.table.crc32, res,
                             elapsed_s=sum(j.elapsed_s for j in res))
-        expected = len(jobs[link.name])
+        expected = len(jobs[names[t.name]])
         if res and not res[-1].outcome.ok:
             o = res[-1].outcome
             err = (BeamTableError(t.label, o) if o.operation.startswith("beam table") else MissionError(t.label, o))
             rep.errors.append(str(err))
-        elif len(res) < expected:  # pragma: no cover - a queue only stops on failure
+        elif len(res) < expected:  # a queue only stops on failure -- or at the overall deadline
             rep.errors.append(f"{t.label}: only {len(res)} of {expected} operations ran")
         elif verify:
-            dl_mission, dl_table = res[2].outcome, res[3].outcome
+            dl_mission, dl_table = res[-2].outcome, res[-1].outcome
+            rep.downloaded_items = tuple(dl_mission.items)
+            rep.downloaded_table = BeamTable(tuple(dl_table.items), p.table.n_slots, p.table.slot_s)
             rep.mismatches = verify_downloads(t, p, dl_mission.items, dl_table.items, dl_table.checksum)
             rep.errors += rep.mismatches
         reports.append(rep)
@@ -178,4 +228,3 @@ def upload_plan(plan, targets, *, signing=None, timeouts: Timeouts = Timeouts(),
     if raise_on_error and not report.ok:
         raise UploadError(report)
     return report
-

@@ -16,14 +16,19 @@ from planner.errors import A2GError
 COMMAND_MODULES = ("planner.cli", "planner.figures.cli", "mavlink_bridge.cli", "sim.cli_commands")
 
 
-def build_parser() -> argparse.ArgumentParser:
+# commands whose process must start fast: only their own module is imported (the vehicle
+# processes of `run` would otherwise pay for the planner's solver and plotting imports)
+FAST_COMMANDS = {"vehicle": ("sim.cli_commands",)}
+
+
+def build_parser(modules=COMMAND_MODULES) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="a2g-isac",
         description="Plan secure communication and sensing missions for two UAVs, upload them over MAVLink, "
                     "fly them on emulated vehicles and verify the result.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for name in COMMAND_MODULES:
+    for name in modules:
         try:
             module = importlib.import_module(name)
         except ModuleNotFoundError as e:
@@ -35,7 +40,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(FAST_COMMANDS.get(argv[0], COMMAND_MODULES) if argv else COMMAND_MODULES)
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)

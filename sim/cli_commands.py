@@ -1,4 +1,4 @@
-"""`a2g-isac vehicle` and `a2g-isac run`, registered into the top-level CLI (:mod:`sim.cli`)."""
+"""`a2g-isac vehicle`, `a2g-isac run` and `a2g-isac fly`, registered into the top-level CLI (:mod:`sim.cli`)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import sys
 
 from planner.errors import A2GError
 
-__all__ = ["register", "cmd_vehicle", "cmd_run", "parse_triple"]
+__all__ = ["register", "cmd_vehicle", "cmd_run", "cmd_fly", "parse_triple"]
 
 
 def register(sub) -> None:
@@ -42,23 +42,65 @@ def register(sub) -> None:
     v.set_defaults(func=cmd_vehicle)
 
     r = sub.add_parser(
-        "run", help="plan, start two emulated vehicles, upload, fly, verify and report",
+        "run", help="plan, start two emulated vehicles, upload, fly, verify from the onboard logs and report",
         description="Plan MISSION.yaml, start one emulated vehicle per UAV on free loopback ports, upload and verify "
-                    "missions and beamformer tables, arm, start both at one shared t0, collect telemetry until both "
-                    "finish, verify the flight against the plan with the planner's model and write report.json, "
-                    "plan-<scheme>.json, gcs.tlog and PNG plots to OUT/.  Exit 0 only if every check passes.")
+                    "missions and beamformer tables, arm, align clocks with TIMESYNC, fly from one shared t0 -- "
+                    "streaming the plan's reference as offboard setpoints (default) or letting the vehicles fly the "
+                    "stored mission -- download both onboard flight logs, verify the flight against the plan with the "
+                    "planner's model and write report.json, plan-<scheme>.json, gcs.tlog and PNG plots to OUT/.  "
+                    "Exit 0 only if every check passes; 1 if a check fails (a failsafe included).  See docs/sim.md.")
     r.add_argument("mission", help="mission YAML file")
     r.add_argument("-o", "--out", default=None, help="output directory (default out/<mission name>)")
     r.add_argument("--scheme", default="proposed", help="planning scheme (default proposed)")
-    r.add_argument("--speedup", type=float, default=50.0, help="simulated-time speedup of the vehicles (default 50)")
+    _flight_args(r)
+    r.add_argument("--dynamics", default="multirotor", choices=DYNAMICS_CHOICES,
+                   help="vehicle dynamics (SIM_DYNAMICS): multirotor = PX4-like jerk-limited navigator and position "
+                        "controller (default); ideal = the paper's point mass")
+    r.add_argument("--speedup", type=float, default=None,
+                   help="simulated-time speedup of the vehicles (default: 1 for offboard -- real time, 50 ms of wall "
+                        "time per setpoint period, so a busy machine cannot break the stream -- and 50 for mission)")
     r.add_argument("--accel-limit", type=float, default=None, metavar="A",
-                   help="fly with this acceleration limit [m/s^2] instead of ideal kinematics")
-    r.add_argument("--accel-cost", type=float, default=5.0, metavar="A",
-                   help="after the ideal flight, fly once more with this acceleration limit and report what it "
-                        "costs (0 = skip; default 5 m/s^2)")
+                   help="set the vehicles' MPC_ACC_HOR_MAX [m/s^2] (default: the vehicle's own)")
+    r.add_argument("--other-mode-cost", action=argparse.BooleanOptionalAction, default=True,
+                   help="also fly the other control mode in the lockstep model and report what it costs (default on)")
     r.add_argument("--signing-key", metavar="FILE", help="sign the links to both vehicles with this key")
-    r.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     r.set_defaults(func=cmd_run)
+
+    f = sub.add_parser(
+        "fly", help="fly an uploaded plan on any MAVLink vehicles and verify it (same code as run)",
+        description="Fly PLAN.json on vehicles that already hold it (`a2g-isac upload`): read missions and tables back "
+                    "and compare, arm, TIMESYNC, stream the reference as offboard setpoints (or start the missions) "
+                    "from one shared t0, download the onboard logs, verify and write report.json to OUT/.  "
+                    "Connection strings as for upload.  See docs/sim.md.")
+    f.add_argument("plan", metavar="PLAN.json", help="plan file written by `a2g-isac plan` or `run`")
+    f.add_argument("--alice", required=True, metavar="CONN", help="Alice's connection, e.g. udpout:127.0.0.1:14551")
+    f.add_argument("--jack", metavar="CONN", help="Jack's connection (required unless the plan is single-UAV)")
+    f.add_argument("-o", "--out", default=None, help="output directory (default out/<mission name>-fly)")
+    _flight_args(f)
+    f.add_argument("--clock-rate", type=float, default=1.0, metavar="R",
+                   help="vehicle seconds per wall second (1 for real vehicles; an emulated vehicle's --speedup)")
+    key = f.add_mutually_exclusive_group()
+    key.add_argument("--signing-key", metavar="FILE", help="sign with this 32-byte key (raw or 64 hex digits)")
+    key.add_argument("--signing-passphrase", metavar="TEXT", help="sign with SHA-256(TEXT) as the key")
+    f.add_argument("--home-at-seq0", action=argparse.BooleanOptionalAction, default=None,
+                   help="mission read-back convention (default: the plan's mavlink.home_at_seq0)")
+    f.set_defaults(func=cmd_fly)
+
+
+CONTROL_CHOICES = ("offboard", "mission")
+DYNAMICS_CHOICES = ("multirotor", "ideal")
+
+
+def _flight_args(p) -> None:
+    p.add_argument("--control", default="offboard", choices=CONTROL_CHOICES,
+                   help="offboard = stream the plan's reference as SET_POSITION_TARGET_LOCAL_NED at 20 Hz (PX4 "
+                        "OFFBOARD / ArduPilot GUIDED; default); mission = the vehicles fly the stored timed mission")
+    p.add_argument("--drop-setpoints", type=float, default=0.0, metavar="F",
+                   help="fault injection: drop this fraction of setpoint datagrams (seeded; offboard only)")
+    p.add_argument("--cut-stream", default=None, metavar="AT[:FOR]",
+                   help="fault injection: stop sending setpoints AT s after t0 for FOR s (default: for good); "
+                        "longer than COM_OF_LOSS_T makes the vehicle fail safe to hold and the run fail")
+    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
 
 
 def parse_triple(text: str) -> tuple[float, float, float]:
@@ -148,3 +190,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     from .run import run_mission
 
     return run_mission(args)
+
+
+def cmd_fly(args: argparse.Namespace) -> int:
+    from .run import fly_mission
+
+    return fly_mission(args)

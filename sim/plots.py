@@ -13,7 +13,7 @@ import numpy as np  # noqa: E402
 __all__ = ["plot_flown_tracks", "plot_flown_rates"]
 
 
-def plot_flown_tracks(plan, report, tracks: dict, path) -> Path:
+def plot_flown_tracks(plan, report, tracks: dict, path, source: str = "telemetry") -> Path:
     sc = plan.scenario
     fig, ax = plt.subplots(figsize=(7, 6))
     for uav, planned, flown_slots, c in (("alice", plan.alice_m, report.alice_slots_enu_m, "tab:blue"),
@@ -24,7 +24,7 @@ def plot_flown_tracks(plan, report, tracks: dict, path) -> Path:
         tr = tracks.get(uav)
         if tr is not None and len(tr):
             sel = (tr.t_s >= report.t0_s - 1e-9)
-            ax.plot(tr.enu_m[sel, 0], tr.enu_m[sel, 1], "--", color=c, lw=1, label=f"{uav}: flown (telemetry)")
+            ax.plot(tr.enu_m[sel, 0], tr.enu_m[sel, 1], "--", color=c, lw=1, label=f"{uav}: flown ({source})")
         if flown_slots is not None:
             ax.plot(flown_slots[:, 0], flown_slots[:, 1], "x", color=c, ms=5, label=f"{uav}: flown at slot times")
     ax.plot(*sc.bob_m, "^", color="tab:green", ms=11, label="Bob")
@@ -43,7 +43,7 @@ def plot_flown_tracks(plan, report, tracks: dict, path) -> Path:
     return Path(path)
 
 
-def plot_flown_rates(plan, report, path, accel_cost: dict | None = None) -> Path:
+def plot_flown_rates(plan, report, path, other_cost: dict | None = None) -> Path:
     sc = plan.scenario
     n = np.arange(1, sc.n_slots + 1)
     fig, ax = plt.subplots(figsize=(8, 4.5))
@@ -51,9 +51,9 @@ def plot_flown_rates(plan, report, path, accel_cost: dict | None = None) -> Path
            label=f"planned (ASR {report.planned_asr_bps_hz:.3f})")
     ax.bar(n + 0.2, report.flown_rates_bps_hz, width=0.4, color="tab:green", alpha=0.8,
            label=f"flown (ASR {report.flown_asr_bps_hz:.3f})")
-    if accel_cost is not None:
-        ax.plot(n, accel_cost["flown_rates_bps_hz"], "o-", color="tab:red", ms=3, lw=1,
-                label=f"flown with {accel_cost['accel_mps2']:g} m/s^2 limit (ASR {accel_cost['flown_asr_bps_hz']:.3f})")
+    if other_cost is not None and other_cost.get("available"):
+        ax.plot(n, other_cost["flown_rates_bps_hz"], "o-", color="tab:red", ms=3, lw=1,
+                label=f"{other_cost['control']} control, lockstep model (ASR {other_cost['flown_asr_bps_hz']:.3f})")
     sens = plan.targets >= 0
     ax.plot(n[sens], np.zeros(sens.sum()), "v", color="k", ms=5, label="sensing slot")
     ax.set_xlabel("slot n")

@@ -1,27 +1,36 @@
-"""`a2g-isac run`: plan -> two emulated vehicles -> upload and verify -> fly -> check -> report.
+"""`a2g-isac run` and `a2g-isac fly`: one GCS path from a plan to a verified flight.
 
-Steps (docs/sim.md, "run"):
+``run`` = plan + start two emulated vehicles + :func:`fly_plan` (upload) + verify + report;
+``fly`` = :func:`fly_plan` (no upload: the vehicles already hold the plan, which is read
+back and compared) against any MAVLink endpoints + verify + report.  Both use the bridge's
+uploader (:func:`mavlink_bridge.uploader.upload_plan`), its connection layer
+(:class:`mavlink_bridge.link.GroundStation`) and return one :class:`sim.verify.Flight`.
 
-1. plan the mission with the scheme (planner), write ``plan-<scheme>.json`` and the plan plots;
-2. open one GCS socket per UAV on a free loopback port (``udpin:127.0.0.1:0``) and start one
-   vehicle process per UAV sending to it (``udpout``), all on one shared simulated clock
-   (same ``--clock-epoch``), airborne at the plan's start point, home = the scenario origin;
-3. per vehicle, concurrently (:class:`mavlink_bridge.link.GroundStation`): set parameters
-   (speed limit, acceleration limit, telemetry rate aligned to dt), upload the mission and
-   the beamformer table, download both back and compare (items within degE7 rounding,
-   table by CRC32 and entries), arm;
-4. choose t0 on the shared clock a little ahead, set SIM_START_T = t0 on both, send
-   MISSION_START to both: both leave their start point at exactly t0;
-5. record telemetry until both report the mission COMPLETE and t0 + T has passed;
-6. :func:`sim.verify.verify` the flight; fly the same vehicles in lockstep with an
-   acceleration limit to report what it costs; write ``report.json``, ``gcs.tlog`` (every
-   frame the GCS sent or received), ``flown-tracks.png``, ``flown-rates.png``; print the table.
+:func:`fly_plan`, on one ground station, per vehicle concurrently (docs/sim.md, "run"):
 
-Vehicle processes are stopped on every path out (:class:`sim.procs.VehicleProcesses`).
+1. wait for each vehicle's heartbeat (its autopilot type picks the mode numbers);
+2. upload mission and beamformer table (``run``) and read both back and compare (both):
+   the table is what the vehicles apply per slot, the mission is the mission-mode flight
+   plan and, in offboard control, the fallback and the record;
+3. arm; TIMESYNC each vehicle (offset and round trip reported; the alignment error --
+   against the known shared clock in ``run``, rtt/2 otherwise -- must be < 10 ms);
+4. pick a shared t0 on the vehicles' clocks far enough ahead for the pre-stream;
+5. **offboard**: stream both references (:class:`mavlink_bridge.offboard.OffboardStreamer`,
+   20 Hz of vehicle time: pre-stream, OFFBOARD, stream to t0 + T + 1 s, hold);
+   **mission**: SIM_START_T = t0 and MISSION_START on both, wait until both report
+   COMPLETE after t0 + T;
+6. download each vehicle's onboard flight log (LOG_* protocol,
+   :class:`mavlink_bridge.log_protocol.LogFetchOp`) and read it (:mod:`sim.flightlog`):
+   verification uses the log; the live telemetry is progress display and an
+   informational gap statistic.
+
+Vehicle processes of ``run`` are stopped on every path out (:class:`sim.procs.VehicleProcesses`).
 """
 
 from __future__ import annotations
 
+import dataclasses
+import inspect
 import json
 import math
 import shutil
@@ -29,6 +38,7 @@ import socket
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -37,7 +47,26 @@ from planner.errors import A2GError
 
 from .procs import RunError  # a step of `run` failed at run time: exit code 1
 
-__all__ = ["run_mission", "fly_over_udp", "RunError"]
+__all__ = ["run_mission", "fly_mission", "fly_plan", "FlyOptions", "RunError", "CONTROLS", "DYNAMICS",
+           "DEFAULT_SPEEDUP", "other_mode_cost", "TIMESYNC_LIMIT_S"]
+
+CONTROLS = ("offboard", "mission")
+DYNAMICS = ("multirotor", "ideal")
+# offboard: 1x real time -- the setpoint stream has 50 ms of wall time per period, so a 7-30 ms
+# scheduling hiccup of a busy machine costs nothing.  Mission: the vehicle flies its stored
+# mission on its own simulated clock and the log is recorded on that clock, so it can run fast.
+DEFAULT_SPEEDUP = {"offboard": 1.0, "mission": 10.0}
+TELEMETRY_WALL_HZ = 25.0  # per stream: live telemetry is display only, it must not load a busy machine
+TIMESYNC_LIMIT_S = 0.010
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+HEARTBEAT_WAIT_S = 60.0
+
+
+def _quick():
+    from mavlink_bridge.mission_protocol import Timeouts
+
+    return Timeouts(0.5, 0.25, 3)
+_AUTOPILOT_NAMES = {3: "ardupilot", 12: "px4"}  # MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_AUTOPILOT_PX4; else generic
 
 
 def _log(quiet):
@@ -45,6 +74,366 @@ def _log(quiet):
         if not quiet:
             print(line, file=sys.stderr, flush=True)
     return log
+
+
+@dataclass(frozen=True)
+class FlyOptions:
+    """How :func:`fly_plan` flies (see the module docstring).
+
+    ``clock_rate``: vehicle seconds per GCS second (the vehicles' speedup; 1 for real
+    vehicles).  ``true_clock``: the vehicles' clock if known (``run``: the shared simulated
+    clock), to report TIMESYNC's error.  ``drop_fraction``/``seed``, ``cut_at_s``/``cut_for_s``:
+    fault injection into the setpoint stream (tests).  ``dynamics``: recorded in the flight.
+    """
+
+    control: str = "offboard"
+    clock_rate: float = 1.0
+    true_clock: object = None  # mavlink_bridge.timesync.ClockMap
+    rate_hz: float = 20.0
+    prestream_s: float = 1.5
+    tail_s: float = 1.0
+    drop_fraction: float = 0.0
+    seed: int = 0
+    cut_at_s: float | None = None
+    cut_for_s: float = math.inf
+    timesync_samples: int = 10
+    start_margin_wall_s: float = 1.0
+    frame: str = "local_ned"
+    dynamics: str | None = None
+    download_logs: bool = True
+    telemetry_hz: float = 10.0
+
+
+def _autopilot(msg) -> str:
+    return _AUTOPILOT_NAMES.get(int(msg.autopilot), "generic")
+
+
+def fly_plan(plan, gs, targets, opts: FlyOptions, *, upload: bool, on_message=None, log=lambda s: None,
+             check_alive=lambda: None):
+    """Fly ``plan`` on the vehicles behind ``gs`` (links named by UAV).
+
+    Returns (:class:`sim.verify.Flight`, info) -- info: per-vehicle transfers, the
+    autopilot type each heartbeat claims, link statistics.
+
+    ``targets``: :class:`mavlink_bridge.uploader.VehicleTarget` per UAV.  ``upload``: upload
+    mission and table first (``run``); otherwise only read back and compare (``fly``).
+    ``check_alive()``: raises if a vehicle process died (``run``).  Raises :class:`RunError`.
+    """
+    from mavlink_bridge.command import CommandClient, ParamSetOp, arm_op, mission_start_op
+    from mavlink_bridge.geodesy import Origin
+    from mavlink_bridge.timesync import TimesyncOp
+    from mavlink_bridge.uploader import upload_plan
+
+    from .telemetry import TrackRecorder
+    from .verify import Check, Flight
+
+    sc = plan.scenario
+    targets = {t.name: t for t in targets}
+    uavs = tuple(targets)
+    origin = Origin.from_scenario(sc)
+    recs = {u: TrackRecorder(origin, targets[u].sysid) for u in uavs}
+    autopilot: dict[str, str] = {}
+    boot_seen: dict[str, tuple] = {}  # uav -> (GCS receive time, time_boot_ms s) of the last position sample
+
+    def feed(name, msg):
+        if name in recs:
+            recs[name].feed(msg)
+            if msg.get_srcSystem() == targets[name].sysid:
+                kind = msg.get_type()
+                if kind == "HEARTBEAT":
+                    autopilot.setdefault(name, _autopilot(msg))
+                elif kind == "GLOBAL_POSITION_INT":
+                    boot_seen[name] = (time.monotonic(), msg.time_boot_ms / 1000.0)
+        if on_message is not None:
+            on_message(name, msg)
+
+    def tgt(u):
+        return (targets[u].sysid, targets[u].compid)
+
+    def run_jobs(jobs, what, *, attempts=3, deadline_s=60.0):
+        res = gs.run(jobs, on_message=feed, attempts=attempts, deadline_s=deadline_s)
+        check_alive()
+        for u in jobs:
+            r = res[u]
+            if len(r) != len(jobs[u]) or not r[-1].outcome.ok:
+                raise RunError(f"{targets[u].label}: {what}: " + (r[-1].outcome.message() if r else "nothing ran"))
+        return res
+
+    # -- 1. heartbeats ----------------------------------------------------------------------------
+    # a vehicle process needs a few seconds to start (imports) on a busy machine: wait up to 60 s
+    end = time.monotonic() + HEARTBEAT_WAIT_S
+    gs.pump(HEARTBEAT_WAIT_S, feed, until=lambda: len(autopilot) == len(uavs) or time.monotonic() > end)
+    check_alive()
+    silent = [targets[u].label for u in uavs if u not in autopilot]
+    if silent:
+        why = "; ".join(filter(None, (gs.links[u].diagnosis() for u in uavs if u not in autopilot)))
+        raise RunError(f"no heartbeat from {', '.join(silent)} within {HEARTBEAT_WAIT_S:g} s" + (f" ({why})" if why else ""))
+
+    # -- 2. upload (run) and read back (both) ----------------------------------------------------
+    t_up = time.monotonic()
+    hz = telemetry_rate(sc.dt_s, opts.telemetry_hz, opts.clock_rate)
+    # GLOBAL_POSITION_INT at a rate whose interval divides dt; LOCAL_POSITION_NED off halves the traffic
+    # (best effort: a vehicle that refuses keeps its own rates; the log, not telemetry, is verified)
+    gs.run({u: [lambda u=u: CommandClient(MAV_CMD_SET_MESSAGE_INTERVAL, (33, 1e6 / hz), tgt(u),
+                                          name="SET_MESSAGE_INTERVAL"),
+                lambda u=u: CommandClient(MAV_CMD_SET_MESSAGE_INTERVAL, (32, -1), tgt(u), name="SET_MESSAGE_INTERVAL")]
+            for u in uavs}, on_message=feed, deadline_s=20.0)
+    check_alive()
+    report = upload_plan(plan, targets.values(), gs=gs, upload=upload, verify=True, on_message=feed,
+                         raise_on_error=False, deadline_s=120.0)
+    check_alive()
+    checks = []
+    for v in report.vehicles:
+        if v.downloaded_table is None:
+            raise RunError("; ".join(v.errors) or f"{v.target.label}: read-back failed")
+        u = v.target.name
+        mis = [m for m in v.mismatches if "mission verify" in m]
+        tab = [m for m in v.mismatches if "beam table verify" in m]
+        checks.append(Check(f"mission_readback_{u}", float(len(mis)), 0.0, "<=", "diffs",
+                            f"{v.mission_items} items downloaded and compared" + (f": {mis[0]}" if mis else "")))
+        checks.append(Check(f"table_readback_{u}", float(len(tab)), 0.0, "<=", "",
+                            f"{len(v.downloaded_table.entries)} entries, CRC32 {v.downloaded_table.crc32:08x} "
+                            f"(plan {v.table_crc32:08x})"))
+    tables = {v.target.name: v.downloaded_table for v in report.vehicles}
+    transfers = {v.target.name: [{"operation": j.outcome.operation, "attempts": j.attempts,
+                                  "elapsed_s": round(j.elapsed_s, 4)} for j in v.jobs] for v in report.vehicles}
+    log(f"[fly] {'uploaded, ' if upload else ''}read back and compared missions and tables in "
+        f"{time.monotonic() - t_up:.2f} s")
+
+    # -- 3. arm, TIMESYNC -------------------------------------------------------------------------
+    run_jobs({u: [lambda u=u: arm_op(tgt(u))] for u in uavs}, "arm")
+    ts_ops = {}
+
+    def ts_factory(u):
+        def make():
+            ts_ops[u] = TimesyncOp(tgt(u), samples=opts.timesync_samples, rate=opts.clock_rate)
+            return ts_ops[u]
+        return make
+    run_jobs({u: [ts_factory(u)] for u in uavs}, "TIMESYNC")
+    clocks, timesync = {}, {}
+    for u in uavs:
+        res = ts_ops[u].result
+        clocks[u] = res.clock
+        d = res.to_dict()
+        if opts.true_clock is not None:
+            d["error_s"] = res.offset_s - opts.true_clock.offset_s
+            value, how = abs(d["error_s"]), "measured offset - true offset (shared simulated clock)"
+        else:
+            value, how = res.uncertainty_s, "rtt / 2 (bound on the offset's error)"
+        # the TIMESYNC clock must be the clock of time_boot_ms (what setpoints and the log use)
+        if u in boot_seen:
+            t_rx, boot_s = boot_seen[u]
+            d["time_boot_disagreement_s"] = res.clock.vehicle_s(t_rx) - boot_s
+            slack = 0.5 * opts.clock_rate + 2.0 / hz
+            if abs(d["time_boot_disagreement_s"]) > slack:
+                raise RunError(f"{targets[u].label}: TIMESYNC says vehicle time {res.clock.vehicle_s(t_rx):.3f} s when "
+                               f"its telemetry said time_boot_ms = {boot_s:.3f} s: its TIMESYNC replies are not on "
+                               "its boot clock, so no setpoint or start time could be placed")
+        timesync[u] = d
+        checks.append(Check(f"timesync_{u}", value, TIMESYNC_LIMIT_S, "<=", "s",
+                            f"{how}; offset {res.offset_s:.6f} s, rtt {1e3 * res.rtt_s:.3f} ms"))
+        log(f"[fly] {u}: TIMESYNC offset {res.offset_s:+.6f} s, rtt {1e3 * res.rtt_s:.3f} ms"
+            + (f", error {1e3 * d['error_s']:+.3f} ms" if "error_s" in d else ""))
+
+    # -- 4. shared t0 -------------------------------------------------------------------------------
+    ref_u = uavs[0]
+    lead_s = opts.prestream_s + 1.0 if opts.control == "offboard" else 2.0  # vehicle seconds
+    t_gcs = time.monotonic() + opts.start_margin_wall_s + lead_s / opts.clock_rate
+    t0_ref = float(math.ceil(clocks[ref_u].vehicle_s(t_gcs) * 10.0) / 10.0)
+    t0 = {u: clocks[u].vehicle_s(clocks[ref_u].gcs_s(t0_ref)) for u in uavs}
+    t_end_ref = t0_ref + sc.t_s
+    log(f"[fly] t0 = {t0_ref:.3f} s on {ref_u}'s clock ({opts.control} control, {opts.clock_rate:g}x)")
+
+    # -- 5. fly -----------------------------------------------------------------------------------------
+    streams = {}
+    complete = {}
+    # SIM_START_T (the emulator's scheduled start): the mission starts there, and the beam-table slot
+    # clock starts there in both controls (slot n applied in ((n-1) dt, n dt] after t0)
+    if opts.control == "offboard":
+        res = gs.run({u: [lambda u=u: ParamSetOp("SIM_START_T", t0[u], tgt(u), timeouts=_quick())] for u in uavs},
+                     on_message=feed, attempts=1, deadline_s=10.0)
+        for u in uavs:
+            if not (res[u] and res[u][-1].outcome.ok):
+                log(f"[fly] {u}: SIM_START_T not set (not an emulated vehicle?): its beam slots start with OFFBOARD")
+    if opts.control == "offboard":
+        from mavlink_bridge.offboard import OffboardStreamer
+
+        ops = {}
+
+        def stream_factory(u):
+            def make():
+                ops[u] = OffboardStreamer(
+                    plan.reference(u), tgt(u), t0[u], clocks[u], duration_s=sc.t_s, rate_hz=opts.rate_hz,
+                    prestream_s=opts.prestream_s, tail_s=opts.tail_s, autopilot=autopilot[u], frame=opts.frame,
+                    origin=origin, drop_fraction=opts.drop_fraction, seed=opts.seed + targets[u].sysid,
+                    cut_at_s=opts.cut_at_s, cut_for_s=opts.cut_for_s)
+                return ops[u]
+            return make
+        budget = opts.start_margin_wall_s + (lead_s + sc.t_s + opts.tail_s) / opts.clock_rate + 30.0
+        res = gs.run({u: [stream_factory(u)] for u in uavs}, on_message=feed, attempts=1, deadline_s=budget)
+        check_alive()
+        for u in uavs:
+            streams[u] = ops[u].report.to_dict()
+            r = res[u][-1].outcome if res[u] else None
+            if r is None or not r.ok:
+                raise RunError(f"{targets[u].label}: {r.message() if r else 'offboard stream did not run'}")
+            s = ops[u].report
+            log(f"[fly] {u}: {s.sent} setpoints ({s.dropped} dropped, {s.cut} cut), max gap "
+                f"{1e3 * s.max_gap_s:.0f} ms" + (", LEFT OFFBOARD (failsafe)" if s.failsafe else ""))
+    else:
+        run_jobs({u: [lambda u=u: ParamSetOp("SIM_START_T", t0[u], tgt(u)),
+                      lambda u=u: mission_start_op(tgt(u))] for u in uavs}, "mission start")
+        now_ref = clocks[ref_u].vehicle_s(time.monotonic())
+        if now_ref >= t0_ref:
+            raise RunError(f"MISSION_START acknowledged after t0 = {t0_ref:g} s (vehicle clock); lower --speedup")
+        t_end = {u: t0[u] + sc.t_s + sc.dt_s for u in uavs}
+
+        def finished():
+            return all(recs[u].complete and recs[u].last_time_s >= t_end[u] for u in uavs)
+        wall = (t_end_ref - now_ref) / opts.clock_rate + 30.0
+        gs.pump(wall, feed, until=finished)
+        check_alive()
+        complete = {u: recs[u].complete for u in uavs}
+        if not finished():
+            log("[fly] warning: not every vehicle reported the mission complete in time")
+        gs.pump(2.0 / max(opts.clock_rate, 1.0), feed)  # let the log cover t0 + T + dt
+
+    # -- 6. onboard logs ----------------------------------------------------------------------------------
+    logs, raw_logs = {}, {}
+    if opts.download_logs:
+        logs, raw_logs = _download_logs(gs, uavs, tgt, feed, log, check_alive)
+    shift = {u: t0_ref - t0[u] for u in uavs}  # onto the reference vehicle's clock
+    telemetry = {u: _shift_track(recs[u].track(), shift[u]) for u in uavs}
+    if logs and all(logs.get(u) is not None for u in uavs):
+        logs = {u: dataclasses.replace(logs[u], t_s=logs[u].t_s + shift[u]) if shift[u] else logs[u] for u in uavs}
+        tracks, source = {u: logs[u].track() for u in uavs}, "onboard log"
+    else:
+        tracks, source = telemetry, "telemetry"
+        if opts.download_logs:
+            log("[fly] warning: no onboard logs; verifying from the live telemetry")
+    return Flight(opts.control, opts.dynamics, t0_ref, tracks, source, tables, complete=complete, telemetry=telemetry,
+                  logs=logs, streams=streams, timesync=timesync, offboard_mode=_offboard_log_code(),
+                  checks=tuple(checks)), {"transfers": transfers, "autopilot": autopilot,
+                                          "links": {u: dict(gs.links[u].stats) for u in uavs},
+                                          "log_bytes": raw_logs}
+
+
+def _aligned_rate(dt_s: float, hz: float) -> float:
+    k = max(1, round(dt_s * hz))
+    return k / dt_s
+
+
+def telemetry_rate(dt_s: float, hz: float, clock_rate: float) -> float:
+    """Live position telemetry rate [Hz of vehicle time]: near ``hz``, at most TELEMETRY_WALL_HZ of wall time,
+    and a whole number of samples per slot (so samples fall on slot times)."""
+    return _aligned_rate(dt_s, min(hz, TELEMETRY_WALL_HZ / clock_rate))
+
+
+def _shift_track(track, shift_s: float):
+    if not shift_s:
+        return track
+    from .verify import FlownTrack
+
+    return FlownTrack(track.t_s + shift_s, track.enu_m, track.vel_mps)
+
+
+def _offboard_log_code():
+    """The onboard log's mode code of the offboard mode (sim.modes), or None if this build has none."""
+    try:
+        from . import modes
+    except ImportError:  # pragma: no cover
+        return None
+    for name in ("LOG_MODE_CODES", "MODE_CODES", "BEHAVIOUR_CODES"):
+        table = getattr(modes, name, None)
+        if isinstance(table, dict):
+            for k in ("offboard", "OFFBOARD"):
+                if k in table:
+                    return int(table[k])
+    code = getattr(modes, "OFFBOARD_CODE", None)
+    return None if code is None else int(code)
+
+
+def _download_logs(gs, uavs, tgt, feed, log, check_alive) -> dict:
+    """Each vehicle's newest onboard log over the LOG_* protocol, read (None where unavailable)."""
+    try:
+        from mavlink_bridge.log_protocol import LogFetchOp
+
+        from .flightlog import read_flight_log
+    except ImportError as e:  # the log service is not in this build
+        log(f"[fly] onboard logs unavailable ({e})")
+        return {}, {}
+    t = time.monotonic()
+    res = gs.run({u: [lambda u=u: LogFetchOp(tgt(u))] for u in uavs}, on_message=feed, deadline_s=120.0)
+    check_alive()
+    out, raw = {}, {}
+    for u in uavs:
+        o = res[u][-1].outcome if res[u] else None
+        if o is None or not o.ok:
+            log(f"[fly] {u}: onboard log download failed: {o.message() if o else 'nothing ran'}")
+            out[u] = None
+            continue
+        out[u] = read_flight_log(o.data)
+        raw[u] = o.data
+    got = [u for u in uavs if out.get(u) is not None]
+    if got:
+        size = sum(len(res[u][-1].outcome.data) for u in got)
+        log(f"[fly] downloaded {len(got)} onboard log(s), {size / 1024:.0f} KiB, in {time.monotonic() - t:.2f} s")
+    return out, raw
+
+
+# --- what the other control mode would cost ----------------------------------------------------------
+def other_mode_cost(plan, control: str, dynamics: str, flown_report=None) -> dict:
+    """The other control mode, flown by the lockstep model (``sim.lockstep.fly_lockstep``) with the same dynamics."""
+    from . import lockstep
+    from .verify import Flight, Tolerances, verify_flight
+
+    other = "mission" if control == "offboard" else "offboard"
+    params = inspect.signature(lockstep.fly_lockstep).parameters
+    if "control" not in params or "dynamics" not in params:
+        return {"control": other, "dynamics": dynamics, "available": False,
+                "message": "sim.lockstep.fly_lockstep has no control=/dynamics= in this build: the other mode's "
+                           "cost is not computed"}
+    f = lockstep.fly_lockstep(plan, control=other, dynamics=dynamics)
+    flight = f if isinstance(f, Flight) else Flight(other, dynamics, f.t0_s, f.tracks, "lockstep", f.tables,
+                                                    complete=getattr(f, "complete", {}) or {})
+    tol = Tolerances(position_m=0.5) if other == "offboard" else Tolerances()
+    rep = verify_flight(plan, dataclasses.replace(flight, control=other, streams={}, checks=()), tol)
+    sc = plan.scenario
+    pos_err = max(rep.check(f"slot_position_error_{u}").value for u in flight.tracks)
+    terr = [v for v in rep.timing_errors_s.values()]
+    t_err = max((float(np.nanmax(np.abs(x))) for x in terr if np.any(np.isfinite(x))), default=math.nan)
+    return {"control": other, "dynamics": dynamics, "available": True,
+            "method": "lockstep model run of the same vehicle code",
+            "planned_asr_bps_hz": rep.planned_asr_bps_hz, "flown_asr_bps_hz": rep.flown_asr_bps_hz,
+            "asr_change_rel": (rep.flown_asr_bps_hz - rep.planned_asr_bps_hz) / max(abs(rep.planned_asr_bps_hz), 1e-12),
+            "this_mode_flown_asr_bps_hz": None if flown_report is None else flown_report.flown_asr_bps_hz,
+            "max_slot_position_error_m": pos_err, "max_slot_timing_error_s": t_err, "dt_s": sc.dt_s,
+            "passed": rep.passed, "checks_failed": len(rep.failed), "failed": [c.name for c in rep.failed],
+            "flown_rates_bps_hz": rep.flown_rates_bps_hz.tolist()}
+
+
+# --- run ----------------------------------------------------------------------------------------------
+def _check_common(args) -> None:
+    if args.control not in CONTROLS:
+        raise A2GError(f"--control: got {args.control!r}; allowed: {', '.join(CONTROLS)}")
+    drop = getattr(args, "drop_setpoints", 0.0) or 0.0
+    if not 0.0 <= drop < 1.0:
+        raise A2GError(f"--drop-setpoints: got {drop}; allowed: 0 <= F < 1")
+    if (drop or getattr(args, "cut_stream", None)) and args.control != "offboard":
+        raise A2GError("--drop-setpoints / --cut-stream: only with --control offboard")
+
+
+def _parse_cut(text):
+    if text is None:
+        return None, math.inf
+    at, sep, length = str(text).partition(":")
+    try:
+        at_s, for_s = float(at), (float(length) if sep else math.inf)
+    except ValueError:
+        at_s = for_s = math.nan
+    if not (math.isfinite(at_s) and at_s >= 0 and for_s > 0):
+        raise A2GError(f"--cut-stream: got {text!r}; allowed: AT[:FOR] seconds after t0 (AT >= 0, FOR > 0)")
+    return at_s, for_s
 
 
 def run_mission(args) -> int:
@@ -56,12 +445,17 @@ def run_mission(args) -> int:
     sc = load_scenario(args.mission)
     if args.scheme not in SCHEMES:
         raise A2GError(f"--scheme: got {args.scheme!r}; allowed: {', '.join(SCHEMES)}")
-    if not args.speedup > 0:
+    _check_common(args)
+    if args.dynamics not in DYNAMICS:
+        raise A2GError(f"--dynamics: got {args.dynamics!r}; allowed: {', '.join(DYNAMICS)}")
+    speedup = DEFAULT_SPEEDUP[args.control] if args.speedup is None else args.speedup
+    if not (speedup > 0 and math.isfinite(speedup)):
         raise A2GError(f"--speedup: got {args.speedup}; allowed: > 0")
-    for flag in ("accel_limit", "accel_cost"):
-        v = getattr(args, flag)
-        if v is not None and not (v >= 0 and math.isfinite(v)):
-            raise A2GError(f"--{flag.replace('_', '-')}: got {v}; allowed: a finite number >= 0 (m/s^2)")
+    v = args.accel_limit
+    if v is not None and not (v >= 0 and math.isfinite(v)):
+        raise A2GError(f"--accel-limit: got {v}; allowed: a finite number >= 0 (m/s^2)")
+    cut_at, cut_for = _parse_cut(getattr(args, "cut_stream", None))
+    dyn_param = _dynamics_param(args.dynamics)
     out = Path(args.out or Path("out") / sc.name)
     check_out_dir(out)  # every argument is checked before anything is written
     key = None
@@ -69,41 +463,207 @@ def run_mission(args) -> int:
         from mavlink_bridge.signing import load_key
 
         key = load_key(args.signing_key)
+    t_wall = time.monotonic()
     (plan,) = run_schemes(sc, [args.scheme], stderr_logger(args.quiet))
     write_outputs([plan], out)
     log(f"[run] planned {plan.scheme}: ASR {plan.asr_bps_hz:.4f} bps/Hz; wrote {out}/plan-{plan.scheme}.json")
 
-    accel = float(args.accel_limit or 0.0)
-    flight = fly_over_udp(plan, out, speedup=args.speedup, accel_max_mps2=accel, signing_key_file=args.signing_key,
-                          signing_key=key, log=log)
-    from .verify import FlownBeams, verify
+    opts = FlyOptions(control=args.control, clock_rate=speedup, dynamics=args.dynamics,
+                      drop_fraction=float(getattr(args, "drop_setpoints", 0.0) or 0.0), cut_at_s=cut_at,
+                      cut_for_s=cut_for)
+    flight, info = _fly_emulated(plan, out, opts, speedup=speedup, vehicle_params=dyn_param,
+                                 accel_max_mps2=args.accel_limit, signing_key_file=args.signing_key, signing_key=key,
+                                 log=log)
+    from .verify import verify_flight
 
-    beams = FlownBeams.from_tables(plan, flight["tables"]["alice"], flight["tables"].get("jack"))
-    report = verify(plan, flight["tracks"]["alice"], flight["tracks"].get("jack"), flight["t0_s"], beams,
-                    mission_complete=flight["complete"])
-    report = report.with_checks(*flight["transfer_checks"])
-
+    report = verify_flight(plan, flight)
     cost = None
-    if args.accel_cost and args.accel_cost > 0:
-        cost = acceleration_cost(plan, float(args.accel_cost), report)
-    doc = {"format": "a2g-isac-run-report", "version": 1, "mission": str(args.mission), "scheme": plan.scheme,
-           "speedup": args.speedup, "accel_limit_mps2": accel, "t0_s": flight["t0_s"],
-           "verification": report.to_dict(), "transfers": flight["transfers"], "links": flight["links"],
-           "vehicle_exit_codes": flight["exit_codes"], "acceleration_cost": cost}
+    if getattr(args, "other_mode_cost", True):
+        log(f"[run] lockstep model run of {'mission' if args.control == 'offboard' else 'offboard'} control ...")
+        cost = other_mode_cost(plan, args.control, args.dynamics, report)
+    meta = {"mission": str(args.mission), "speedup": speedup, "accel_limit_mps2": args.accel_limit,
+            "vehicle_exit_codes": info.pop("exit_codes"), "wall_time_s": None}
+    meta["wall_time_s"] = round(time.monotonic() - t_wall, 3)
+    return _finish(plan, flight, report, cost, out, meta, info, atomic_write)
+
+
+def _dynamics_param(dynamics: str) -> dict:
+    """SIM_DYNAMICS for the vehicle's --param (0 ideal, 1 multirotor), if this build's vehicle has it."""
+    from .params import PARAMS
+
+    if any(d.name == "SIM_DYNAMICS" for d in PARAMS):
+        return {"SIM_DYNAMICS": {"ideal": 0, "multirotor": 1}[dynamics]}
+    if dynamics != "ideal":
+        raise A2GError(f"--dynamics {dynamics}: this build's emulated vehicle has no SIM_DYNAMICS parameter "
+                       "(only the ideal point mass); use --dynamics ideal")
+    return {}
+
+
+# the airframe is tuned for the plan: its offboard controller needs headroom above the reference's
+# own acceleration and jerk to correct errors (PX4 defaults 5 m/s^2 and 8 m/s^3 otherwise)
+AIRFRAME_MARGIN = {"MPC_ACC_HOR_MAX": (2.0, 5.0), "MPC_JERK_MAX": (4.0, 8.0)}
+
+
+def airframe_params(sc, dynamics: str | None) -> dict:
+    """Multirotor limits for a plan with ``uav.a_max_mps2`` / ``j_max_mps3``: max(default, margin x plan limit)."""
+    if dynamics != "multirotor":
+        return {}
+    out = {}
+    for name, limit in (("MPC_ACC_HOR_MAX", getattr(sc, "a_max_mps2", None)),
+                        ("MPC_JERK_MAX", getattr(sc, "j_max_mps3", None))):
+        factor, default = AIRFRAME_MARGIN[name]
+        out[name] = default if limit is None else max(default, factor * float(limit))
+    return out
+
+
+def _fly_emulated(plan, out_dir, opts: FlyOptions, *, speedup: float, vehicle_params: dict, accel_max_mps2,
+                  signing_key_file, signing_key, log):
+    """Start one emulated vehicle per UAV on loopback (one shared simulated clock) and :func:`fly_plan` them."""
+    from mavlink_bridge.link import GroundStation
+    from mavlink_bridge.signing import Signing
+    from mavlink_bridge.timesync import ClockMap
+    from mavlink_bridge.uploader import VehicleTarget, open_links
+
+    from .lockstep import vehicle_config_for
+    from .procs import VehicleProcesses, vehicle_command
+
+    sc = plan.scenario
+    uavs = plan.uavs if hasattr(plan, "uavs") else (("alice", "jack") if plan.jack_m is not None else ("alice",))
+    sysids = {"alice": sc.alice_sysid, "jack": sc.jack_sysid}
+    targets = [VehicleTarget(u, "udpin:127.0.0.1:0", sysids[u], 1, sc.home_at_seq0) for u in uavs]
+    signing = Signing(signing_key, 0) if signing_key else None
+    tlog_path = Path(out_dir) / "gcs.tlog"
+    tlog_path.unlink(missing_ok=True)
+    links = open_links(targets, signing=signing, name=lambda t: t.name)
+    for link in links:  # a burst of telemetry at high speedup must not overflow the socket
+        try:
+            link.transport.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
+        except (AttributeError, OSError):
+            pass
+    epoch = time.monotonic()
+    opts = dataclasses.replace(opts, true_clock=ClockMap(-epoch * speedup, speedup))
+    hz = telemetry_rate(sc.dt_s, opts.telemetry_hz, opts.clock_rate)
+    params = {"SIM_TLM_HZ": hz, "MPC_XY_VEL_MAX": sc.v_max_mps * 1.01, **vehicle_params,
+              **airframe_params(sc, opts.dynamics)}
+    if accel_max_mps2 is not None:
+        params["MPC_ACC_HOR_MAX"] = accel_max_mps2
+    log_dir = tempfile.mkdtemp(prefix="a2g-vehicles-")
+    gs = GroundStation(links, tlog=str(tlog_path))
+    try:
+        with VehicleProcesses(log_dir=log_dir) as procs:
+            for link in links:
+                u = link.name
+                cfg = vehicle_config_for(plan, u)
+                cmd = vehicle_command(sysids[u], f"udpout:127.0.0.1:{link.transport.local_port}", speedup=speedup,
+                                      clock_epoch=epoch, home=(cfg.home_lat_deg, cfg.home_lon_deg, cfg.home_alt_m),
+                                      start=cfg.start_enu_m, home_at_seq0=sc.home_at_seq0, params=params,
+                                      signing_key=signing_key_file)
+                procs.start(u, cmd)
+            log(f"[run] started vehicles {', '.join(f'{u} (sysid {sysids[u]})' for u in uavs)} at {speedup:g}x, "
+                f"{opts.dynamics} dynamics, {opts.control} control")
+            flight, info = fly_plan(plan, gs, targets, opts, upload=True, log=log, check_alive=procs.check_alive)
+            info["exit_codes"] = procs.stop()
+    finally:
+        gs.close()
+    shutil.rmtree(log_dir, ignore_errors=True)  # kept only when a step failed (the error names it)
+    return flight, info
+
+
+def _finish(plan, flight, report, cost, out: Path, meta: dict, info: dict, atomic_write) -> int:
+    """report.json, the onboard logs (flightlog-<uav>.bin), plots, the printed table; exit code 0 (all pass) or 1."""
+    written = []
+    for u, data in (info.pop("log_bytes", None) or {}).items():
+        atomic_write(out / f"flightlog-{u}.bin", lambda t, data=data: t.write_bytes(data))
+        written.append(f"flightlog-{u}.bin")
+    failsafe = {c.name.removeprefix("offboard_held_"): c.detail for c in report.checks
+                if c.name.startswith("offboard_held_") and not c.passed}
+    doc = {"format": "a2g-isac-run-report", "version": 2, "scheme": plan.scheme, "control": flight.control,
+           "dynamics": flight.dynamics, "verified_from": flight.source, "t0_s": flight.t0_s, **meta,
+           "passed": report.passed, "failsafe": failsafe or None,
+           "failed": [c.name for c in report.failed],
+           "planned_vs_flown": _planned_vs_flown(plan, report),
+           "timesync": flight.timesync, "offboard_streams": flight.streams or None,
+           "verification": report.to_dict(), "other_mode_cost": cost, **info}
     text = json.dumps(_clean(doc), indent=1, allow_nan=False, default=_jsonable) + "\n"
     atomic_write(out / "report.json", lambda t: t.write_text(text))
     from .plots import plot_flown_rates, plot_flown_tracks
 
-    plot_flown_tracks(plan, report, flight["tracks"], out / "flown-tracks.png")
+    plot_flown_tracks(plan, report, flight.tracks, out / "flown-tracks.png", source=flight.source)
     plot_flown_rates(plan, report, out / "flown-rates.png", cost)
     print(report.table())
+    pvf = doc["planned_vs_flown"]
+    print(f"{flight.control} control, {flight.dynamics or 'unknown'} dynamics, verified from the {flight.source}: "
+          f"max slot position error {pvf['max_slot_position_error_m']:.3f} m, max timing error "
+          f"{pvf['max_slot_timing_error_s'] * 1e3:.1f} ms")
+    for u, d in flight.timesync.items():
+        print(f"TIMESYNC {u}: offset {d['offset_s']:+.6f} s, rtt {1e3 * d['rtt_s']:.3f} ms"
+              + (f", error {1e3 * d['error_s']:+.3f} ms" if d.get("error_s") is not None else ""))
+    for u, why in failsafe.items():
+        print(f"FAILSAFE {u}: {why}")
     if cost is not None:
-        print(f"acceleration limit {cost['accel_mps2']:g} m/s^2 (lockstep model run): ASR {cost['flown_asr_bps_hz']:.4f} "
-              f"bps/Hz ({100 * cost['asr_change_rel']:+.2f} %), max slot position error "
-              f"{cost['max_slot_position_error_m']:.2f} m, end reached {cost['end_late_s']:+.2f} s late, "
-              f"{cost['checks_failed']} checks fail")
-    print(f"wrote report.json, plan-{plan.scheme}.json, gcs.tlog, flown-tracks.png, flown-rates.png to {out}/")
+        if cost.get("available"):
+            print(f"{cost['control']} control instead ({cost['dynamics']} dynamics, lockstep model run): ASR "
+                  f"{cost['flown_asr_bps_hz']:.4f} bps/Hz ({100 * cost['asr_change_rel']:+.2f} % vs planned), max slot "
+                  f"position error {cost['max_slot_position_error_m']:.2f} m, max timing error "
+                  f"{cost['max_slot_timing_error_s']:.2f} s, {cost['checks_failed']} checks fail")
+        else:
+            print(f"{cost['control']} control instead: {cost['message']}")
+    print(f"wrote report.json, plan-{plan.scheme}.json, gcs.tlog, {', '.join(written + [''])}flown-tracks.png, "
+          f"flown-rates.png to {out}/")
     return 0 if report.passed else 1
+
+
+def _planned_vs_flown(plan, report) -> dict:
+    pos = [report.check(f"slot_position_error_{u}").value for u in ("alice", "jack")
+           if any(c.name == f"slot_position_error_{u}" for c in report.checks)]
+    terr = [x for x in report.timing_errors_s.values() if np.any(np.isfinite(x))]
+    return {"planned_asr_bps_hz": report.planned_asr_bps_hz, "flown_asr_bps_hz": report.flown_asr_bps_hz,
+            "asr_rel_error": report.asr_rel_error, "max_slot_position_error_m": max(pos),
+            "max_slot_timing_error_s": max((float(np.nanmax(np.abs(x))) for x in terr), default=math.nan)}
+
+
+# --- fly ----------------------------------------------------------------------------------------------
+def fly_mission(args) -> int:
+    """`a2g-isac fly PLAN.json --alice CONN --jack CONN --control offboard|mission`: see :func:`fly_plan`."""
+    from planner.cli import atomic_write, check_out_dir
+    from planner.plan import load_plan
+
+    from mavlink_bridge.link import GroundStation
+    from mavlink_bridge.signing import Signing, resolve_key
+    from mavlink_bridge.uploader import VehicleTarget, check_plan_targets, open_links
+
+    from .verify import verify_flight
+
+    log = _log(args.quiet)
+    _check_common(args)
+    if not (args.clock_rate > 0 and math.isfinite(args.clock_rate)):
+        raise A2GError(f"--clock-rate: got {args.clock_rate}; allowed: > 0")
+    cut_at, cut_for = _parse_cut(getattr(args, "cut_stream", None))
+    plan = load_plan(args.plan)
+    sc = plan.scenario
+    home0 = sc.home_at_seq0 if args.home_at_seq0 is None else args.home_at_seq0
+    targets = [VehicleTarget("alice", args.alice, sc.alice_sysid, 1, home0)]
+    if plan.jack_m is not None:
+        if not args.jack:
+            raise A2GError(f"plan {plan.scheme!r} has Jack; give --jack CONN")
+        targets.append(VehicleTarget("jack", args.jack, sc.jack_sysid, 1, home0))
+    check_plan_targets(plan, targets)
+    out = Path(args.out or Path("out") / f"{sc.name}-fly")
+    check_out_dir(out)
+    key = resolve_key(args.signing_key, getattr(args, "signing_passphrase", None))
+    out.mkdir(parents=True, exist_ok=True)
+    t_wall = time.monotonic()
+    opts = FlyOptions(control=args.control, clock_rate=args.clock_rate,
+                      drop_fraction=float(getattr(args, "drop_setpoints", 0.0) or 0.0), cut_at_s=cut_at,
+                      cut_for_s=cut_for)
+    links = open_links(targets, signing=Signing(key) if key is not None else None, name=lambda t: t.name)
+    tlog = out / "gcs.tlog"
+    tlog.unlink(missing_ok=True)
+    with GroundStation(links, tlog=str(tlog)) as gs:
+        flight, info = fly_plan(plan, gs, targets, opts, upload=False, log=log)
+    report = verify_flight(plan, flight)
+    meta = {"plan": str(args.plan), "clock_rate": args.clock_rate, "wall_time_s": round(time.monotonic() - t_wall, 3)}
+    return _finish(plan, flight, report, None, out, meta, info, atomic_write)
 
 
 def _clean(x):
@@ -124,166 +684,5 @@ def _jsonable(x):
     if isinstance(x, np.integer):
         return int(x)
     if isinstance(x, np.ndarray):
-        return x.tolist()
+        return _clean(x.tolist())
     return str(x)
-
-
-def acceleration_cost(plan, accel_mps2: float, ideal_report=None) -> dict:
-    """What an acceleration limit costs: the same vehicles flown in lockstep with MPC_ACC_HOR_MAX = accel."""
-    from .lockstep import fly_lockstep
-    from .verify import FlownBeams, verify
-
-    f = fly_lockstep(plan, accel_max_mps2=accel_mps2)
-    beams = FlownBeams.from_tables(plan, f.tables["alice"], f.tables.get("jack"))
-    rep = verify(plan, f.tracks["alice"], f.tracks.get("jack"), f.t0_s, beams, mission_complete=f.complete)
-    sc = plan.scenario
-    late = []
-    for uav, end in (("alice", sc.alice_end_m), ("jack", sc.jack_end_m if plan.jack_m is not None else None)):
-        if end is None:
-            continue
-        tr = f.tracks[uav]
-        d = np.linalg.norm(tr.enu_m[:, :2] - end, axis=1)
-        # first arrival at the end point in the second half of the mission (start and end may coincide)
-        hit = np.flatnonzero((d <= max(sc.acceptance_radius_m, 0.05)) & (tr.t_s >= f.t0_s + 0.5 * sc.t_s))
-        late.append(float(tr.t_s[hit[0]] - (f.t0_s + sc.t_s)) if hit.size else math.inf)
-    pos_err = max(rep.check(f"slot_position_error_{u}").value for u in f.tracks)
-    return {"accel_mps2": accel_mps2, "method": "lockstep model run of the same vehicle code",
-            "planned_asr_bps_hz": rep.planned_asr_bps_hz, "flown_asr_bps_hz": rep.flown_asr_bps_hz,
-            "asr_change_rel": (rep.flown_asr_bps_hz - rep.planned_asr_bps_hz) / max(abs(rep.planned_asr_bps_hz), 1e-12),
-            "ideal_flown_asr_bps_hz": None if ideal_report is None else ideal_report.flown_asr_bps_hz,
-            "max_slot_position_error_m": pos_err, "end_late_s": max(late),
-            "checks_failed": len(rep.failed), "failed": [c.name for c in rep.failed],
-            "flown_rates_bps_hz": rep.flown_rates_bps_hz.tolist()}
-
-
-def fly_over_udp(plan, out_dir, *, speedup: float = 50.0, accel_max_mps2: float = 0.0, signing_key_file=None,
-                 signing_key: bytes | None = None, log=lambda s: None, autopilot_start_margin_wall_s: float = 0.5,
-                 telemetry_hz: float = 10.0) -> dict:
-    """Steps 2-5 of the module docstring; returns tracks, tables read back, t0, completion, transfer checks."""
-    from mavlink_bridge import beam_table, mission
-    from mavlink_bridge.command import CommandClient, ParamSetOp, arm_op, mission_start_op
-    from mavlink_bridge.geodesy import Origin
-    from mavlink_bridge.items import compare_items
-    from mavlink_bridge.link import GroundStation, VehicleLink
-    from mavlink_bridge.mission_encoding import encode_mission, uav_names
-    from mavlink_bridge.signing import Signing
-
-    from .lockstep import aligned_rate_hz, vehicle_config_for
-    from .procs import VehicleProcesses, vehicle_command
-    from .telemetry import TrackRecorder
-    from .verify import Check
-
-    sc = plan.scenario
-    out_dir = Path(out_dir)
-    uavs = uav_names(plan)
-    sysids = {"alice": sc.alice_sysid, "jack": sc.jack_sysid}
-    origin = Origin.from_scenario(sc)
-    hz = aligned_rate_hz(sc.dt_s, telemetry_hz)
-    missions = {u: encode_mission(plan, u) for u in uavs}
-    tables = {u: beam_table.table_from_plan(plan, u) for u in uavs}
-    signing = Signing(signing_key, 0) if signing_key else None
-    tlog_path = out_dir / "gcs.tlog"
-    tlog_path.unlink(missing_ok=True)
-    links = [VehicleLink(u, "udpin:127.0.0.1:0", sysids[u], 1, signing=signing.with_link_id(i) if signing else None)
-             for i, u in enumerate(uavs)]
-    for link in links:  # a burst of telemetry at high speedup must not overflow the socket (lost samples)
-        try:
-            link.transport.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
-        except (AttributeError, OSError):
-            pass
-    recs = {u: TrackRecorder(origin, sysids[u]) for u in uavs}
-    epoch = time.monotonic()
-
-    def sim_now():
-        return (time.monotonic() - epoch) * speedup
-
-    def feed(name, msg):
-        recs[name].feed(msg)
-
-    log_dir = tempfile.mkdtemp(prefix="a2g-vehicles-")
-    gs = GroundStation(links, tlog=str(tlog_path))
-    try:
-        with VehicleProcesses(log_dir=log_dir) as procs:
-            for link in links:
-                u = link.name
-                cfg = vehicle_config_for(plan, u)
-                cmd = vehicle_command(sysids[u], f"udpout:127.0.0.1:{link.transport.local_port}", speedup=speedup,
-                                      clock_epoch=epoch, home=(cfg.home_lat_deg, cfg.home_lon_deg, cfg.home_alt_m),
-                                      start=cfg.start_enu_m, home_at_seq0=sc.home_at_seq0,
-                                      params={"SIM_TLM_HZ": hz}, signing_key=signing_key_file)
-                procs.start(u, cmd)
-            log(f"[run] started vehicles {', '.join(f'{u} (sysid {sysids[u]})' for u in uavs)} at {speedup:g}x")
-            deadline = time.monotonic() + 20.0
-            gs.pump(20.0, feed, until=lambda: all(l.ready for l in links) or not procs.all_alive()
-                    or time.monotonic() > deadline)
-            procs.check_alive()
-            silent = [l.label for l in links if not l.ready]
-            if silent:
-                raise RunError(f"no heartbeat from {', '.join(silent)} within 20 s (vehicle logs in {log_dir})")
-
-            # -- step 3: parameters, upload, read back, arm --------------------------------------------
-            def tgt(u):
-                return (sysids[u], 1)
-            params = {"MPC_XY_VEL_MAX": sc.v_max_mps * 1.01, "MPC_ACC_HOR_MAX": accel_max_mps2}
-            jobs = {u: [*(lambda k=k, v=v, u=u: ParamSetOp(k, v, tgt(u)) for k, v in params.items()),
-                        # the GCS verifies from GLOBAL_POSITION_INT; LOCAL_POSITION_NED off halves the traffic
-                        lambda u=u: CommandClient(511, (32, -1), tgt(u), name="SET_MESSAGE_INTERVAL"),
-                        lambda u=u: mission.upload_op(missions[u], tgt(u)),
-                        lambda u=u: beam_table.upload_op(tables[u], tgt(u)),
-                        lambda u=u: mission.download_op(tgt(u)),
-                        lambda u=u: beam_table.download_op(tgt(u)),
-                        lambda u=u: arm_op(tgt(u))] for u in uavs}
-            t_up = time.monotonic()
-            results = gs.run(jobs, on_message=feed, deadline_s=120.0)
-            transfers, checks = {}, []
-            read_back = {}
-            for u in uavs:
-                res = results[u]
-                if len(res) != len(jobs[u]) or not res[-1].outcome.ok:
-                    bad = res[-1].outcome if res else None
-                    raise RunError(f"{u} (sysid {sysids[u]}): " + (bad.message() if bad else "nothing ran"))
-                transfers[u] = [{"operation": r.outcome.operation, "attempts": r.attempts,
-                                 "elapsed_s": round(r.elapsed_s, 4)} for r in res]
-                n_par = len(params) + 1
-                dl_items, dl_table = res[n_par + 2].outcome, res[n_par + 3].outcome
-                diffs = compare_items(missions[u], list(dl_items.items), skip_seq0=sc.home_at_seq0)
-                checks.append(Check(f"mission_readback_{u}", float(len(diffs)), 0.0, "<=", "diffs",
-                                    f"{len(missions[u])} items downloaded and compared" + (f": {diffs[:2]}" if diffs else "")))
-                entries = tuple(dl_table.items)
-                crc = beam_table.table_crc32(entries)
-                same = entries == tables[u].entries
-                checks.append(Check(f"table_readback_{u}", 0.0 if (crc == tables[u].crc32 and same) else 1.0, 0.0, "<=",
-                                    "", f"{len(entries)} entries, CRC32 {crc:08x} (sent {tables[u].crc32:08x})"))
-                read_back[u] = beam_table.BeamTable(entries, sc.n_slots, sc.dt_s)
-            log(f"[run] uploaded, read back and armed both vehicles in {time.monotonic() - t_up:.2f} s")
-
-            # -- step 4: one shared t0 -----------------------------------------------------------------
-            t0 = float(math.ceil(sim_now() + max(2.0, autopilot_start_margin_wall_s * speedup)))
-            start_jobs = {u: [lambda u=u: ParamSetOp("SIM_START_T", t0, tgt(u)),
-                              lambda u=u: mission_start_op(tgt(u))] for u in uavs}
-            res = gs.run(start_jobs, on_message=feed, deadline_s=30.0)
-            for u in uavs:
-                if len(res[u]) != 2 or not res[u][-1].outcome.ok:
-                    raise RunError(f"{u} (sysid {sysids[u]}): " + res[u][-1].outcome.message())
-            if sim_now() >= t0:
-                raise RunError(f"MISSION_START acknowledged after t0 = {t0:g} s (simulated); lower --speedup")
-            log(f"[run] both missions start at t0 = {t0:g} s (simulated; now {sim_now():.2f} s)")
-
-            # -- step 5: fly ---------------------------------------------------------------------------
-            t_end = t0 + sc.t_s + sc.dt_s
-            wall_budget = (t_end - sim_now()) / speedup + 30.0
-
-            def finished():
-                return all(r.complete and r.last_time_s >= t_end for r in recs.values())
-            gs.pump(wall_budget, feed, until=finished)
-            procs.check_alive()
-            if not finished():
-                log("[run] warning: not every vehicle reported the mission complete in time")
-            exit_codes = procs.stop()
-    finally:
-        gs.close()
-    shutil.rmtree(log_dir, ignore_errors=True)  # kept only when a step failed (the error names it)
-    link_stats = {l.name: dict(l.stats) for l in links}
-    return {"tracks": {u: recs[u].track() for u in uavs}, "tables": read_back, "t0_s": t0,
-            "complete": {u: recs[u].complete for u in uavs}, "transfer_checks": tuple(checks), "transfers": transfers,
-            "links": link_stats, "exit_codes": exit_codes}

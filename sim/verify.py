@@ -26,7 +26,7 @@ from planner.model import trajectory_report
 from planner.plan import Plan
 
 __all__ = ["FlownTrack", "FlownBeams", "Tolerances", "Check", "VerificationReport", "verify", "sample_track",
-           "timing_errors"]
+           "timing_errors", "along_track_timing_errors", "Flight", "verify_flight", "beam_slot_check", "failsafe_check"]
 
 
 @dataclass(frozen=True)
@@ -115,6 +115,7 @@ class Check:
     op: str
     unit: str
     detail: str = ""
+    required: bool = True  # False: informational (reported, never fails the report)
 
     @property
     def passed(self) -> bool:
@@ -124,7 +125,7 @@ class Check:
 
     def to_dict(self) -> dict:
         return {"name": self.name, "value": _num(self.value), "limit": _num(self.limit), "op": self.op, "unit": self.unit,
-                "passed": self.passed, "detail": self.detail}
+                "passed": self.passed, "required": self.required, "detail": self.detail}
 
 
 @dataclass(frozen=True)
@@ -146,11 +147,12 @@ class VerificationReport:
 
     @property
     def passed(self) -> bool:
-        return all(c.passed for c in self.checks)
+        return all(c.passed for c in self.checks if c.required)
 
     @property
     def failed(self) -> tuple[Check, ...]:
-        return tuple(c for c in self.checks if not c.passed)
+        """Required checks that failed (informational ones never count)."""
+        return tuple(c for c in self.checks if c.required and not c.passed)
 
     @property
     def asr_rel_error(self) -> float:
@@ -184,8 +186,9 @@ class VerificationReport:
         head = f"{'check':<28} {'value':>12} {'':>2} {'limit':>12} {'unit':<8} result"
         rows = [head, "-" * len(head)]
         for c in self.checks:
+            verdict = ("PASS" if c.passed else "FAIL") if c.required else ("info" if c.passed else "INFO")
             rows.append(f"{c.name:<28} {_fmt(c.value):>12} {c.op:>2} {_fmt(c.limit):>12} {c.unit:<8} "
-                        f"{'PASS' if c.passed else 'FAIL'}{'  ' + c.detail if c.detail else ''}")
+                        f"{verdict}{'  ' + c.detail if c.detail else ''}")
         rows.append(f"ASR planned {self.planned_asr_bps_hz:.4f} bps/Hz, flown {self.flown_asr_bps_hz:.4f} bps/Hz "
                     f"({100 * self.asr_rel_error:.3f} % apart): {'ALL CHECKS PASS' if self.passed else 'FAILED'}")
         return "\n".join(rows)
@@ -257,6 +260,36 @@ def timing_errors(track: FlownTrack, planned_xy_m, slot_times_s, window_s: float
     return out
 
 
+def _reference(plan: Plan, uav: str):
+    """The plan's continuous reference of ``uav``, or None (a plan without one)."""
+    fn = getattr(plan, "reference", None)
+    if fn is None:
+        return None
+    try:
+        return fn(uav)
+    except (KeyError, ValueError, AttributeError):
+        return None
+
+
+def along_track_timing_errors(track: FlownTrack, reference, t0_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per slot n = 0..N, how late the flown track is on a smooth reference, and the reference speed.
+
+    At t = t0 + n dt the flown position's error is projected on the reference's horizontal
+    velocity: ``late = -(flown - ref) . v / |v|^2`` seconds (behind = late = positive).
+    Where the reference is (nearly) at rest the value is NaN-free but meaningless; the
+    caller masks it by the returned speed.
+    """
+    ts = reference.t_s
+    pos, vel, _ = reference.sample(ts)
+    flown = sample_track(track, t0_s + ts)
+    v = vel[:, :2]
+    speed = np.linalg.norm(v, axis=1)
+    d = flown[:, :2] - pos[:, :2]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        late = -np.sum(d * v, axis=1) / np.maximum(speed, 1e-9) ** 2
+    return np.where(np.isfinite(late), late, np.nan), speed
+
+
 def _max_gap(track: FlownTrack, t_lo: float, t_hi: float) -> float:
     """Longest stretch of [t_lo, t_hi] without a telemetry sample (inf if the span is not covered)."""
     t = track.t_s
@@ -268,13 +301,15 @@ def _max_gap(track: FlownTrack, t_lo: float, t_hi: float) -> float:
 
 
 def verify(plan: Plan, alice: FlownTrack, jack: FlownTrack | None, t0_s: float, beams: FlownBeams | None = None,
-           tol: Tolerances = Tolerances(), mission_complete: dict | None = None) -> VerificationReport:
+           tol: Tolerances = Tolerances(), mission_complete: dict | None = None, *,
+           source: str = "telemetry") -> VerificationReport:
     """Check a flight against its plan (see the module docstring).
 
     ``t0_s``: the shared mission start in the vehicles' simulated time; slot n is at
     ``t0 + n dt``.  ``beams``: read back from the vehicles (default: the plan's own, when
     tables were not read).  ``mission_complete``: {"alice": bool, "jack": bool} as the
-    vehicles reported (MISSION_CURRENT state COMPLETE).
+    vehicles reported (MISSION_CURRENT state COMPLETE).  ``source``: what the tracks are
+    ("telemetry", or "onboard log": then the gap check is named ``log_gap_{uav}``).
     """
     sc = plan.scenario
     dt = sc.dt_s
@@ -287,8 +322,9 @@ def verify(plan: Plan, alice: FlownTrack, jack: FlownTrack | None, t0_s: float, 
     for who, tr in (("alice", alice), ("jack", jack if two else None)):
         if tr is None:
             continue
-        checks.append(Check(f"telemetry_gap_{who}", _max_gap(tr, times[0], times[-1]), tol.telemetry_gap_frac_dt * dt,
-                            "<=", "s", f"{len(tr)} samples"))
+        prefix = "log" if source == "onboard log" else "telemetry"
+        checks.append(Check(f"{prefix}_gap_{who}", _max_gap(tr, times[0], times[-1]), tol.telemetry_gap_frac_dt * dt,
+                            "<=", "s", f"{len(tr)} samples ({source})"))
     a3 = sample_track(alice, times)
     j3 = sample_track(jack, times) if two else None
     a_xy = np.nan_to_num(a3[:, :2], nan=1e9)
@@ -329,18 +365,19 @@ def verify(plan: Plan, alice: FlownTrack, jack: FlownTrack | None, t0_s: float, 
     tr = trajectory_report(sc, a_xy, j_xy if two else None)
     vlim = sc.v_max_mps * (1 + tol.speed_rel)
     checks.append(Check("max_speed_alice_slots", tr.max_speed_alice_mps, vlim, "<=", "m/s", "slot displacement / dt"))
+    kind = "log" if source == "onboard log" else "telemetry"
     tel_a = _max_tel_speed(alice, times[0], times[-1])
-    checks.append(Check("max_speed_alice_telemetry", tel_a, vlim, "<=", "m/s", "reported ground+climb speed"))
+    checks.append(Check(f"max_speed_alice_{kind}", tel_a, vlim, "<=", "m/s", f"{source} ground+climb speed"))
     if two:
         checks.append(Check("max_speed_jack_slots", tr.max_speed_jack_mps, vlim, "<=", "m/s", "slot displacement / dt"))
-        checks.append(Check("max_speed_jack_telemetry", _max_tel_speed(jack, times[0], times[-1]), vlim, "<=", "m/s",
-                            "reported ground+climb speed"))
+        checks.append(Check(f"max_speed_jack_{kind}", _max_tel_speed(jack, times[0], times[-1]), vlim, "<=", "m/s",
+                            f"{source} ground+climb speed"))
         checks.append(Check("min_separation_3d", tr.min_separation_m, sc.d_min_m - tol.separation_m, ">=", "m",
                             f"d_min = {sc.d_min_m:g} m"))
-    checks.append(Check("altitude_error_alice", float(np.nanmax(np.abs(a3[:, 2] - sc.h_a_m))), tol.altitude_m, "<=", "m",
+    checks.append(Check("altitude_error_alice", _nanmax(np.abs(a3[:, 2] - sc.h_a_m)), tol.altitude_m, "<=", "m",
                         f"H_a = {sc.h_a_m:g} m"))
     if two:
-        checks.append(Check("altitude_error_jack", float(np.nanmax(np.abs(j3[:, 2] - sc.h_j_m))), tol.altitude_m, "<=",
+        checks.append(Check("altitude_error_jack", _nanmax(np.abs(j3[:, 2] - sc.h_j_m)), tol.altitude_m, "<=",
                             "m", f"H_j = {sc.h_j_m:g} m"))
     checks.append(Check("start_point_alice", tr.start_error_alice_m, pos_tol, "<=", "m", "at t0"))
     checks.append(Check("end_point_alice", tr.end_error_alice_m, pos_tol, "<=", "m", "at t0 + T"))
@@ -355,12 +392,20 @@ def verify(plan: Plan, alice: FlownTrack, jack: FlownTrack | None, t0_s: float, 
             continue
         checks.append(Check(f"slot_position_error_{who}", float(np.max(np.linalg.norm(xy - planned, axis=1))), pos_tol,
                             "<=", "m", "max over n of |flown(t0 + n dt) - planned u[n]|"))
-        te = timing_errors(alice if who == "alice" else jack, planned, times, 0.5 * dt)
-        incoming = np.concatenate([[0.0], np.linalg.norm(np.diff(planned, axis=0), axis=1) / dt])
-        te = np.where(incoming >= tol.timing_min_speed_mps, te, np.nan)  # hovers and crawls: position check only
+        track = alice if who == "alice" else jack
+        ref = _reference(plan, who)
+        if ref is not None and ref.kind != "linear":
+            # a smooth reference: the along-track error at t0 + n dt divided by the reference speed
+            te, speed = along_track_timing_errors(track, ref, t0_s)
+            how = "along-track error / reference speed at t0 + n dt (smooth reference)"
+        else:
+            te = timing_errors(track, planned, times, 0.5 * dt)
+            speed = np.concatenate([[0.0], np.linalg.norm(np.diff(planned, axis=0), axis=1) / dt])
+            how = "arrival at each waypoint (crossing its leg's end plane) vs t0 + n dt"
+        te = np.where(speed >= tol.timing_min_speed_mps, te, np.nan)  # hovers and crawls: position check only
         terr[who] = te
         checks.append(Check(f"slot_timing_error_{who}", float(np.nanmax(np.abs(te))) if np.any(np.isfinite(te)) else math.nan,
-                            tol.timing_frac_dt * dt, "<=", "s", "arrival at each waypoint (crossing its leg's end plane) vs t0 + n dt"))
+                            tol.timing_frac_dt * dt, "<=", "s", how))
     for who, done in (mission_complete or {}).items():
         checks.append(Check(f"mission_complete_{who}", 1.0 if done else 0.0, 1.0, ">=", "", "vehicle reported COMPLETE"))
 
@@ -368,8 +413,127 @@ def verify(plan: Plan, alice: FlownTrack, jack: FlownTrack | None, t0_s: float, 
                               r_flown.copy(), m_plan, m_flown, a3, j3, terr)
 
 
+def _nanmax(x) -> float:
+    """Max ignoring NaN; NaN (a failing check) when every value is NaN, without numpy's warning."""
+    x = np.asarray(x, dtype=float)
+    return float(np.max(x[np.isfinite(x)])) if np.any(np.isfinite(x)) else math.nan
+
+
 def _max_tel_speed(track: FlownTrack, t_lo: float, t_hi: float) -> float:
     sel = (track.t_s >= t_lo - 1e-9) & (track.t_s <= t_hi + 1e-9)
     if not np.any(sel):
         return math.nan
     return float(np.max(np.linalg.norm(track.vel_mps[sel], axis=1)))
+
+
+# --- a flight, however it was flown, and its verification ---------------------------------------
+@dataclass(frozen=True)
+class Flight:
+    """One flight of a plan, from any way of flying it (UDP `run`/`fly`, lockstep): what :func:`verify_flight` takes.
+
+    ``control``: "mission" or "offboard"; ``dynamics``: "ideal", "multirotor" or None (not
+    known: an external vehicle).  ``t0_s``: the shared start, on the clock of ``tracks``
+    (Alice's vehicle clock; other vehicles' tracks are shifted onto it).  ``tracks``: uav ->
+    :class:`FlownTrack` that is verified, from ``source`` ("onboard log", "telemetry",
+    "lockstep").  ``tables``: uav -> beam table read back.  ``complete``: uav -> mission
+    reported COMPLETE (mission control).  ``telemetry``: uav -> the live telemetry track
+    (secondary: informational gap statistic).  ``logs``: uav -> :class:`sim.flightlog.FlightLog`
+    (shifted like the tracks) or None.  ``streams`` / ``timesync``: uav -> dicts from the
+    offboard streamer and TIMESYNC.  ``offboard_mode``: the log's mode code of the offboard
+    mode (None: unknown, then the failsafe is judged from the heartbeats the streamer saw).
+    ``checks``: extra checks made while flying (read-back, clock alignment).
+    """
+
+    control: str
+    dynamics: str | None
+    t0_s: float
+    tracks: dict
+    source: str
+    tables: dict
+    complete: dict = field(default_factory=dict)
+    telemetry: dict = field(default_factory=dict)
+    logs: dict = field(default_factory=dict)
+    streams: dict = field(default_factory=dict)
+    timesync: dict = field(default_factory=dict)
+    offboard_mode: int | None = None
+    checks: tuple = ()
+
+    @property
+    def uavs(self) -> tuple:
+        return tuple(self.tracks)
+
+
+def beam_slot_check(log, uav: str, t0_s: float, dt_s: float, n_slots: int) -> Check:
+    """The beam-table slot the vehicle applied (log column ``beam_slot``) against the schedule.
+
+    Slot n (1..N) is the transmission at u[n], applied while the UAV flies the interval
+    ((n - 1) dt, n dt] after t0; checked at the middle of each interval.  Value: number
+    of slots whose applied beam-table slot differs.
+    """
+    if log is None or not len(log):
+        return Check(f"beam_slot_schedule_{uav}", math.nan, 0.0, "<=", "slots", "no onboard log")
+    mids = t0_s + (np.arange(1, n_slots + 1) - 0.5) * dt_s
+    k = np.clip(np.searchsorted(log.t_s, mids), 0, len(log.t_s) - 1)
+    got = np.asarray(log.beam_slot)[k].astype(int)
+    bad = np.flatnonzero(got != np.arange(1, n_slots + 1))
+    detail = f"applied slot at mid-slot times, {n_slots} slots"
+    if bad.size:
+        detail += f"; first mismatch slot {bad[0] + 1}: applied {got[bad[0]]}"
+    return Check(f"beam_slot_schedule_{uav}", float(bad.size), 0.0, "<=", "slots", detail)
+
+
+def failsafe_check(uav: str, t0_s: float, t_end_s: float, log=None, offboard_mode: int | None = None,
+                   left_offboard=()) -> Check:
+    """Offboard control held from t0 to the end: seconds of [t0, t_end] the vehicle spent in another mode.
+
+    From the onboard log's mode column when the offboard mode code is known, otherwise
+    from the heartbeats the streamer saw (``left_offboard``: ((vehicle time, custom_mode), ...)).
+    """
+    name = f"offboard_held_{uav}"
+    if log is not None and len(log) and offboard_mode is not None:
+        sel = (log.t_s >= t0_s) & (log.t_s <= t_end_s)
+        if not np.any(sel):
+            return Check(name, math.nan, 0.0, "<=", "s", "the onboard log does not cover the flight")
+        out = sel & (np.asarray(log.mode) != offboard_mode)
+        value = float(np.count_nonzero(out) * log.period_s)
+        if value > 0:
+            i = int(np.flatnonzero(out)[0])
+            return Check(name, value, 0.0, "<=", "s",
+                         f"FAILSAFE: left offboard at t0 + {log.t_s[i] - t0_s:.2f} s (mode code {int(log.mode[i])}), "
+                         "onboard log")
+        return Check(name, 0.0, 0.0, "<=", "s", "offboard from t0 to the end (onboard log)")
+    if left_offboard:
+        t, mode = left_offboard[0]
+        return Check(name, float(max(t_end_s - t, 0.0)), 0.0, "<=", "s",
+                     f"FAILSAFE: heartbeat showed custom_mode {mode} at t0 + {t - t0_s:.2f} s")
+    return Check(name, 0.0, 0.0, "<=", "s", "no heartbeat outside offboard while streaming")
+
+
+def verify_flight(plan: Plan, flight: Flight, tol: Tolerances | None = None) -> VerificationReport:
+    """:func:`verify` on a :class:`Flight`, plus what only a flight record can tell.
+
+    Offboard control: slot positions within 0.5 m (``Tolerances.position_m``), the
+    applied beam slot against the schedule, offboard held from t0 to t0 + T (a failsafe
+    fails the flight).  The live telemetry's longest gap is reported as an informational
+    check when the tracks come from the onboard log: it never fails a run.
+    """
+    sc = plan.scenario
+    if tol is None:
+        tol = Tolerances(position_m=0.5) if flight.control == "offboard" else Tolerances()
+    beams = FlownBeams.from_tables(plan, flight.tables["alice"], flight.tables.get("jack")) if flight.tables else None
+    rep = verify(plan, flight.tracks["alice"], flight.tracks.get("jack"), flight.t0_s, beams, tol,
+                 mission_complete=flight.complete if flight.control == "mission" else None, source=flight.source)
+    extra = list(flight.checks)
+    t_lo, t_hi = flight.t0_s, flight.t0_s + sc.t_s
+    for uav in flight.uavs:
+        log = flight.logs.get(uav)
+        if flight.source == "onboard log":
+            extra.append(beam_slot_check(log, uav, flight.t0_s, sc.dt_s, sc.n_slots))
+            tel = flight.telemetry.get(uav)
+            if tel is not None:
+                extra.append(Check(f"telemetry_gap_{uav}", _max_gap(tel, t_lo, t_hi), tol.telemetry_gap_frac_dt * sc.dt_s,
+                                   "<=", "s", f"live telemetry, {len(tel)} samples (informational)", required=False))
+        if flight.control == "offboard":
+            left = tuple((flight.streams.get(uav) or {}).get("left_offboard") or ())
+            extra.append(failsafe_check(uav, t_lo, t_hi, log, flight.offboard_mode, left))
+    return rep.with_checks(*extra)

@@ -175,13 +175,17 @@ def test_streamer_prestreams_then_switches_then_streams_the_reference_then_holds
     assert veh.mode == "hold" and not rep.failsafe
     # every setpoint is the reference at the vehicle time it was sent (received, here: zero latency)
     for tv, sp in veh.setpoints:
-        p, v, a = Ramp().sample(sp.time_boot_ms / 1000.0 - t0)
+        p, v, a = Ramp().sample(sp.time_boot_ms / 1000.0 - t0 + op.lead_s)
         assert sp.time_boot_ms == pytest.approx(tv * 1000.0, abs=1.0)
         assert np.allclose(sp.pos, p[0], atol=1e-4) and np.allclose(sp.vel, v[0]) and np.allclose(sp.acc, a[0])
     # 20 Hz in vehicle time
     times = np.array([tv for tv, _ in veh.setpoints])
     assert np.median(np.diff(times)) == pytest.approx(0.05, abs=0.003)
     assert rep.max_gap_s <= 0.05 + 0.003 and rep.rate_hz == 20.0
+    # sends on the grid t0 + k / 20 Hz of the vehicle clock, aimed half a period ahead
+    assert op.lead_s == pytest.approx(0.025)
+    k = (times[5:] - t0) / 0.05
+    assert np.allclose(k, np.round(k), atol=0.05)
 
 
 def test_rate_is_in_vehicle_time_and_capped_in_wall_time():
@@ -201,7 +205,7 @@ def test_a_late_wakeup_sends_one_current_setpoint_not_a_burst_of_stale_ones():
     out = op.tick(now + 0.5)  # 450 ms late
     sps = [m for m in out.send if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"]
     assert len(sps) == 1 and sps[0].time_boot_ms == round(CLOCK.vehicle_s(now + 0.5) * 1000)
-    assert op.deadline == pytest.approx(now + 0.55)
+    assert op.deadline == pytest.approx(now + 0.55, abs=0.05 + 1e-9) and op.deadline > now + 0.5
 
 
 def test_denied_switch_ends_the_stream_with_denied():

@@ -29,45 +29,105 @@ def a2g(*args, timeout=120, cwd=None):
                           env=env)
 
 
-@pytest.mark.parametrize("case", ["case1", "case2"])
-def test_run_passes_every_check_with_flown_asr_within_one_percent(case, tmp_path):
-    out = tmp_path / case
-    extra = [] if case == "case1" else ["--accel-cost", "0"]
-    # the default scheme (proposed), as the README's first command runs it
-    r = a2g("run", str(ROOT / "missions" / f"{case}.yaml"), "-o", str(out), "--speedup", "50", "--quiet", *extra,
-            timeout=600)
-    assert r.returncode == 0, r.stdout + r.stderr
-    rep = json.loads((out / "report.json").read_text())
-    ver = rep["verification"]
-    assert ver["passed"] and ver["asr_rel_error"] < 0.01
-    assert all(c["passed"] for c in ver["checks"])
-    assert set(rep["vehicle_exit_codes"]) == {"alice", "jack"}  # both processes were waited for
-    assert rep["scheme"] == "proposed"
-    for f in ("plan-proposed.json", "gcs.tlog", "flown-tracks.png", "flown-rates.png"):
-        assert (out / f).stat().st_size > 0
-    if case == "case1":
-        cost = rep["acceleration_cost"]
-        assert cost["accel_mps2"] == 5.0 and cost["checks_failed"] > 0
-        assert "acceleration limit" in r.stdout
-    # the tlog is standard: pymavlink reads it back
+def _report(out):
+    return json.loads((out / "report.json").read_text())
+
+
+def _tlog_types(path):
     os.environ.setdefault("MAVLINK20", "1")
     from pymavlink import mavutil
 
     dialect.register_with_mavutil()  # pymavlink's own tools then decode the table messages too
-    log = mavutil.mavlink_connection(str(out / "gcs.tlog"))
+    log = mavutil.mavlink_connection(str(path))
     types = set()
     for _ in range(200_000):
         msg = log.recv_match()
         if msg is None:
             break
         types.add(msg.get_type())
+    return types
+
+
+@pytest.fixture(scope="module")
+def offboard_run(tmp_path_factory):
+    """One offboard flight of case1-flyable on the multirotor (the defaults) with 20 % of the setpoint
+    datagrams dropped: shared by every assertion about offboard `run` (a flight takes T = 10 s at 1x)."""
+    out = tmp_path_factory.mktemp("offboard") / "case1-flyable"
+    t = time.monotonic()
+    r = a2g("run", str(ROOT / "missions" / "case1-flyable.yaml"), "-o", str(out), "--scheme", "fhf",
+            "--drop-setpoints", "0.2", timeout=300)
+    return r, out, time.monotonic() - t
+
+
+def test_offboard_run_passes_from_the_onboard_logs_with_a_fifth_of_the_setpoints_dropped(offboard_run):
+    r, out, wall = offboard_run
+    assert r.returncode == 0, r.stdout + r.stderr
+    rep = _report(out)
+    assert rep["control"] == "offboard" and rep["dynamics"] == "multirotor" and rep["speedup"] == 1.0
+    assert rep["verified_from"] == "onboard log" and rep["passed"] and rep["failsafe"] is None
+    ver = rep["verification"]
+    assert ver["asr_rel_error"] < 0.01
+    checks = {c["name"]: c for c in ver["checks"]}
+    for u in ("alice", "jack"):
+        assert checks[f"slot_position_error_{u}"]["value"] <= 0.5
+        assert checks[f"slot_position_error_{u}"]["limit"] == 0.5
+        assert checks[f"beam_slot_schedule_{u}"]["passed"] and checks[f"offboard_held_{u}"]["passed"]
+        assert checks[f"timesync_{u}"]["value"] < 0.010
+        assert checks[f"log_gap_{u}"]["value"] <= 0.021  # 50 Hz onboard log
+        assert not checks[f"telemetry_gap_{u}"]["required"]  # the live telemetry can no longer fail a run
+        s = rep["offboard_streams"][u]
+        assert s["rate_hz"] == 20.0 and s["offboard_acked_s"] < rep["t0_s"] and not s["failsafe"]
+        assert 0.12 < s["dropped"] / (s["sent"] + s["dropped"]) < 0.28
+        assert abs(rep["timesync"][u]["error_s"]) < 0.010
+        assert (out / f"flightlog-{u}.bin").stat().st_size > 40_000  # >= 50 Hz over the flight
+    assert "TIMESYNC alice: offset" in r.stdout
+    assert rep["other_mode_cost"]["control"] == "mission"
+    assert {"SET_POSITION_TARGET_LOCAL_NED", "TIMESYNC", "LOG_ENTRY", "LOG_DATA", "MISSION_ITEM_INT",
+            "A2G_BEAM_TABLE_ENTRY"} <= _tlog_types(out / "gcs.tlog")
+    assert wall < 90
+
+
+def test_offboard_stream_cut_longer_than_com_of_loss_t_fails_safe_to_hold_and_the_run_fails(tmp_path):
+    out = tmp_path / "cut"
+    r = a2g("run", str(ROOT / "missions" / "case1-flyable.yaml"), "-o", str(out), "--scheme", "fhf",
+            "--cut-stream", "3", "--no-other-mode-cost", timeout=300)
+    assert r.returncode == 1, r.stdout + r.stderr
+    rep = _report(out)
+    assert not rep["passed"] and set(rep["failsafe"]) == {"alice", "jack"}
+    assert "FAILSAFE" in rep["failsafe"]["alice"] and "onboard log" in rep["failsafe"]["alice"]
+    assert "FAILSAFE alice" in r.stdout
+    for u in ("alice", "jack"):
+        s = rep["offboard_streams"][u]
+        assert s["failsafe"] and s["cut"] > 100  # cut at t0 + 3 s for good: ~8 s of setpoints never sent
+        # left offboard after COM_OF_LOSS_T (1 s) of silence
+        assert 3.9 <= s["left_offboard"][0][0] - rep["t0_s"] <= 4.6
+
+
+def test_mission_control_on_the_ideal_point_mass_passes(tmp_path):
+    out = tmp_path / "mission"
+    r = a2g("run", str(ROOT / "missions" / "case1.yaml"), "-o", str(out), "--scheme", "fhf", "--control", "mission",
+            "--dynamics", "ideal", "--no-other-mode-cost", timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    rep = _report(out)
+    assert rep["control"] == "mission" and rep["speedup"] == 10.0 and rep["verified_from"] == "onboard log"
+    ver = rep["verification"]
+    assert ver["passed"] and ver["asr_rel_error"] < 1e-3
+    checks = {c["name"]: c for c in ver["checks"]}
+    assert checks["mission_complete_alice"]["passed"] and checks["slot_timing_error_jack"]["value"] < 0.01
+    for f in ("plan-fhf.json", "gcs.tlog", "flown-tracks.png", "flown-rates.png"):
+        assert (out / f).stat().st_size > 0
     assert {"HEARTBEAT", "GLOBAL_POSITION_INT", "MISSION_ITEM_INT", "MISSION_ACK", "COMMAND_ACK",
-            "A2G_BEAM_TABLE_ENTRY", "A2G_BEAM_TABLE_ACK"} <= types
+            "A2G_BEAM_TABLE_ENTRY", "A2G_BEAM_TABLE_ACK"} <= _tlog_types(out / "gcs.tlog")
 
 
 def test_run_rejects_an_unknown_scheme_with_a_one_line_error(tmp_path):
     r = a2g("run", str(ROOT / "missions" / "case1.yaml"), "-o", str(tmp_path), "--scheme", "nope")
     assert r.returncode == 2 and "--scheme" in r.stderr and "Traceback" not in r.stderr
+    r = a2g("run", str(ROOT / "missions" / "case1.yaml"), "-o", str(tmp_path), "--control", "mission",
+            "--drop-setpoints", "0.2")
+    assert r.returncode == 2 and "--drop-setpoints" in r.stderr and "Traceback" not in r.stderr
+    r = a2g("run", str(ROOT / "missions" / "case1.yaml"), "-o", str(tmp_path), "--cut-stream", "x")
+    assert r.returncode == 2 and "--cut-stream" in r.stderr
 
 
 class Vehicle:
