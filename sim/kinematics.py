@@ -42,12 +42,20 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 __all__ = ["Action", "Route", "Limits", "FlightState", "Reached", "compile_route", "step", "ACCEL_SUBSTEP_S",
-           "GOTO", "SPEED", "SKIP"]
+           "GOTO", "SPEED", "SKIP", "fast_replace"]
 
 GOTO, SPEED, SKIP = "goto", "speed", "skip"
 ACCEL_SUBSTEP_S = 0.005
 STOP_SPEED_MPS = 0.2  # acceleration-limited model: a stop (hold, land, last waypoint) is reached below this speed
 _EPS_M = 1e-9
+
+
+def fast_replace(obj, **changes):
+    """``dataclasses.replace`` without re-running ``__init__`` (for plain frozen state dataclasses on hot paths)."""
+    new = object.__new__(type(obj))
+    new.__dict__.update(obj.__dict__)
+    new.__dict__.update(changes)
+    return new
 
 
 @dataclass(frozen=True)

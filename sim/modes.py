@@ -5,12 +5,20 @@ emulator follows one real autopilot's conventions per claim:
 
 * ``generic`` (MAV_AUTOPILOT_GENERIC, the default) and ``px4`` (MAV_AUTOPILOT_PX4): PX4's
   encoding, ``custom_mode = main_mode << 16 | sub_mode << 24``; DO_SET_MODE carries
-  param2 = main mode, param3 = sub mode (AUTO = 4, sub-mode MISSION = 4, LOITER = 3).
+  param2 = main mode, param3 = sub mode (AUTO = 4, sub-mode MISSION = 4, LOITER = 3;
+  OFFBOARD = 6, no sub mode).
 * ``ardupilot`` (MAV_AUTOPILOT_ARDUPILOTMEGA): ArduCopter's mode numbers in ``custom_mode``
   and DO_SET_MODE param2 (AUTO = 3, GUIDED = 4, LOITER = 5, BRAKE = 17, POSHOLD = 16).
 
 The vehicle knows three behaviours: ``hold`` (hover where it is), ``mission`` (execute the
-stored mission) and nothing else; every mode name below maps to one of them.
+stored mission) and ``offboard`` (track the SET_POSITION_TARGET_* setpoints a ground
+station streams: PX4 OFFBOARD, ArduPilot GUIDED); every mode name below maps to one of them.
+The rules for entering and leaving offboard differ per convention (sim/vehicle.py).
+
+The onboard flight log stores the mode as a small integer, :data:`LOG_MODE_CODES`:
+0 = hold (AUTO.LOITER, POSCTL; ArduPilot LOITER, POSHOLD, BRAKE), 1 = mission
+(AUTO.MISSION; AUTO), 2 = offboard (OFFBOARD; GUIDED), 3 = failsafe hold (the hold mode
+entered by the offboard-loss failsafe, until the next mode change).
 """
 
 from __future__ import annotations
@@ -19,15 +27,18 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
 
-__all__ = ["Mode", "Convention", "CONVENTIONS", "MISSION", "HOLD"]
+__all__ = ["Mode", "Convention", "CONVENTIONS", "MISSION", "HOLD", "OFFBOARD", "LOG_MODE_CODES",
+           "LOG_FAILSAFE_HOLD"]
 
-MISSION, HOLD = "mission", "hold"
+MISSION, HOLD, OFFBOARD = "mission", "hold", "offboard"
+LOG_MODE_CODES = {HOLD: 0, MISSION: 1, OFFBOARD: 2}
+LOG_FAILSAFE_HOLD = 3
 
 
 @dataclass(frozen=True)
 class Mode:
     name: str
-    behaviour: str  # MISSION or HOLD
+    behaviour: str  # MISSION, HOLD or OFFBOARD
     custom_mode: int  # as the heartbeat carries it
     base_flags: int  # MAV_MODE_FLAG_* other than CUSTOM_MODE_ENABLED and SAFETY_ARMED
 
@@ -75,6 +86,7 @@ _PX4_MODES = (
     Mode("POSCTL", HOLD, _px4(3), _POS_FLAGS),
     Mode("AUTO.LOITER", HOLD, _px4(4, 3), _AUTO_FLAGS),
     Mode("AUTO.MISSION", MISSION, _px4(4, 4), _AUTO_FLAGS),
+    Mode("OFFBOARD", OFFBOARD, _px4(6), _AUTO_FLAGS),
 )
 
 CONVENTIONS: dict[str, Convention] = {
@@ -82,7 +94,7 @@ CONVENTIONS: dict[str, Convention] = {
     "px4": Convention("px4", mavlink.MAV_AUTOPILOT_PX4, _PX4_MODES, "AUTO.LOITER"),
     "ardupilot": Convention("ardupilot", mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, (
         Mode("AUTO", MISSION, 3, _AUTO_FLAGS),
-        Mode("GUIDED", HOLD, 4, _GUIDED_FLAGS),
+        Mode("GUIDED", OFFBOARD, 4, _GUIDED_FLAGS),
         Mode("LOITER", HOLD, 5, _POS_FLAGS),
         Mode("POSHOLD", HOLD, 16, _POS_FLAGS),
         Mode("BRAKE", HOLD, 17, _GUIDED_FLAGS),

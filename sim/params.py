@@ -1,7 +1,12 @@
 """The emulated vehicle's parameters and the vehicle side of the MAVLink parameter protocol (sans-IO).
 
-Names follow PX4 (the heartbeat claims a generic/PX4 autopilot); ``SIM_*`` parameters
-are this emulator's own.  :class:`ParamServer` answers PARAM_REQUEST_LIST (every
+Names follow PX4 (the heartbeat claims a generic/PX4 autopilot), except GUID_TIMEOUT
+(ArduPilot's, used by the ArduPilot convention only); ``SIM_*`` parameters are this
+emulator's own.  Defaults are PX4 v1.14's for the multirotor parameters
+(:mod:`sim.multirotor` lists them with their sources and ArduPilot equivalents); three
+keep this emulator's earlier values so the ideal model is unchanged: MPC_XY_VEL_MAX 20 m/s
+(PX4 12), NAV_ACC_RAD 2 m (PX4 10), MPC_ACC_HOR_MAX 0 (PX4 5; 0 = "no limit" for the
+ideal model, PX4's 5 m/s^2 on the multirotor).  :class:`ParamServer` answers PARAM_REQUEST_LIST (every
 parameter as PARAM_VALUE with its index and the count), PARAM_REQUEST_READ (by name, or
 by index when ``param_index >= 0``) and PARAM_SET (the new value, or the unchanged
 current value when the set is refused: unknown name, wrong type, read-only, or out of
@@ -39,12 +44,36 @@ class ParamDef:
 
 
 PARAMS: tuple[ParamDef, ...] = (
-    ParamDef("MPC_XY_VEL_MAX", 20.0, 0.5, 100.0, "m/s", "speed limit: commanded speeds are clamped to it"),
+    ParamDef("SIM_DYNAMICS", 0, 0, 1, "", "flight model: 0 = ideal point mass (sim.kinematics, the paper's model), "
+             "1 = multirotor (sim.multirotor: jerk-limited navigator, cascaded position controller)", INT32),
+    ParamDef("MPC_XY_VEL_MAX", 20.0, 0.5, 100.0, "m/s", "speed limit: commanded speeds are clamped to it; offboard "
+             "velocity demand limit (PX4 default 12)"),
     ParamDef("MPC_XY_CRUISE", 5.0, 0.5, 100.0, "m/s", "ground speed before any DO_CHANGE_SPEED, and after speed -2"),
-    ParamDef("MPC_ACC_HOR_MAX", 0.0, 0.0, 100.0, "m/s^2", "acceleration limit; 0 = ideal point mass (no limit)"),
-    ParamDef("NAV_ACC_RAD", 2.0, 0.01, 200.0, "m", "acceptance radius of waypoints whose param2 is 0"),
+    ParamDef("MPC_ACC_HOR_MAX", 0.0, 0.0, 100.0, "m/s^2", "ideal model: acceleration limit, 0 = none (the ideal point "
+             "mass); multirotor: the offboard controller's horizontal acceleration limit, 0 = PX4's default 5"),
+    ParamDef("MPC_ACC_HOR", 3.0, 0.1, 100.0, "m/s^2", "multirotor: mission (auto) horizontal acceleration"),
+    ParamDef("MPC_JERK_AUTO", 4.0, 0.1, 500.0, "m/s^3", "multirotor: mission (auto) jerk limit"),
+    ParamDef("MPC_JERK_MAX", 8.0, 0.1, 500.0, "m/s^3", "multirotor: offboard jerk limit"),
+    ParamDef("MPC_XY_TRAJ_P", 0.5, 0.1, 1.0, "", "multirotor: share of MPC_ACC_HOR used for the corner speed"),
+    ParamDef("MPC_XY_P", 0.95, 0.0, 10.0, "1/s", "multirotor: horizontal position gain"),
+    ParamDef("MPC_XY_VEL_P_ACC", 1.8, 0.1, 20.0, "1/s", "multirotor: horizontal velocity gain"),
+    ParamDef("MPC_Z_P", 1.0, 0.0, 10.0, "1/s", "multirotor: vertical position gain"),
+    ParamDef("MPC_Z_VEL_P_ACC", 4.0, 0.1, 40.0, "1/s", "multirotor: vertical velocity gain"),
+    ParamDef("MPC_Z_VEL_MAX_UP", 3.0, 0.1, 20.0, "m/s", "multirotor: offboard climb rate limit"),
+    ParamDef("MPC_Z_VEL_MAX_DN", 1.0, 0.1, 20.0, "m/s", "multirotor: offboard descent rate limit"),
+    ParamDef("MPC_Z_V_AUTO_UP", 3.0, 0.1, 20.0, "m/s", "multirotor: mission climb rate"),
+    ParamDef("MPC_Z_V_AUTO_DN", 1.5, 0.1, 20.0, "m/s", "multirotor: mission descent rate"),
+    ParamDef("MPC_ACC_UP_MAX", 4.0, 0.1, 50.0, "m/s^2", "multirotor: upward acceleration limit"),
+    ParamDef("MPC_ACC_DOWN_MAX", 3.0, 0.1, 50.0, "m/s^2", "multirotor: downward acceleration limit"),
+    ParamDef("NAV_ACC_RAD", 2.0, 0.01, 200.0, "m", "acceptance radius of waypoints whose param2 is 0 (PX4 default 10)"),
+    ParamDef("COM_OF_LOSS_T", 1.0, 0.0, 60.0, "s", "PX4 OFFBOARD: setpoint silence (simulated time) that triggers "
+             "the offboard-loss failsafe"),
+    ParamDef("COM_OBL_RC_ACT", 5, 5, 5, "", "offboard-loss failsafe action; only 5 = Hold (AUTO.LOITER) is "
+             "implemented", INT32),
+    ParamDef("GUID_TIMEOUT", 3.0, 0.1, 60.0, "s", "ArduPilot GUIDED: after this silence (simulated time) velocity "
+             "and acceleration targets are dropped (a position target is held, a velocity target stops)"),
     ParamDef("SIM_START_T", 0.0, 0.0, 1.0e7, "s", "simulated time (since boot) at which MISSION_START takes "
-             "effect; 0 or a time already past = at once"),
+             "effect; 0 or a time already past = at once.  Also t0 of the beam-slot clock in OFFBOARD/GUIDED"),
     ParamDef("SIM_TLM_HZ", 10.0, 0.1, 200.0, "Hz", "rate of the position streams in simulated time "
              "(GLOBAL_POSITION_INT, LOCAL_POSITION_NED; SET_MESSAGE_INTERVAL overrides per message)"),
     ParamDef("MAV_SYS_ID", 1, 1, 254, "", "this vehicle's MAVLink system id (from --sysid)", INT32, True),

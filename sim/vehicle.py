@@ -11,9 +11,59 @@ lockstep with made-up times.  Two clocks:
   and HOME_POSITION every 5 s (so a ground station's link-loss timer works at any speedup),
   and the mission and table protocols' timeouts (the ground station retries in wall time).
 
-The mission and beamformer-table transfers are the bridge's vehicle-side machines
-(:mod:`mavlink_bridge`), not a copy; this module only stores what they accept and flies
-it.  What the vehicle answers, and how, is documented in docs/sim.md.
+The mission and beamformer-table transfers and the log protocol are the bridge's
+vehicle-side machines (:mod:`mavlink_bridge`), not a copy; this module only stores what
+they accept and flies it.  What the vehicle answers, and how, is documented in docs/sim.md.
+
+**Flight model** (parameter SIM_DYNAMICS): 0 = the ideal point mass of
+:mod:`sim.kinematics` (the paper's model, the default), 1 = the multirotor of
+:mod:`sim.multirotor` (jerk-limited mission navigator, cascaded offboard position
+controller, braking hold).  Changing it mid-flight keeps position and velocity.
+
+**Offboard** (mode behaviour ``offboard``: PX4 OFFBOARD = main mode 6, ArduPilot GUIDED = 4).
+Setpoints are SET_POSITION_TARGET_LOCAL_NED (MAV_FRAME_LOCAL_NED: origin home, x north, y
+east, z down; converted to ENU) or SET_POSITION_TARGET_GLOBAL_INT (frames GLOBAL_INT: alt
+above mean sea level = the home altitude's datum, GLOBAL_RELATIVE_ALT_INT: alt above home;
+converted with :mod:`mavlink_bridge.geodesy`; velocities/accelerations NED), addressed to
+this system and component (0 = broadcast).  ``type_mask`` bits (POSITION_TARGET_TYPEMASK_*,
+a set bit means "ignore") select components one by one; an axis with nothing set keeps
+the position it had when the setpoint arrived; FORCE_SET accelerations and yaw are
+ignored.  A used component that is not finite, another frame, or a setpoint with
+nothing usable is dropped and counted (``stats["setpoints_rejected"]``).  Setpoints are
+used the moment they arrive and, PX4-style, *held* unchanged until the next one (no
+extrapolation: a GCS streaming a moving reference at rate f sees a lag of about v / (2 f)
+unless it leads the reference by half a period); with the ArduPilot convention the target
+advances with its own velocity and acceleration between messages (ArduPilot's
+``input_pos_vel_accel``).  Rules:
+
+* PX4 (``generic``/``px4``): setpoints are accepted in every mode.  Switching to OFFBOARD
+  (DO_SET_MODE or SET_MODE) is DENIED, with a STATUSTEXT, unless an unbroken stream (gaps
+  < :data:`OFFBOARD_STREAM_MAX_GAP_S`, i.e. > 2 Hz) has lasted at least
+  :data:`OFFBOARD_STREAM_MIN_S` and its last setpoint is recent.  In OFFBOARD, no setpoint
+  for COM_OF_LOSS_T (simulated time) triggers the offboard-loss failsafe (COM_OBL_RC_ACT =
+  5, Hold): AUTO.LOITER, braking to a hover, STATUSTEXT "Offboard lost: failsafe hold",
+  a HEARTBEAT at once, an entry in :attr:`Vehicle.failsafes`, and log mode code 3.
+* ArduPilot (``ardupilot``): GUIDED may be entered at any time (it holds position until a
+  target arrives); setpoints outside GUIDED are ignored.  After GUID_TIMEOUT without a
+  setpoint the velocity and acceleration targets are dropped: a position target is held
+  where it had got to, a velocity-only target brakes to a stop (the mode stays GUIDED;
+  recorded in :attr:`Vehicle.failsafes` as ``guided_timeout``).
+
+**TIMESYNC**: a request (tc1 = 0) is answered with tc1 = the vehicle's own clock (simulated
+time since boot, ns) and ts1 echoed, so a ground station aligns its reference time with the
+clock that ``time_boot_ms`` and the flight use.
+
+**Onboard log** (:mod:`sim.flightlog`, served as log id 1 by
+:class:`mavlink_bridge.log_protocol.LogServer` on LOG_REQUEST_LIST/DATA/END, wall-clock
+pacing like the other servers): from boot, the *true* state at every
+:data:`LOG_PERIOD_S` grid point of simulated time (the flight is stepped exactly to each
+grid point): position, velocity, mode code (:data:`sim.modes.LOG_MODE_CODES`; 3 =
+failsafe hold), current mission seq, beam-table slot in use and the armed flag.  The
+slot in use is n (1..N, the table's slot numbers) while the time since the *slot clock
+start* lies in ((n-1) dt, n dt] (dt = the table's slot length; so at t0 + n dt it is n, the
+instant the verifier samples slot n), -1 outside or without a table.  The slot clock
+starts when the mission starts (mission mode) or at SIM_START_T when that is set (> 0),
+else on entering OFFBOARD/GUIDED.
 """
 
 from __future__ import annotations
@@ -24,17 +74,23 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from .kinematics import FlightState, Limits, Route, compile_route, step
-from .modes import CONVENTIONS, HOLD, MISSION
+from . import multirotor as mr
+from .kinematics import FlightState, Limits, Route, compile_route, fast_replace, step
+from .modes import CONVENTIONS, HOLD, LOG_FAILSAFE_HOLD, LOG_MODE_CODES, MISSION, OFFBOARD
 from .params import ParamServer
 
-__all__ = ["VehicleConfig", "Vehicle", "STREAMABLE", "ARM_FORCE_MAGIC"]
+__all__ = ["VehicleConfig", "Vehicle", "STREAMABLE", "ARM_FORCE_MAGIC", "OFFBOARD_STREAM_MIN_S",
+           "OFFBOARD_STREAM_MAX_GAP_S", "LOG_PERIOD_S", "LOG_ID"]
 
 log = logging.getLogger(__name__)
 
 ARM_FORCE_MAGIC = 21196  # param2 of COMPONENT_ARM_DISARM that forces (PX4 and ArduPilot)
 HEARTBEAT_PERIOD_S = 1.0  # wall
 HOME_PERIOD_S = 5.0  # wall
+OFFBOARD_STREAM_MIN_S = 0.95  # PX4: "about 1 s" of setpoints before OFFBOARD is allowed (first to last of the stream)
+OFFBOARD_STREAM_MAX_GAP_S = 0.5  # a longer gap breaks the stream (PX4 wants > 2 Hz)
+LOG_PERIOD_S = 0.02  # onboard log grid (50 Hz, simulated time)
+LOG_ID = 1  # the one log of the vehicle's life
 
 # messages whose interval SET_MESSAGE_INTERVAL may change (simulated-time streams)
 STREAMABLE = {"GLOBAL_POSITION_INT": 33, "LOCAL_POSITION_NED": 32}
@@ -108,10 +164,14 @@ class Vehicle:
         self.m = mav
         self.conv = CONVENTIONS[config.autopilot]
         self.origin = Origin(config.home_lat_deg, config.home_lon_deg, config.home_alt_m)
+        self._geo = _geo_frame(config.home_lat_deg, config.home_lon_deg, config.home_alt_m)
         self.params = ParamServer({"MAV_SYS_ID": config.sysid, **config.params})
         self.mode = self.conv.by_name(self.conv.default)
         self.armed = False
-        self.flight = FlightState(sim_now, tuple(float(c) for c in config.start_enu_m))
+        self._dynamics = int(self.params["SIM_DYNAMICS"])
+        self._mrp = mr.MultirotorParams.from_params(self.params)
+        start = tuple(float(c) for c in config.start_enu_m)
+        self.flight = FlightState(sim_now, start) if self._dynamics == 0 else mr.RotorState(sim_now, start)
         self.route = Route()
         self.items: list = []  # mavlink_bridge.items.MissionItem, as stored
         self.mission_id = 0  # opaque id of the stored mission (0 = none)
@@ -126,8 +186,20 @@ class Vehicle:
         self.mission_server = mission_server
         self.table_server = table_server
         self.current_seq = 0
-        self.tables: dict = {}
-        self.stats = {"received": 0, "bad": 0, "ignored": 0, "errors": 0}
+        self.tables: tuple = ()
+        self._table_slots = (0, 0.0)  # (n_slots, slot length s) of the stored table
+        self.stats = {"received": 0, "bad": 0, "ignored": 0, "errors": 0, "setpoints": 0, "setpoints_rejected": 0}
+        # offboard
+        self.setpoint: mr.Setpoint | None = None  # the target in use (offboard behaviour)
+        self._sp_last_t: float | None = None  # arrival of the latest accepted setpoint (simulated)
+        self._sp_stream_start_t: float | None = None  # first setpoint of the current unbroken stream
+        self._guided_timed_out = False
+        self.failsafes: list[tuple[float, str]] = []  # (simulated time, "offboard_loss" | "guided_timeout")
+        self._failsafe_hold = False
+        self._slot_t0: float | None = None  # beam-slot clock start (module docstring)
+        # onboard log
+        self.flightlog, self.log_server = _default_log(config, self)
+        self._log_start_s = math.ceil(sim_now / LOG_PERIOD_S - 1e-9) * LOG_PERIOD_S
         hz = self.params["SIM_TLM_HZ"]
         self.streams = {name: _Stream.starting_at(sim_now, 1.0 / hz) for name in STREAMABLE}
         self._next_wall = {"heartbeat": wall_now, "home": wall_now}
@@ -161,13 +233,45 @@ class Vehicle:
     def landed(self) -> bool:
         return self.flight.pos_m[2] <= 0.05 and not np.any(self.flight.vel_mps)
 
-    def position_global(self):
-        """(lat_e7, lon_e7, alt_msl_m, alt_rel_m) of the current position."""
-        from mavlink_bridge.geodesy import enu_to_global
+    @property
+    def dynamics(self) -> str:
+        """The flight model in use: "ideal" (SIM_DYNAMICS 0) or "multirotor" (1)."""
+        return "ideal" if self._dynamics == 0 else "multirotor"
 
+    @property
+    def log_mode_code(self) -> int:
+        """The mode as the onboard log stores it (:data:`sim.modes.LOG_MODE_CODES`, 3 = failsafe hold)."""
+        if self._failsafe_hold and self.mode.behaviour == HOLD:
+            return LOG_FAILSAFE_HOLD
+        return LOG_MODE_CODES[self.mode.behaviour]
+
+    def beam_slot_at(self, t_s: float) -> int:
+        """The beam-table slot in use at simulated time ``t_s`` (module docstring), -1 for none."""
+        n_slots, slot_s = self._table_slots
+        if self._slot_t0 is None or n_slots <= 0 or slot_s <= 0:
+            return -1
+        n = math.ceil((t_s - self._slot_t0) / slot_s - 1e-9)
+        return n if 1 <= n <= n_slots else -1
+
+    @property
+    def offboard_stream_ok(self) -> bool:
+        """PX4's condition for entering OFFBOARD: a recent, unbroken setpoint stream of about a second."""
+        if self._sp_last_t is None or self._sp_stream_start_t is None:
+            return False
+        return (self._sim_now - self._sp_last_t < OFFBOARD_STREAM_MAX_GAP_S
+                and self._sp_last_t - self._sp_stream_start_t >= OFFBOARD_STREAM_MIN_S - 1e-9)
+
+    def position_global(self):
+        """(lat_e7, lon_e7, alt_msl_m, alt_rel_m) of the current position.
+
+        A scalar pure-math version of :func:`mavlink_bridge.geodesy.enu_to_global` (the
+        telemetry hot path: pymap3d costs ~0.5 ms per scalar call); the tests cross-check
+        the two to well below the degE7 resolution.
+        """
         e, n, u = self.flight.pos_m
-        lat, lon, rel = enu_to_global(e, n, u, self.origin)
-        return int(lat), int(lon), float(rel) + self.origin.alt_m, float(rel)
+        lat, lon, h = _enu_to_geodetic(e, n, u, self._geo)
+        rel = h - self.origin.alt_m
+        return round(lat * 1e7), round(lon * 1e7), h, rel
 
     # ------------------------------------------------------------------ time
     def next_sim_event(self) -> float:
@@ -175,7 +279,10 @@ class Vehicle:
         times = [s.next_t for s in self.streams.values()]
         if self.start_at is not None:
             times.append(self.start_at)
-        return min(times) if times else math.inf
+        times.append(self._offboard_deadline())
+        if self.flightlog is not None:
+            times.append(self._log_due())
+        return min(times)
 
     def next_wall_event(self) -> float:
         return min(min(self._next_wall.values()), self.next_server_deadline())
@@ -183,7 +290,20 @@ class Vehicle:
     def tick(self, sim_now: float, wall_now: float) -> list:
         """Advance to ``sim_now``: fly, emit the telemetry that fell due, run the periodic wall-clock messages."""
         out: list = []
-        for _ in range(1_000_000):  # bounded: each pass handles one due event
+        self._run_until(sim_now, out)
+        if wall_now >= self._next_wall["heartbeat"]:
+            self._next_wall["heartbeat"] = wall_now + HEARTBEAT_PERIOD_S
+            out += [self._heartbeat(), self._sys_status(), self._extended_sys_state(), self._mission_current()]
+        if wall_now >= self._next_wall["home"]:
+            self._next_wall["home"] = wall_now + HOME_PERIOD_S
+            out.append(self._home_position())
+        for srv in self._servers():
+            out += self._server_output(srv.tick(wall_now))
+        return out
+
+    def _run_until(self, sim_now: float, out: list) -> None:
+        """Fly to ``sim_now``, stopping exactly at every simulated-time event on the way (in time order)."""
+        for _ in range(10_000_000):  # bounded: each pass handles the events due at one time
             t = self.next_sim_event()
             if t > sim_now:
                 break
@@ -191,21 +311,18 @@ class Vehicle:
             if self.start_at is not None and self.start_at <= t:
                 self.start_at = None
                 self._begin_mission(out)
+            if self._offboard_deadline() <= t + 1e-12:
+                self._offboard_timeout(t, out)
+            if self.flightlog is not None and self._log_due() <= t + 1e-9:
+                self._record(t)
             for name, s in self.streams.items():
                 if s.next_t <= t + 1e-9:
                     out.append(self._telemetry(name))
                     s.k += 1
         self._advance_to(sim_now, out)
-        if wall_now >= self._next_wall["heartbeat"]:
-            self._next_wall["heartbeat"] = wall_now + HEARTBEAT_PERIOD_S
-            out += [self._heartbeat(), self._sys_status(), self._extended_sys_state(), self._mission_current()]
-        if wall_now >= self._next_wall["home"]:
-            self._next_wall["home"] = wall_now + HOME_PERIOD_S
-            out.append(self._home_position())
-        for srv in (self.mission_server, self.table_server):
-            if srv is not None:
-                out += self._server_output(srv.tick(wall_now))
-        return out
+
+    def _servers(self):
+        return [srv for srv in (self.mission_server, self.table_server, self.log_server) if srv is not None]
 
     def _server_output(self, res) -> list:
         """Apply a bridge machine's events; its MISSION_CURRENT is replaced by ours (with the mission state)."""
@@ -221,7 +338,8 @@ class Vehicle:
                 self.store_mission(())
                 self.mission_id = 0
             elif isinstance(ev, Stored) and ev.service not in ("mission", "fence", "rally"):
-                self.store_tables(ev.items)
+                table = getattr(self.table_server, "table", None)
+                self.store_tables(table if table is not None else ev.items)
             elif isinstance(ev, Cleared) and ev.service not in ("mission", "fence", "rally"):
                 self.store_tables(())
             elif isinstance(ev, CurrentSet):
@@ -231,7 +349,7 @@ class Vehicle:
         return [self._mission_current() if msg.get_type() == "MISSION_CURRENT" else msg for msg in res.send] + extra
 
     def next_server_deadline(self) -> float:
-        ds = [srv.deadline for srv in (self.mission_server, self.table_server) if srv is not None and srv.deadline is not None]
+        ds = [srv.deadline for srv in self._servers() if srv.deadline is not None]
         return min(ds) if ds else math.inf
 
     def _advance_to(self, t: float, out: list) -> None:
@@ -239,11 +357,25 @@ class Vehicle:
             return
         dt = t - self._sim_now
         running = self.executing
-        if running:
-            fl, events = step(self.flight, dt, self.route, self.limits)
-        else:  # not flying the mission (disarmed, hold mode, not started): hover; keep the mission position
-            fl, events = step(replace(self.flight, active=False), dt, Route(), self.limits)
-            fl = replace(fl, active=self.flight.active)
+        events = ()
+        offboard = self.armed and self.mode.behaviour == OFFBOARD
+        if not running and not offboard and not any(self.flight.vel_mps) and (
+                self._dynamics == 0 or (self.flight.leg is None and not any(self.flight.acc_mps2))):
+            fl = fast_replace(self.flight, t_s=t)  # hovering at rest: only time passes
+        elif self._dynamics == 0:
+            if running:
+                fl, events = step(self.flight, dt, self.route, self.limits)
+            elif offboard:
+                fl = mr.ideal_offboard_step(self.flight, dt, self.setpoint)
+            else:  # not flying the mission (disarmed, hold mode, not started): hover; keep the mission position
+                fl, _ = step(replace(self.flight, active=False), dt, Route(), self.limits)
+                fl = replace(fl, active=self.flight.active)
+        elif running:
+            fl, events = mr.mission_step(self.flight, dt, self.route, self._mrp)
+        elif offboard:
+            fl = mr.offboard_step(self.flight, dt, self.setpoint, self._mrp)
+        else:
+            fl = mr.hold_step(self.flight, dt, self._mrp)
         self.flight = fl
         self._sim_now = t
         for ev in events:
@@ -259,11 +391,119 @@ class Vehicle:
             if changed or fl.finished:
                 out.append(self._mission_current())
 
+    # ------------------------------------------------------------------ offboard
+    def _offboard_deadline(self) -> float:
+        """When the setpoint stream times out in the current mode (inf: nothing to time out)."""
+        if self.mode.behaviour != OFFBOARD or self._sp_last_t is None:
+            return math.inf
+        if self.conv.name == "ardupilot":
+            if self.setpoint is None or self._guided_timed_out:
+                return math.inf
+            return self._sp_last_t + self.params["GUID_TIMEOUT"]
+        return self._sp_last_t + self.params["COM_OF_LOSS_T"]
+
+    def _offboard_timeout(self, t: float, out: list) -> None:
+        m = self.m
+        if self.conv.name == "ardupilot":  # GUIDED: drop velocity/acceleration targets
+            self._guided_timed_out = True
+            sp = self.setpoint
+            if sp is not None and sp.has_position:
+                pos, _, _ = sp.at(t)
+                self.setpoint = mr.Setpoint(t, tuple(p if math.isfinite(p) else c for p, c in zip(pos, self.flight.pos_m)))
+            else:
+                self.setpoint = None
+            self.failsafes.append((t, "guided_timeout"))
+            out.append(self._statustext(m.MAV_SEVERITY_WARNING, "Guided: setpoint timeout, stopping"))
+            return
+        self.mode = self.conv.by_name("AUTO.LOITER")
+        self._failsafe_hold = True
+        self.failsafes.append((t, "offboard_loss"))
+        out.append(self._statustext(m.MAV_SEVERITY_CRITICAL, "Offboard lost: failsafe hold"))
+        out.append(self._heartbeat())
+
+    def _on_setpoint(self, msg) -> list:
+        """SET_POSITION_TARGET_LOCAL_NED / _GLOBAL_INT (module docstring)."""
+        self.stats["setpoints"] += 1
+        if self.conv.name == "ardupilot" and self.mode.behaviour != OFFBOARD:
+            self.stats["ignored"] += 1  # ArduPilot only takes targets in GUIDED
+            return []
+        sp = self._parse_setpoint(msg)
+        if sp is None:
+            self.stats["setpoints_rejected"] += 1
+            return []
+        now = self._sim_now
+        if self._sp_last_t is None or now - self._sp_last_t >= OFFBOARD_STREAM_MAX_GAP_S:
+            self._sp_stream_start_t = now
+        self._sp_last_t = now
+        self._guided_timed_out = False
+        self.setpoint = sp
+        return []
+
+    def _parse_setpoint(self, msg) -> "mr.Setpoint | None":
+        from mavlink_bridge.geodesy import global_to_enu
+
+        m = self.m
+        mask, frame = int(msg.type_mask), int(msg.coordinate_frame)
+        use = [not mask & bit for bit in (m.POSITION_TARGET_TYPEMASK_X_IGNORE, m.POSITION_TARGET_TYPEMASK_Y_IGNORE,
+                                          m.POSITION_TARGET_TYPEMASK_Z_IGNORE, m.POSITION_TARGET_TYPEMASK_VX_IGNORE,
+                                          m.POSITION_TARGET_TYPEMASK_VY_IGNORE, m.POSITION_TARGET_TYPEMASK_VZ_IGNORE,
+                                          m.POSITION_TARGET_TYPEMASK_AX_IGNORE, m.POSITION_TARGET_TYPEMASK_AY_IGNORE,
+                                          m.POSITION_TARGET_TYPEMASK_AZ_IGNORE)]
+        if mask & m.POSITION_TARGET_TYPEMASK_FORCE_SET:
+            use[6:9] = [False, False, False]
+        nan = math.nan
+        if msg.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
+            if frame != m.MAV_FRAME_LOCAL_NED:
+                return None
+            ned = [float(msg.x), float(msg.y), float(msg.z)]
+        else:
+            if frame not in (m.MAV_FRAME_GLOBAL_INT, m.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT) or use[0] != use[1]:
+                return None
+            alt = float(msg.alt)
+            if use[2] and not math.isfinite(alt):
+                return None
+            alt_rel = alt - self.origin.alt_m if frame == m.MAV_FRAME_GLOBAL_INT else alt
+            if use[0]:
+                e, n, u = (float(c) for c in global_to_enu(msg.lat_int, msg.lon_int, alt_rel if use[2] else 0.0, self.origin))
+            else:
+                e = n = nan
+                u = alt_rel
+            ned = [n, e, -u]
+        vals = ned + [float(msg.vx), float(msg.vy), float(msg.vz), float(msg.afx), float(msg.afy), float(msg.afz)]
+        if any(u_ and not math.isfinite(v) for u_, v in zip(use, vals)):
+            return None
+        if not any(use):
+            return None
+        vals = [v if u_ else nan for u_, v in zip(use, vals)]
+
+        def enu(i):  # NED triple at i -> ENU
+            return (vals[i + 1], vals[i], -vals[i + 2] if math.isfinite(vals[i + 2]) else nan)
+
+        pos, vel, acc = list(enu(0)), enu(3), enu(6)
+        for k in range(3):  # an axis with nothing to track keeps where it is
+            if not (math.isfinite(pos[k]) or math.isfinite(vel[k]) or math.isfinite(acc[k])):
+                pos[k] = float(self.flight.pos_m[k])
+        return mr.Setpoint(self._sim_now, tuple(pos), vel, acc, extrapolate=self.conv.name == "ardupilot")
+
+    # ------------------------------------------------------------------ onboard log
+    def _log_due(self) -> float:
+        return max(self.flightlog.next_due_s, self._log_start_s)
+
+    def _record(self, t: float) -> None:
+        self.flightlog.record(t, self.flight.pos_m, self.flight.vel_mps, self.log_mode_code,
+                              max(0, min(int(self.current_seq), 65535)), self.beam_slot_at(t), self.armed)
+
+    def logs(self) -> list:
+        """What the log server offers: [(id, time_utc_s, bytes)] -- one log for the vehicle's life (0 = no UTC)."""
+        if self.flightlog is None:
+            return []
+        return [(LOG_ID, 0, self.flightlog.to_bytes())]
+
     # ------------------------------------------------------------------ receive
     def receive(self, msg, sim_now: float, wall_now: float) -> list:
         """Handle one decoded message at ``sim_now``; returns the replies.  Never raises."""
         out: list = []
-        self._advance_to(sim_now, out)
+        self._run_until(sim_now, out)
         self.stats["received"] += 1
         try:
             out += self._dispatch(msg, wall_now)
@@ -287,13 +527,16 @@ class Vehicle:
             if msg.type == self.m.MAV_TYPE_GCS:
                 self._gcs = src
             return []
-        for srv in (self.mission_server, self.table_server):
-            if srv is not None:
-                res = srv.receive(msg, wall_now)
-                if res.handled or res.send or res.events:
-                    return self._server_output(res)
+        for srv in self._servers():
+            res = srv.receive(msg, wall_now)
+            if res.handled or res.send or res.events:
+                return self._server_output(res)
         if not self._for_us(msg):
             return []
+        if t in ("SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT"):
+            if msg.target_system != self.cfg.sysid or msg.target_component not in (0, self.cfg.compid):
+                return []  # setpoints must name this vehicle (no broadcast)
+            return self._on_setpoint(msg)
         if t in ("COMMAND_LONG", "COMMAND_INT"):
             return self._command(msg, src)
         if t.startswith("PARAM_"):
@@ -303,16 +546,17 @@ class Vehicle:
             return out
         if t == "SET_MODE":
             mode = self.conv.from_custom_mode(int(msg.custom_mode))
+            extra: list = []
             if mode is not None:
-                self._set_mode(mode, [])
-            return []
+                self._set_mode(mode, extra)
+            return extra
         if t == "REQUEST_DATA_STREAM":  # legacy (ArduPilot GCSs): position streams on at the requested rate
             if msg.start_stop and msg.req_message_rate > 0:
                 for name in STREAMABLE:
                     self._set_interval(name, 1.0 / msg.req_message_rate)
             return []
-        if t == "TIMESYNC" and msg.tc1 == 0:
-            return [self.m.MAVLink_timesync_message(int(wall_now * 1e9), msg.ts1)]
+        if t == "TIMESYNC" and msg.tc1 == 0:  # reply with the vehicle's own clock (simulated ns since boot)
+            return [self.m.MAVLink_timesync_message(int(round(self._sim_now * 1e9)), msg.ts1)]
         self.stats["ignored"] += 1
         return []
 
@@ -361,18 +605,28 @@ class Vehicle:
         mode = self.conv.from_do_set_mode(p[1], p[2])
         if mode is None:
             return self.m.MAV_RESULT_DENIED
-        self._set_mode(mode, extra)
-        return self.m.MAV_RESULT_ACCEPTED
+        return self.m.MAV_RESULT_ACCEPTED if self._set_mode(mode, extra) else self.m.MAV_RESULT_DENIED
 
-    def _set_mode(self, mode, extra) -> None:
+    def _set_mode(self, mode, extra) -> bool:
+        """Change mode (DO_SET_MODE, SET_MODE); False if refused (PX4: OFFBOARD without a setpoint stream)."""
         changed = mode != self.mode
+        if changed and mode.behaviour == OFFBOARD:
+            if self.conv.name != "ardupilot" and not self.offboard_stream_ok:
+                extra.append(self._statustext(self.m.MAV_SEVERITY_CRITICAL, "Offboard denied: no setpoint stream"))
+                return False
+            if self.conv.name == "ardupilot":  # GUIDED holds where it is until a target arrives
+                self.setpoint, self._guided_timed_out = None, False
+            t_sched = self.params["SIM_START_T"]
+            self._slot_t0 = t_sched if t_sched > 0 else self._sim_now
         self.mode = mode
         if changed:
+            self._failsafe_hold = False
             extra.append(self._heartbeat())
         if mode.behaviour == MISSION and self.armed and self.items and not self.started:
             self._request_start(self.current_seq, extra)
         if mode.behaviour == HOLD:
             self.start_at = None
+        return True
 
     def _cmd_mission_start(self, p, extra) -> int:
         m = self.m
@@ -386,6 +640,7 @@ class Vehicle:
         if first >= len(self.items):
             return m.MAV_RESULT_DENIED
         self.mode = self._mission_mode()
+        self._failsafe_hold = False
         self.current_seq = first
         self._request_start(first, extra)
         extra.append(self._heartbeat())
@@ -407,6 +662,7 @@ class Vehicle:
             idx = next((i for i, a in enumerate(self.route.actions) if a.seq > self.current_seq), len(self.route.actions))
         self.flight = self.flight.start(self.route, idx)
         self.started = True
+        self._slot_t0 = self._sim_now
         out.append(self._statustext(self.m.MAV_SEVERITY_INFO, f"Mission started at item {self.current_seq}"))
         out.append(self._mission_current())
 
@@ -445,6 +701,16 @@ class Vehicle:
         self.streams[name] = _Stream.starting_at(self._sim_now + 1e-9, interval_s, custom)
 
     def _params_changed(self) -> None:
+        self._mrp = mr.MultirotorParams.from_params(self.params)
+        dyn = int(self.params["SIM_DYNAMICS"])
+        if dyn != self._dynamics:  # switch flight model, keeping position, velocity and mission progress
+            fl = self.flight
+            if dyn == 0:
+                self.flight = FlightState(fl.t_s, fl.pos_m, fl.vel_mps, fl.active, fl.index, fl.speed_mps, fl.hold_left_s,
+                                          fl.finished, fl.pos_m)
+            else:
+                self.flight = replace(mr.RotorState.from_flight(fl), active=fl.active, hold_left_s=fl.hold_left_s)
+            self._dynamics = dyn
         hz = self.params["SIM_TLM_HZ"]
         for name, s in self.streams.items():
             if not s.custom and s.interval_s != 1.0 / hz:
@@ -473,7 +739,11 @@ class Vehicle:
         self.current_seq = self._first_seq() if self.items else 0
 
     def store_tables(self, tables) -> None:
-        self.tables = tables
+        """A beamformer table was stored (or cleared): a ``BeamTable`` (entries, n_slots, slot_s) or its entries."""
+        entries = tuple(getattr(tables, "entries", tables))
+        self.tables = entries
+        n_slots = int(getattr(tables, "n_slots", 0)) or max((int(e.slot) for e in entries), default=0)
+        self._table_slots = (n_slots, float(getattr(tables, "slot_s", 0.0)))
 
     def _first_seq(self) -> int:
         return 1 if self.cfg.home_at_seq0 and len(self.items) > 1 else 0
@@ -568,6 +838,20 @@ def _default_table_server(config: VehicleConfig):
     return TableServer(config.sysid, config.compid)
 
 
+def _default_log(config: VehicleConfig, vehicle: "Vehicle"):
+    """The onboard log recorder and the bridge's log server offering it (None, None if unavailable)."""
+    try:
+        from mavlink_bridge.log_protocol import LogServer
+
+        from .flightlog import FlightLogRecorder
+    except ImportError:  # pragma: no cover - both ship with the package
+        return None, None
+    rec = FlightLogRecorder(LOG_PERIOD_S, sysid=config.sysid, compid=config.compid, home_lat_deg=config.home_lat_deg,
+                            home_lon_deg=config.home_lon_deg, home_alt_m=config.home_alt_m,
+                            label=f"a2g-isac sysid {config.sysid}")
+    return rec, LogServer(config.sysid, config.compid, vehicle.logs)
+
+
 @dataclass(frozen=True)
 class _Positioned:
     """A stored mission item with its position converted to local ENU (what kinematics needs)."""
@@ -577,6 +861,37 @@ class _Positioned:
 
     def __getattr__(self, name):
         return getattr(self.item, name)
+
+
+_WGS84_A = 6378137.0
+_WGS84_F = 1.0 / 298.257223563
+_WGS84_E2 = _WGS84_F * (2.0 - _WGS84_F)
+
+
+def _geo_frame(lat_deg: float, lon_deg: float, h_m: float) -> tuple:
+    """Origin of the local ENU frame: its ECEF position and the trigonometry of its latitude/longitude."""
+    phi, lam = math.radians(lat_deg), math.radians(lon_deg)
+    sp, cp, sl, cl = math.sin(phi), math.cos(phi), math.sin(lam), math.cos(lam)
+    n = _WGS84_A / math.sqrt(1.0 - _WGS84_E2 * sp * sp)
+    return ((n + h_m) * cp * cl, (n + h_m) * cp * sl, (n * (1.0 - _WGS84_E2) + h_m) * sp, sp, cp, sl, cl)
+
+
+def _enu_to_geodetic(e: float, n: float, u: float, geo: tuple) -> tuple[float, float, float]:
+    """ENU metres around ``geo`` -> (lat_deg, lon_deg, ellipsoidal height m), WGS-84 (ENU -> ECEF -> geodetic)."""
+    x0, y0, z0, sp, cp, sl, cl = geo
+    x = x0 - sl * e - sp * cl * n + cp * cl * u
+    y = y0 + cl * e - sp * sl * n + cp * sl * u
+    z = z0 + cp * n + sp * u
+    lon = math.atan2(y, x)
+    p = math.hypot(x, y)
+    lat = math.atan2(z, p * (1.0 - _WGS84_E2))
+    h = 0.0
+    for _ in range(8):  # fixed-point iteration; converges to < 1e-12 rad within a few passes near the surface
+        s = math.sin(lat)
+        nn = _WGS84_A / math.sqrt(1.0 - _WGS84_E2 * s * s)
+        h = p / math.cos(lat) - nn if abs(lat) < 1.5 else z / s - nn * (1.0 - _WGS84_E2)
+        lat = math.atan2(z, p * (1.0 - _WGS84_E2 * nn / (nn + h)))
+    return math.degrees(lat), math.degrees(lon), h
 
 
 def _finite(x) -> bool:
