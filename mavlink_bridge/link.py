@@ -428,6 +428,7 @@ class GroundStation:
                         handle(st, st.op.receive(m, now), now)
             for st in states.values():
                 if st.op is not None and st.waiting_since is None:
+                    now = self.clock()  # fresh for each op: a streamer computes its setpoint for this instant
                     handle(st, st.op.tick(now), now)
         return {name: st.results for name, st in states.items()}
 

@@ -95,6 +95,8 @@ def _flight_args(p) -> None:
     p.add_argument("--control", default="offboard", choices=CONTROL_CHOICES,
                    help="offboard = stream the plan's reference as SET_POSITION_TARGET_LOCAL_NED at 20 Hz (PX4 "
                         "OFFBOARD / ArduPilot GUIDED; default); mission = the vehicles fly the stored timed mission")
+    p.add_argument("--setpoint-rate", type=float, default=20.0, metavar="HZ",
+                   help="offboard setpoint rate in the vehicle's time (default 20 Hz; PX4 needs > 2 Hz)")
     p.add_argument("--drop-setpoints", type=float, default=0.0, metavar="F",
                    help="fault injection: drop this fraction of setpoint datagrams (seeded; offboard only)")
     p.add_argument("--cut-stream", default=None, metavar="AT[:FOR]",

@@ -6,6 +6,12 @@
 ``PR_SET_PDEATHSIG = SIGTERM``, so even a parent killed with SIGKILL leaves no orphan.
 Children get their own process group so a terminal's Ctrl-C reaches only the parent,
 which then stops them in order.
+
+Scheduling: an emulated vehicle stands in for an autopilot, which runs on a real-time
+scheduler; on a busy machine a vehicle process that waits 10-30 ms for a CPU applies
+each setpoint that much late.  Children are therefore started with a raised priority
+(``nice`` :data:`VEHICLE_NICE`) when the OS allows it (root, or CAP_SYS_NICE); otherwise
+they run at normal priority and nothing else changes.
 """
 
 from __future__ import annotations
@@ -27,6 +33,9 @@ class RunError(A2GError):
     exit_code = 1
 
 
+VEHICLE_NICE = -10
+
+
 def _pdeathsig():  # runs in the child between fork and exec
     try:
         import ctypes
@@ -34,6 +43,10 @@ def _pdeathsig():  # runs in the child between fork and exec
         libc = ctypes.CDLL("libc.so.6", use_errno=True)
         libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
     except Exception:  # noqa: BLE001 - best effort (not Linux)
+        pass
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, VEHICLE_NICE)
+    except (OSError, AttributeError):  # not permitted: normal priority
         pass
     os.setpgrp()
 

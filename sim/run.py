@@ -183,9 +183,11 @@ def fly_plan(plan, gs, targets, opts: FlyOptions, *, upload: bool, on_message=No
                          raise_on_error=False, deadline_s=120.0)
     check_alive()
     checks = []
+    bad = [e for v in report.vehicles for e in v.errors]
+    if bad:  # a vehicle that does not hold this very plan is never flown
+        hint = "" if upload else " (upload the plan first: a2g-isac upload)"
+        raise RunError("; ".join(bad) + hint)
     for v in report.vehicles:
-        if v.downloaded_table is None:
-            raise RunError("; ".join(v.errors) or f"{v.target.label}: read-back failed")
         u = v.target.name
         mis = [m for m in v.mismatches if "mission verify" in m]
         tab = [m for m in v.mismatches if "beam table verify" in m]
@@ -421,6 +423,9 @@ def _check_common(args) -> None:
         raise A2GError(f"--drop-setpoints: got {drop}; allowed: 0 <= F < 1")
     if (drop or getattr(args, "cut_stream", None)) and args.control != "offboard":
         raise A2GError("--drop-setpoints / --cut-stream: only with --control offboard")
+    rate = getattr(args, "setpoint_rate", 20.0)
+    if not (math.isfinite(rate) and 2.0 < rate <= 200.0):
+        raise A2GError(f"--setpoint-rate: got {rate}; allowed: 2 < HZ <= 200 (PX4 wants > 2 Hz)")
 
 
 def _parse_cut(text):
@@ -468,7 +473,7 @@ def run_mission(args) -> int:
     write_outputs([plan], out)
     log(f"[run] planned {plan.scheme}: ASR {plan.asr_bps_hz:.4f} bps/Hz; wrote {out}/plan-{plan.scheme}.json")
 
-    opts = FlyOptions(control=args.control, clock_rate=speedup, dynamics=args.dynamics,
+    opts = FlyOptions(control=args.control, clock_rate=speedup, dynamics=args.dynamics, rate_hz=args.setpoint_rate,
                       drop_fraction=float(getattr(args, "drop_setpoints", 0.0) or 0.0), cut_at_s=cut_at,
                       cut_for_s=cut_for)
     flight, info = _fly_emulated(plan, out, opts, speedup=speedup, vehicle_params=dyn_param,
@@ -653,7 +658,7 @@ def fly_mission(args) -> int:
     key = resolve_key(args.signing_key, getattr(args, "signing_passphrase", None))
     out.mkdir(parents=True, exist_ok=True)
     t_wall = time.monotonic()
-    opts = FlyOptions(control=args.control, clock_rate=args.clock_rate,
+    opts = FlyOptions(control=args.control, clock_rate=args.clock_rate, rate_hz=args.setpoint_rate,
                       drop_fraction=float(getattr(args, "drop_setpoints", 0.0) or 0.0), cut_at_s=cut_at,
                       cut_for_s=cut_for)
     links = open_links(targets, signing=Signing(key) if key is not None else None, name=lambda t: t.name)

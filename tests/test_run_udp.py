@@ -51,11 +51,15 @@ def _tlog_types(path):
 @pytest.fixture(scope="module")
 def offboard_run(tmp_path_factory):
     """One offboard flight of case1-flyable on the multirotor (the defaults) with 20 % of the setpoint
-    datagrams dropped: shared by every assertion about offboard `run` (a flight takes T = 10 s at 1x)."""
+    datagrams dropped: shared by every assertion about offboard `run` (a flight takes T = 10 s at 1x).
+
+    At 50 Hz: PX4 holds the last setpoint, so each lost one ages the setpoint in use by a period;
+    at 20 Hz with 20 % loss the lag reaches ~0.55 m at 18 m/s (docs/sim.md), at 50 Hz ~0.2 m.
+    The clean 20 Hz default is flown by tests/test_fly.py."""
     out = tmp_path_factory.mktemp("offboard") / "case1-flyable"
     t = time.monotonic()
     r = a2g("run", str(ROOT / "missions" / "case1-flyable.yaml"), "-o", str(out), "--scheme", "fhf",
-            "--drop-setpoints", "0.2", timeout=300)
+            "--drop-setpoints", "0.2", "--setpoint-rate", "50", timeout=300)
     return r, out, time.monotonic() - t
 
 
@@ -76,7 +80,7 @@ def test_offboard_run_passes_from_the_onboard_logs_with_a_fifth_of_the_setpoints
         assert checks[f"log_gap_{u}"]["value"] <= 0.021  # 50 Hz onboard log
         assert not checks[f"telemetry_gap_{u}"]["required"]  # the live telemetry can no longer fail a run
         s = rep["offboard_streams"][u]
-        assert s["rate_hz"] == 20.0 and s["offboard_acked_s"] < rep["t0_s"] and not s["failsafe"]
+        assert s["rate_hz"] == 50.0 and s["offboard_acked_s"] < rep["t0_s"] and not s["failsafe"]
         assert 0.12 < s["dropped"] / (s["sent"] + s["dropped"]) < 0.28
         assert abs(rep["timesync"][u]["error_s"]) < 0.010
         assert (out / f"flightlog-{u}.bin").stat().st_size > 40_000  # >= 50 Hz over the flight
