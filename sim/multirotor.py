@@ -30,6 +30,10 @@ at a fly-through waypoint is
 
 with ``alpha`` the angle at the waypoint between the two legs (pi = straight on, 0 = a
 reversal) and ``R`` the waypoint's acceptance radius (its param2, else NAV_ACC_RAD).
+"Stop within the next leg" is PX4 1.14's assumption (its look-ahead ends at the next
+waypoint); here it is a backward pass over :data:`LOOKAHEAD_WAYPOINTS` waypoints (the
+speed from which the vehicle can slow to the next corner's speed within the next leg), so a
+straight line split into many short timed legs is flown at speed where PX4 would crawl.
 PX4's geometry is a circular turn of radius ``R tan(alpha / 2)`` tangent to both legs at
 ``R`` from the waypoint.  Here the vehicle flies *through* the waypoint at ``v_c`` along
 the incoming leg and the turn happens just after it (a small swing out of the corner
@@ -110,6 +114,7 @@ __all__ = ["MultirotorParams", "RotorState", "Setpoint", "mission_step", "hold_s
 
 SUBSTEP_S = 0.005  # offboard controller: longest sub-step (piecewise-constant jerk)
 PX4_ACC_HOR_MAX_DEFAULT = 5.0  # PX4 v1.14 MPC_ACC_HOR_MAX; used when the parameter is 0 (ideal-model "no limit")
+LOOKAHEAD_WAYPOINTS = 50  # mission navigator: corner speeds are planned over this many waypoints ahead
 _AXIS_FLOOR = 0.01  # least share of a Euclidean limit an axis keeps (a leg along one axis)
 _EPS = 1e-9
 _NAN = float("nan")
@@ -161,23 +166,53 @@ class MultirotorParams:
         return float(min(max(v, 0.0), self.xy_vel_max_mps))
 
 
+def _eval1(traj: Trajectory | None, tau: float):
+    """A 1-dof ruckig trajectory at ``tau`` (clamped to [0, duration]); (p, v, a)."""
+    if traj is None:
+        return 0.0, 0.0, 0.0
+    p, v, a = traj.at_time(min(max(tau, 0.0), traj.duration))
+    return p[0], v[0], a[0]
+
+
 @dataclass(frozen=True)
 class _Leg:
-    """A ruckig trajectory started at ``t0_s``: towards a waypoint, or a brake (``brake=True``) to rest."""
+    """One motion: a mission leg in its own frame, or a brake to rest (``brake=True``, one 3-dof trajectory).
+
+    A mission leg is three 1-dof ruckig trajectories from ``t0_s``: ``along`` the
+    horizontal line from the start towards the waypoint (unit vector ``u``), ``cross`` the
+    offset across it (unit ``n``, brought back to 0) and ``vert`` (altitude).  ``t_end_s``:
+    when the leg is flown (fly-through: the along-track trajectory reaches the waypoint's
+    plane; stop: everything at rest on the waypoint).
+    """
 
     t0_s: float
-    traj: Trajectory
+    t_end_s: float
     target_m: tuple
-    end_vel_mps: tuple
-    brake: bool = False
+    stop: bool
+    origin_m: tuple = (0.0, 0.0)
+    u: tuple = (1.0, 0.0)
+    along: Trajectory | None = None
+    cross: Trajectory | None = None
+    vert: Trajectory | None = None
+    brake_traj: Trajectory | None = None
 
     @property
-    def t_end_s(self) -> float:
-        return self.t0_s + self.traj.duration
+    def brake(self) -> bool:
+        return self.brake_traj is not None
 
     def at(self, t_s: float):
-        p, v, a = self.traj.at_time(min(max(t_s - self.t0_s, 0.0), self.traj.duration))
-        return tuple(p), tuple(v), tuple(a)
+        tau = t_s - self.t0_s
+        if self.brake_traj is not None:
+            p, v, a = self.brake_traj.at_time(min(max(tau, 0.0), self.brake_traj.duration))
+            return tuple(p), tuple(v), tuple(a)
+        s, vs, as_ = _eval1(self.along, tau)
+        c, vc, ac = _eval1(self.cross, tau)
+        z, vz, az = _eval1(self.vert, tau)
+        ux, uy = self.u
+        nx, ny = -uy, ux
+        x0, y0 = self.origin_m
+        return ((x0 + s * ux + c * nx, y0 + s * uy + c * ny, z), (vs * ux + vc * nx, vs * uy + vc * ny, vz),
+                (as_ * ux + ac * nx, as_ * uy + ac * ny, az))
 
 
 @dataclass(frozen=True)
@@ -248,6 +283,20 @@ def max_speed_over_distance(distance_m: float, v_other_mps: float, acc_mps2: flo
     return lo
 
 
+def min_speed_over_distance(distance_m: float, v_from_mps: float, acc_mps2: float, jerk_mps3: float) -> float:
+    """The lowest speed v >= 0 a jerk-limited brake from ``v_from`` reaches within ``distance_m`` (from a = 0)."""
+    if v_from_mps <= 0.0 or _speed_change_distance(v_from_mps, 0.0, acc_mps2, jerk_mps3) <= distance_m:
+        return 0.0
+    lo, hi = 0.0, v_from_mps
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if _speed_change_distance(v_from_mps, mid, acc_mps2, jerk_mps3) <= distance_m:
+            hi = mid
+        else:
+            lo = mid
+    return hi
+
+
 def turn_speed(alpha_rad: float, acc_mps2: float, radius_m: float) -> float:
     """PX4's computeMaxSpeedInWaypoint: sqrt(acc * R * tan(alpha / 2)); alpha = pi (straight on) -> inf."""
     if alpha_rad >= math.pi - 1e-9:
@@ -260,110 +309,124 @@ def _unit2(dx: float, dy: float):
     return (dx / n, dy / n) if n > _EPS else (0.0, 0.0)
 
 
-def _axis_shares(u, w) -> tuple[float, float]:
-    """Per-axis share of a Euclidean limit for a leg along ``u`` entered with velocity along ``w`` (module docstring)."""
-    c0 = max(abs(u[0]), abs(w[0]), _AXIS_FLOOR)
-    c1 = max(abs(u[1]), abs(w[1]), _AXIS_FLOOR)
-    n = math.hypot(c0, c1)
-    return c0 / n, c1 / n
-
-
-def _along_scale(u, shares) -> float:
-    """The largest s <= 1 with s |u_i| <= share_i: the fraction of a Euclidean limit available along ``u``."""
-    s = 1.0
-    for ui, ci in zip(u, shares):
-        if abs(ui) > _EPS:
-            s = min(s, ci / abs(ui))
-    return s
+def _leg_shares(cross_fraction: float) -> tuple[float, float]:
+    """(along, cross) shares of a Euclidean limit in a leg's frame (module docstring): |(1, max(x, floor))| = 1."""
+    c = max(min(abs(cross_fraction), 1.0), _AXIS_FLOOR)
+    n = math.hypot(1.0, c)
+    return 1.0 / n, c / n
 
 
 def corner_speed(p_prev, p_wp, p_next, radius_m: float, v_cur_mps: float, v_next_mps: float,
-                 params: MultirotorParams) -> float:
-    """Speed at the fly-through waypoint ``p_wp`` between legs p_prev -> p_wp -> p_next (module docstring)."""
+                 params: MultirotorParams, v_exit_next_mps: float = 0.0) -> float:
+    """Speed at the fly-through waypoint ``p_wp`` between legs p_prev -> p_wp -> p_next (module docstring).
+
+    ``v_exit_next_mps``: the speed the vehicle must be down to at ``p_next`` (0: it stops
+    there, PX4's conservative assumption).
+    """
     u = _unit2(p_wp[0] - p_prev[0], p_wp[1] - p_prev[1])
     un = _unit2(p_next[0] - p_wp[0], p_next[1] - p_wp[1])
-    next_len = math.dist(p_wp, p_next)
+    next_len = math.hypot(p_next[0] - p_wp[0], p_next[1] - p_wp[1])
     if next_len <= 1e-6 or un == (0.0, 0.0) or u == (0.0, 0.0):
         return 0.0
-    back = _unit2(p_prev[0] - p_wp[0], p_prev[1] - p_wp[1])
-    cosang = max(-1.0, min(1.0, back[0] * un[0] + back[1] * un[1]))
-    alpha = math.acos(cosang)  # pi: straight on; 0: reversal
+    cos_t = u[0] * un[0] + u[1] * un[1]  # turn angle theta between the legs; alpha = pi - theta
+    sin_t = abs(u[0] * un[1] - u[1] * un[0])
+    alpha = math.pi - math.acos(max(-1.0, min(1.0, cos_t)))  # pi: straight on; 0: reversal
     v = min(turn_speed(alpha, params.xy_traj_p * params.acc_hor_mps2, radius_m), v_cur_mps, v_next_mps)
-    shares = _axis_shares(un, u)
-    s = _along_scale(un, shares)
-    v = min(v, max_speed_over_distance(next_len, 0.0, params.acc_hor_mps2 * s, params.jerk_auto_mps3 * s, v))
-    for ui, ci in zip(u, shares):  # the entry velocity must lie inside the next leg's velocity box
-        if abs(ui) > _EPS:
-            v = min(v, v_next_mps * ci / abs(ui))
+    c_al, c_cr = _leg_shares(sin_t)
+    if sin_t > _EPS:  # the entry velocity must lie inside the next leg's velocity box
+        v = min(v, v_next_mps * c_cr / sin_t)
+    if cos_t > _EPS:
+        v = min(v, v_next_mps * c_al / cos_t)
+        v_al = max_speed_over_distance(next_len, min(v_exit_next_mps, v * cos_t), params.acc_hor_mps2 * c_al,
+                                       params.jerk_auto_mps3 * c_al, v * cos_t)
+        v = min(v, v_al / cos_t)
     return max(v, 0.0)
 
 
 # ------------------------------------------------------------------------------------ ruckig
-_OTG = Ruckig(3)
+_OTG1 = Ruckig(1)
+_OTG3 = Ruckig(3)
 
 
 def _calculate(inp: InputParameter) -> Trajectory | None:
-    traj = Trajectory(3)
+    traj = Trajectory(inp.degrees_of_freedom)
+    otg = _OTG1 if inp.degrees_of_freedom == 1 else _OTG3
     try:
-        res = _OTG.calculate(inp, traj)
+        res = otg.calculate(inp, traj)
     except RuntimeError:
         return None
     return traj if res in (Result.Working, Result.Finished) else None
 
 
-def _limits(inp: InputParameter, shares, v_xy: float, a_xy: float, j_xy: float, params: MultirotorParams, auto: bool):
-    up, dn = (params.z_v_auto_up_mps, params.z_v_auto_dn_mps) if auto else (params.z_vel_max_up_mps, params.z_vel_max_dn_mps)
-    inp.max_velocity = [v_xy * shares[0], v_xy * shares[1], up]
-    inp.min_velocity = [-v_xy * shares[0], -v_xy * shares[1], -dn]
-    inp.max_acceleration = [a_xy * shares[0], a_xy * shares[1], params.acc_up_max_mps2]
-    inp.min_acceleration = [-a_xy * shares[0], -a_xy * shares[1], -params.acc_down_max_mps2]
-    j = params.jerk_auto_mps3 if auto else params.jerk_max_mps3
-    inp.max_jerk = [j_xy * shares[0], j_xy * shares[1], j]
+def _traj1(p0, v0, a0, p1, v1, vmax, vmin, amax, amin, jmax) -> Trajectory:
+    """One 1-dof time-optimal trajectory (ruckig) from (p0, v0, a0) to (p1, v1, 0)."""
+    inp = InputParameter(1)
+    inp.current_position, inp.current_velocity, inp.current_acceleration = [p0], [v0], [a0]
+    inp.target_position, inp.target_velocity, inp.target_acceleration = [p1], [v1], [0.0]
+    inp.max_velocity, inp.min_velocity = [max(vmax, 1e-6)], [min(vmin, -1e-6)]
+    inp.max_acceleration, inp.min_acceleration, inp.max_jerk = [max(amax, 1e-6)], [min(amin, -1e-6)], [max(jmax, 1e-6)]
+    traj = _calculate(inp)
+    if traj is None and v1 != 0.0:  # cannot arrive at that speed: stop there instead
+        inp.target_velocity = [0.0]
+        traj = _calculate(inp)
+    if traj is None:
+        raise RuntimeError(f"ruckig found no trajectory from {(p0, v0, a0)} to {(p1, v1)}")
+    return traj
 
 
 def _plan_leg(t_s: float, p, v, a, target, end_speed: float, cruise: float, params: MultirotorParams) -> _Leg:
-    """One mission leg: ruckig from (p, v, a) to ``target`` arriving at ``end_speed`` along the leg."""
-    d = [target[i] - p[i] for i in range(3)]
-    dist = math.sqrt(d[0] ** 2 + d[1] ** 2 + d[2] ** 2)
-    u = _unit2(d[0], d[1])
-    w = _unit2(v[0], v[1])
-    shares = _axis_shares(u, w if w != (0.0, 0.0) else u)
-    s = _along_scale(u, shares)
-    v_along = max(0.0, v[0] * u[0] + v[1] * u[1])
-    hdist = math.hypot(d[0], d[1])
-    end_speed = min(end_speed, max_speed_over_distance(hdist, v_along, params.acc_hor_mps2 * s,
-                                                       params.jerk_auto_mps3 * s, max(cruise, v_along)))
-    e3 = [di / dist for di in d] if dist > _EPS else [0.0, 0.0, 0.0]
-    end_vel = [end_speed * e3[0], end_speed * e3[1], end_speed * e3[2]]
-    end_vel[2] = min(max(end_vel[2], -params.z_v_auto_dn_mps), params.z_v_auto_up_mps)
-    inp = InputParameter(3)
-    inp.current_position, inp.current_velocity, inp.current_acceleration = list(p), list(v), list(a)
-    inp.target_position, inp.target_velocity, inp.target_acceleration = list(target), end_vel, [0.0, 0.0, 0.0]
-    _limits(inp, shares, max(cruise, 1e-3), params.acc_hor_mps2, params.jerk_auto_mps3, params, auto=True)
-    inp.synchronization = Synchronization.Phase
-    traj = _calculate(inp)
-    if traj is None and any(end_vel):  # cannot arrive at that speed: stop there instead
-        end_vel = [0.0, 0.0, 0.0]
-        inp.target_velocity = end_vel
-        traj = _calculate(inp)
-    if traj is None:
-        inp.synchronization = Synchronization.Time
-        traj = _calculate(inp)
-    if traj is None:
-        raise RuntimeError(f"ruckig found no trajectory from {p} to {target}")
-    return _Leg(t_s, traj, tuple(float(c) for c in target), tuple(end_vel))
+    """One mission leg from (p, v, a) to ``target``, arriving at ``end_speed`` along the leg (0: a stop)."""
+    dx, dy = target[0] - p[0], target[1] - p[1]
+    length = math.hypot(dx, dy)
+    vxy = math.hypot(v[0], v[1])
+    u = _unit2(dx, dy) if length > 1e-9 else (_unit2(v[0], v[1]) if vxy > _EPS else (1.0, 0.0))
+    nx, ny = -u[1], u[0]
+    v_al, v_cr = v[0] * u[0] + v[1] * u[1], v[0] * nx + v[1] * ny
+    a_al, a_cr = a[0] * u[0] + a[1] * u[1], a[0] * nx + a[1] * ny
+    c_al, c_cr = _leg_shares(abs(v_cr) / vxy if vxy > _EPS else 0.0)
+    need = min(abs(a_cr) / params.acc_hor_mps2, 1.0)  # a cross-track acceleration already under way keeps its share
+    if need > c_cr:
+        c_cr, c_al = need, math.sqrt(max(1.0 - need * need, _AXIS_FLOOR ** 2))
+    acc, jerk = params.acc_hor_mps2 * c_al, params.jerk_auto_mps3 * c_al
+    vmax = max(cruise, 1e-3) * c_al
+    if end_speed > 0.0:  # arrive at a speed this leg can reach: not above what it can speed up to ...
+        end_speed = min(end_speed, vmax, max_speed_over_distance(length, max(v_al, 0.0), acc, jerk, max(vmax, v_al)))
+        # ... nor below what it can brake to (better late in the turn than a loop back)
+        end_speed = max(end_speed, min(min_speed_over_distance(length, v_al, acc, jerk), vmax))
+    stop = end_speed <= 0.0
+    along = _traj1(0.0, v_al, a_al, length, end_speed, vmax, -vmax, acc, -acc, jerk)
+    vc = max(cruise, 1e-3) * c_cr
+    cross = _traj1(0.0, v_cr, a_cr, 0.0, 0.0, vc, -vc, params.acc_hor_mps2 * c_cr, -params.acc_hor_mps2 * c_cr,
+                   params.jerk_auto_mps3 * c_cr)
+    vert = _traj1(p[2], v[2], a[2], target[2], 0.0, params.z_v_auto_up_mps, -params.z_v_auto_dn_mps,
+                  params.acc_up_max_mps2, -params.acc_down_max_mps2, params.jerk_auto_mps3)
+    dur = along.duration if not stop else max(along.duration, cross.duration, vert.duration)
+    return _Leg(t_s, t_s + dur, tuple(float(c) for c in target), stop, (p[0], p[1]), u, along, cross, vert)
+
+
+def _limits(inp: InputParameter, shares, v_xy: float, a_xy: float, j_xy: float, params: MultirotorParams):
+    """3-dof auto limits: horizontal Euclidean limits split by ``shares``, vertical its own."""
+    inp.max_velocity = [v_xy * shares[0], v_xy * shares[1], params.z_v_auto_up_mps]
+    inp.min_velocity = [-v_xy * shares[0], -v_xy * shares[1], -params.z_v_auto_dn_mps]
+    inp.max_acceleration = [a_xy * shares[0], a_xy * shares[1], params.acc_up_max_mps2]
+    inp.min_acceleration = [-a_xy * shares[0], -a_xy * shares[1], -params.acc_down_max_mps2]
+    inp.max_jerk = [j_xy * shares[0], j_xy * shares[1], params.jerk_auto_mps3]
 
 
 def _plan_brake(t_s: float, p, v, a, params: MultirotorParams) -> _Leg:
     """Brake to rest from (p, v, a) under the auto limits (ruckig velocity interface)."""
     w = _unit2(v[0], v[1])
-    shares = _axis_shares(w, w) if w != (0.0, 0.0) else (math.sqrt(0.5), math.sqrt(0.5))
+    if w == (0.0, 0.0):
+        w = _unit2(a[0], a[1])
+    shares = (max(abs(w[0]), _AXIS_FLOOR), max(abs(w[1]), _AXIS_FLOOR)) if w != (0.0, 0.0) else (1.0, 1.0)
+    nrm = math.hypot(*shares)
+    shares = (shares[0] / nrm, shares[1] / nrm)
     inp = InputParameter(3)
     inp.control_interface = ControlInterface.Velocity
     inp.current_position, inp.current_velocity, inp.current_acceleration = list(p), list(v), list(a)
     inp.target_position, inp.target_velocity, inp.target_acceleration = list(p), [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]
     vmax = max(params.xy_vel_max_mps, math.hypot(v[0], v[1]))
-    _limits(inp, shares, vmax, params.acc_hor_mps2, params.jerk_auto_mps3, params, auto=True)
+    _limits(inp, shares, vmax, params.acc_hor_mps2, params.jerk_auto_mps3, params)
     inp.synchronization = Synchronization.Phase
     traj = _calculate(inp)
     if traj is None:
@@ -372,7 +435,7 @@ def _plan_brake(t_s: float, p, v, a, params: MultirotorParams) -> _Leg:
     if traj is None:
         raise RuntimeError(f"ruckig found no braking trajectory from v = {v}")
     end_p, _, _ = traj.at_time(traj.duration)
-    return _Leg(t_s, traj, tuple(end_p), (0.0, 0.0, 0.0), brake=True)
+    return _Leg(t_s, t_s + traj.duration, tuple(end_p), True, brake_traj=traj)
 
 
 def _at_rest(state: RotorState) -> bool:
@@ -418,24 +481,41 @@ def _advance_through_non_goto(state: RotorState, route: Route) -> RotorState:
 
 
 def _next_goto(route: Route, index: int, speed):
-    """The goto after action ``index`` and the speed in effect on the leg towards it."""
-    for act in route.actions[index + 1:]:
+    """The goto after action ``index``, its index and the speed in effect on the leg towards it."""
+    for i in range(index + 1, len(route.actions)):
+        act = route.actions[i]
         if act.kind == GOTO:
-            return act, speed
+            return act, i, speed
         if act.kind == SPEED and not (act.speed_mps is not None and act.speed_mps < 0):
             speed = act.speed_mps
-    return None, speed
+    return None, len(route.actions), speed
+
+
+def _is_stop(act, nxt) -> bool:
+    return act.hold_s > 0 or act.land or nxt is None
 
 
 def _leg_for(state: RotorState, route: Route, params: MultirotorParams) -> _Leg:
+    """The trajectory of the current leg; its end speed from a backward pass over the look-ahead (module docstring)."""
     act = route.actions[state.index]
     cruise = params.cruise(state.speed_mps)
-    end_speed = 0.0
-    nxt, next_speed = _next_goto(route, state.index, state.speed_mps)
-    stop = act.hold_s > 0 or act.land or nxt is None
-    if not stop:
-        end_speed = corner_speed(state.pos_m, act.pos_m, nxt.pos_m, act.radius_m if act.radius_m > 0 else params.acc_rad_m,
-                                 cruise, params.cruise(next_speed), params)
+    # the chain of waypoints ahead: (position, acceptance radius, cruise speed of the leg towards it, stop there)
+    chain = [(tuple(state.pos_m), 0.0, cruise, False)]
+    a, i, speed = act, state.index, state.speed_mps
+    for _ in range(LOOKAHEAD_WAYPOINTS):
+        nxt, j, nspeed = _next_goto(route, i, speed)
+        chain.append((a.pos_m, a.radius_m if a.radius_m > 0 else params.acc_rad_m, params.cruise(speed), _is_stop(a, nxt)))
+        if _is_stop(a, nxt):
+            break
+        a, i, speed = nxt, j, nspeed
+    v_exit = 0.0  # at the last waypoint of the look-ahead (a stop, or assumed one)
+    for k in range(len(chain) - 2, 0, -1):  # waypoint k joins leg k (towards it) and leg k + 1
+        if chain[k][3]:
+            v_exit = 0.0
+            continue
+        v_exit = corner_speed(chain[k - 1][0], chain[k][0], chain[k + 1][0], chain[k][1], chain[k][2], chain[k + 1][2],
+                              params, v_exit)
+    end_speed = 0.0 if chain[1][3] else v_exit
     return _plan_leg(state.t_s, state.pos_m, state.vel_mps, state.acc_mps2, act.pos_m, end_speed, cruise, params)
 
 
@@ -473,7 +553,11 @@ def mission_step(state: RotorState, dt_s: float, route: Route,
             return replace(st, t_s=t_end, pos_m=p, vel_mps=v, acc_mps2=a), tuple(events)
         t_arr = max(leg.t_end_s, st.t_s)
         events.append(Reached(act.seq, t_arr))
-        st = replace(st, t_s=t_arr, pos_m=leg.target_m, vel_mps=leg.end_vel_mps, acc_mps2=(0.0, 0.0, 0.0), leg=None)
+        if leg.stop:
+            st = replace(st, t_s=t_arr, pos_m=leg.target_m, vel_mps=(0.0, 0.0, 0.0), acc_mps2=(0.0, 0.0, 0.0), leg=None)
+        else:
+            p, v, a = leg.at(t_arr)
+            st = replace(st, t_s=t_arr, pos_m=p, vel_mps=v, acc_mps2=a, leg=None)
         if act.hold_s > 0:
             st = replace(st, hold_left_s=act.hold_s, vel_mps=(0.0, 0.0, 0.0))
         else:
