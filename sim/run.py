@@ -395,11 +395,16 @@ def other_mode_cost(plan, control: str, dynamics: str, flown_report=None) -> dic
         return {"control": other, "dynamics": dynamics, "available": False,
                 "message": "sim.lockstep.fly_lockstep has no control=/dynamics= in this build: the other mode's "
                            "cost is not computed"}
-    f = lockstep.fly_lockstep(plan, control=other, dynamics=dynamics)
-    flight = f if isinstance(f, Flight) else Flight(other, dynamics, f.t0_s, f.tracks, "lockstep", f.tables,
-                                                    complete=getattr(f, "complete", {}) or {})
+    kw = {}
+    if "params" in params:  # the same airframe as the UDP flight
+        kw["params"] = {"MPC_XY_VEL_MAX": plan.scenario.v_max_mps * 1.01, **airframe_params(plan.scenario, dynamics)}
+    f = lockstep.fly_lockstep(plan, control=other, dynamics=dynamics, **kw)
+    flight = f if isinstance(f, Flight) else Flight(
+        other, dynamics, f.t0_s, f.tracks, getattr(f, "source", "lockstep"), f.tables,
+        complete=getattr(f, "complete", {}) or {}, logs=getattr(f, "logs", {}) or {},
+        streams=getattr(f, "streams", {}) or {}, offboard_mode=_offboard_log_code())
     tol = Tolerances(position_m=0.5) if other == "offboard" else Tolerances()
-    rep = verify_flight(plan, dataclasses.replace(flight, control=other, streams={}, checks=()), tol)
+    rep = verify_flight(plan, dataclasses.replace(flight, control=other, checks=()), tol)
     sc = plan.scenario
     pos_err = max(rep.check(f"slot_position_error_{u}").value for u in flight.tracks)
     terr = [v for v in rep.timing_errors_s.values()]
@@ -510,10 +515,16 @@ AIRFRAME_MARGIN = {"MPC_ACC_HOR_MAX": (2.0, 5.0), "MPC_JERK_MAX": (4.0, 8.0)}
 
 
 def airframe_params(sc, dynamics: str | None) -> dict:
-    """Multirotor limits for a plan with ``uav.a_max_mps2`` / ``j_max_mps3``: max(default, margin x plan limit)."""
+    """Multirotor limits for a plan with ``uav.a_max_mps2`` / ``j_max_mps3``: the mission navigator at the plan's
+    limits, the offboard controller at max(PX4 default, margin x plan limit)."""
     if dynamics != "multirotor":
         return {}
     out = {}
+    # the mission navigator flies at the plan's limits (PX4 MPC_ACC_HOR / MPC_JERK_AUTO)
+    if getattr(sc, "a_max_mps2", None) is not None:
+        out["MPC_ACC_HOR"] = float(sc.a_max_mps2)
+    if getattr(sc, "j_max_mps3", None) is not None:
+        out["MPC_JERK_AUTO"] = float(sc.j_max_mps3)
     for name, limit in (("MPC_ACC_HOR_MAX", getattr(sc, "a_max_mps2", None)),
                         ("MPC_JERK_MAX", getattr(sc, "j_max_mps3", None))):
         factor, default = AIRFRAME_MARGIN[name]

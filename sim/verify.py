@@ -102,6 +102,9 @@ class Tolerances:
     timing_frac_dt: float = 0.1
     beam_rel: float = 1e-3  # the table carries float32 weights and R_r as its PSD eigen-beams
     timing_min_speed_mps: float = 1.0  # slower legs: timing is ill-conditioned, the position check covers them
+    # smooth references: timing = along-track error / speed, checked where the reference moves at >= this
+    # share of V_max (at 2.5 m/s a 0.13 m lag would already be 50 ms; the position check bounds the rest)
+    timing_min_speed_frac_vmax: float = 0.25
     telemetry_gap_frac_dt: float = 0.5
 
 
@@ -397,7 +400,9 @@ def verify(plan: Plan, alice: FlownTrack, jack: FlownTrack | None, t0_s: float, 
         if ref is not None and ref.kind != "linear":
             # a smooth reference: the along-track error at t0 + n dt divided by the reference speed
             te, speed = along_track_timing_errors(track, ref, t0_s)
-            how = "along-track error / reference speed at t0 + n dt (smooth reference)"
+            v_min = max(tol.timing_min_speed_mps, tol.timing_min_speed_frac_vmax * sc.v_max_mps)
+            speed = np.where(speed >= v_min, speed, 0.0)
+            how = f"along-track error / reference speed at t0 + n dt where the reference is >= {v_min:g} m/s"
         else:
             te = timing_errors(track, planned, times, 0.5 * dt)
             speed = np.concatenate([[0.0], np.linalg.norm(np.diff(planned, axis=0), axis=1) / dt])
