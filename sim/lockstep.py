@@ -125,7 +125,10 @@ def fly_lockstep(plan, accel_max_mps2: float = 0.0, telemetry_hz: float = 10.0, 
     the slot length).  ``step_s``: the lockstep tick.  ``t0_s``: the shared start
     (default 1 s for mission control, ``prestream_s + 1.5`` s for offboard).
     ``setpoint_lead_s``: how far ahead of its send time each setpoint samples the
-    reference (default: the streamer's, half a period, which cancels PX4's hold lag).
+    reference.  Default: half a period (the streamer's default, which cancels the lag of
+    PX4's hold-until-the-next-setpoint) on the multirotor with the PX4 convention; 0 where
+    the vehicle itself advances the target between setpoints (ArduPilot convention, and
+    the ideal model, which follows the setpoint's own kinematics).
     ``tail_s``: flight time recorded after t0 + T.
     """
     from mavlink_bridge import dialect
@@ -164,6 +167,8 @@ def fly_lockstep(plan, accel_max_mps2: float = 0.0, telemetry_hz: float = 10.0, 
             if not acks or acks[0].result != m.MAV_RESULT_ACCEPTED:
                 raise RuntimeError(f"{uav}: command {cmd} not accepted in lockstep")
     streamers = {}
+    if setpoint_lead_s is None and (dynamics == "ideal" or autopilot == "ardupilot"):
+        setpoint_lead_s = 0.0
     if control == "offboard":
         from mavlink_bridge.offboard import OffboardStreamer
         from mavlink_bridge.timesync import ClockMap

@@ -4,29 +4,34 @@ Positions are local ENU metres relative to home (``z`` up = altitude above home)
 m/s, accelerations m/s^2, jerks m/s^3, times seconds of simulated time.  Three pieces:
 
 **Mission navigator** (:func:`mission_step`, PX4 AUTO.MISSION / ArduPilot AUTO).  Each leg
-towards a waypoint is one time-optimal, jerk- and acceleration-limited trajectory computed
-by ``ruckig`` (offline: ``Ruckig.calculate`` once per leg, then ``Trajectory.at_time``,
-so a step is exact and deterministic for any step length), from the vehicle's current
-position, velocity and acceleration to the waypoint, arriving with the *corner velocity*
-(zero acceleration).  Like PX4's PositionSmoothing, the horizontal axes are time
-synchronised (``Synchronization.Phase``: a leg flown from rest is an exact straight line)
-and the per-axis limits are the Euclidean limits scaled by the direction cosines of the
-leg, so the speed, acceleration and jerk *vectors* stay within MPC_XY_CRUISE,
-MPC_ACC_HOR and MPC_JERK_AUTO.  After a fly-through corner the initial velocity points
-along the previous leg; the per-axis share is then ``c_i = max(|u_i|, |w_i|)``
-(``u`` the new leg's direction, ``w`` the previous one's), normalised to ``|c| = 1``, so
-the bound still holds exactly (a box inscribed in the circle; a leg along an axis keeps at
-least 1 % on the other axis).  The vertical axis has its own limits (MPC_Z_V_AUTO_UP/DN,
-MPC_ACC_UP_MAX/DOWN_MAX).
+towards a waypoint is planned once, when it begins, from the vehicle's current position,
+velocity and acceleration, with ``ruckig`` (time-optimal jerk-limited trajectories;
+offline ``Ruckig.calculate``, then ``Trajectory.at_time``, so a step is exact and
+deterministic for any step length).  The leg has its own frame: the horizontal line from
+the vehicle to the waypoint (unit ``u``) and the normal ``n``.  Three 1-dof trajectories:
+*along* ``u`` from (0, v.u, a.u) to (leg length, corner speed, 0), *cross* from
+(0, v.n, a.n) to rest on the line, and *vertical* to the waypoint's altitude.  Like
+PX4's PositionSmoothing, the Euclidean limits MPC_XY_CRUISE (or the DO_CHANGE_SPEED
+speed), MPC_ACC_HOR and MPC_JERK_AUTO are split between the two horizontal axes by the
+direction cosines of the motion, so the horizontal velocity, acceleration and jerk
+*vectors* stay within them: the cross share is the cross-track fraction of the entry
+velocity (the sine of the turn after a fly-through corner) and at least what a
+cross-track acceleration already under way needs; the shares ``(1, x) / |(1, x)|`` make a
+box inscribed in the circle.  A leg flown from rest, or straight on, is an exact straight
+line at the full limits (the idle cross axis keeps 1 %, which can add at most 5e-5 to the
+norm).  The vertical axis has its own limits (MPC_Z_V_AUTO_UP/DN,
+MPC_ACC_UP_MAX/DOWN_MAX, MPC_JERK_AUTO).  A fly-through waypoint is reached when the
+along-track trajectory reaches the plane through it (exact time); any cross-track
+residual carries into the next leg.  A stop is reached at rest on it.
 
 Corner speed (PX4 FlightTaskAutoLineSmoothVel, ``computeMaxSpeedInWaypoint``): the speed
 at a fly-through waypoint is
 
     v_c = min( sqrt(MPC_XY_TRAJ_P * MPC_ACC_HOR * R * tan(alpha / 2)),   # the turn
                cruise speed of this leg and of the next,
-               the speed from which the vehicle can stop within the next leg,  # PX4's rule
-               the speed reachable on this leg from the current state,
-               the next leg's per-axis velocity box )
+               the speed from which the vehicle can slow, within the next leg, to
+                   the next waypoint's corner speed (0 at a stop),
+               the entry velocity inside the next leg's per-axis velocity box )
 
 with ``alpha`` the angle at the waypoint between the two legs (pi = straight on, 0 = a
 reversal) and ``R`` the waypoint's acceptance radius (its param2, else NAV_ACC_RAD).
@@ -35,11 +40,13 @@ waypoint); here it is a backward pass over :data:`LOOKAHEAD_WAYPOINTS` waypoints
 speed from which the vehicle can slow to the next corner's speed within the next leg), so a
 straight line split into many short timed legs is flown at speed where PX4 would crawl.
 PX4's geometry is a circular turn of radius ``R tan(alpha / 2)`` tangent to both legs at
-``R`` from the waypoint.  Here the vehicle flies *through* the waypoint at ``v_c`` along
-the incoming leg and the turn happens just after it (a small swing out of the corner
-rather than PX4's cut inside the acceptance radius); the reached time is the exact
-passage.  The vehicle stops (``v_c = 0``) at the last waypoint, before a hold
-(NAV_WAYPOINT param1 or LOITER_TIME), at a landing and before a zero-length leg.
+``R`` from the waypoint.  Here the vehicle reaches the waypoint's plane at ``v_c`` along
+the incoming leg and turns just after it (a swing out of the corner of about
+``(v_c sin theta)^2 / (2 a_cross)``, rather than PX4's cut inside the acceptance radius).
+The corner speed is finally clamped to what the leg can reach from its entry state (up:
+accelerating; down: braking -- arriving a little fast beats looping back).  The vehicle
+stops (``v_c = 0``) at the last waypoint, before a hold (NAV_WAYPOINT param1 or
+LOITER_TIME), at a landing and before a zero-length leg.
 DO_CHANGE_SPEED sets the cruise speed of the following legs (clamped to MPC_XY_VEL_MAX).
 
 **Offboard / guided position controller** (:func:`offboard_step`, PX4 OFFBOARD /
@@ -71,7 +78,7 @@ noted; ArduPilot Copter equivalents):
 =================  ==========  ============================  =========================
 PX4 name           default     meaning                       ArduPilot
 =================  ==========  ============================  =========================
-MPC_XY_VEL_MAX     12 m/s      horizontal speed limit        WPNAV_SPEED (max), LOIT_SPEED
+MPC_XY_VEL_MAX     12 m/s      horizontal speed limit        WPNAV_SPEED (GUIDED's limit too)
 MPC_XY_CRUISE      5 m/s       mission cruise speed          WPNAV_SPEED (10 m/s)
 MPC_ACC_HOR        3 m/s^2     mission (auto) acceleration   WPNAV_ACCEL (2.5 m/s^2)
 MPC_ACC_HOR_MAX    5 m/s^2     offboard acceleration limit   PSC_ACCEL_XY / ANGLE_MAX
@@ -310,10 +317,14 @@ def _unit2(dx: float, dy: float):
 
 
 def _leg_shares(cross_fraction: float) -> tuple[float, float]:
-    """(along, cross) shares of a Euclidean limit in a leg's frame (module docstring): |(1, max(x, floor))| = 1."""
-    c = max(min(abs(cross_fraction), 1.0), _AXIS_FLOOR)
-    n = math.hypot(1.0, c)
-    return 1.0 / n, c / n
+    """(along, cross) shares of a Euclidean limit in a leg's frame: (1, x) / |(1, x)|, the cross share >= 1 %.
+
+    With no cross-track motion (x = 0) the along-track share is exactly 1: a straight leg
+    flies at the full limits (the 1 % of the idle cross axis can only add 5e-5 to the norm).
+    """
+    x = min(abs(cross_fraction), 1.0)
+    n = math.hypot(1.0, x)
+    return 1.0 / n, max(x / n, _AXIS_FLOOR)
 
 
 def corner_speed(p_prev, p_wp, p_next, radius_m: float, v_cur_mps: float, v_next_mps: float,
@@ -418,9 +429,8 @@ def _plan_brake(t_s: float, p, v, a, params: MultirotorParams) -> _Leg:
     w = _unit2(v[0], v[1])
     if w == (0.0, 0.0):
         w = _unit2(a[0], a[1])
-    shares = (max(abs(w[0]), _AXIS_FLOOR), max(abs(w[1]), _AXIS_FLOOR)) if w != (0.0, 0.0) else (1.0, 1.0)
-    nrm = math.hypot(*shares)
-    shares = (shares[0] / nrm, shares[1] / nrm)
+    # direction cosines of the motion (a straight-line brake); an idle axis keeps 1 %
+    shares = (max(abs(w[0]), _AXIS_FLOOR), max(abs(w[1]), _AXIS_FLOOR)) if w != (0.0, 0.0) else (0.7071, 0.7071)
     inp = InputParameter(3)
     inp.control_interface = ControlInterface.Velocity
     inp.current_position, inp.current_velocity, inp.current_acceleration = list(p), list(v), list(a)
