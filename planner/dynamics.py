@@ -27,7 +27,6 @@ import warnings
 from dataclasses import dataclass
 from functools import lru_cache
 
-import cvxpy as cp
 import numpy as np
 
 from .reference import CUBIC, Reference, bezier_mid_velocity, interval_jerk, knot_accelerations
@@ -67,6 +66,8 @@ def spline_constraints(P, V, a_max_n, j_max_n, margin: float = _SOLVE_MARGIN) ->
     ``a_max_n`` = a_max dt / V_max and ``j_max_n`` = j_max dt^2 / V_max (None or cvxpy
     Parameters/floats); speeds are in units of V_max, so the speed limit is 1.
     """
+    import cvxpy as cp  # lazy: plan files and vehicles use this module without a solver
+
     p0, p1, v0, v1 = P[:-1], P[1:], V[:-1], V[1:]
     a0, a1 = knot_accelerations(p0, p1, v0, v1, 1.0)
     cons = [cp.norm(bezier_mid_velocity(p0, p1, v0, v1, 1.0), 2, axis=1) <= margin,
@@ -148,6 +149,8 @@ class _Reach:
     """Feasibility SOCP: a spline from start to end in N slots under the limits (DPP, compiled once per N)."""
 
     def __init__(self, n_slots: int, use_a: bool, use_j: bool):
+        import cvxpy as cp
+
         self.P = cp.Variable((n_slots + 1, 2))
         self.V = cp.Variable((n_slots + 1, 2))
         self.p = {k: cp.Parameter(2) for k in ("start", "end", "v0", "v1")}
@@ -159,6 +162,8 @@ class _Reach:
         self.problem = cp.Problem(cp.Minimize(0), cons)
 
     def feasible(self, sc_dt, lim: Limits, start, end) -> bool:
+        import cvxpy as cp
+
         D, vm = lim.v_max_mps * sc_dt, lim.v_max_mps
         self.p["start"].value, self.p["end"].value = np.asarray(start) / D, np.asarray(end) / D
         self.p["v0"].value, self.p["v1"].value = lim.v_start_mps / vm, lim.v_end_mps / vm

@@ -32,7 +32,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import solve_banded
 
 __all__ = ["Reference", "LINEAR", "CUBIC", "spline_velocities", "knot_accelerations", "interval_jerk",
            "bezier_mid_velocity", "linear_knot_velocities"]
@@ -69,6 +68,8 @@ def spline_velocities(pos_m: np.ndarray, h: float, v_start, v_end) -> np.ndarray
     v = np.empty_like(p)
     v[0], v[-1] = v_start, v_end
     if n >= 2:
+        from scipy.linalg import solve_banded  # lazy: 0.8 s of import that linear plans never need
+
         rhs = 3.0 * (p[2:] - p[:-2]) / h
         rhs[0] -= v[0]
         rhs[-1] -= v[-1]
