@@ -15,7 +15,7 @@ uav:
   # default (ArduPilot's WPNAV_ACCEL default is 2.5 m/s^2); j_max = 10 m/s^3 is a tuned airframe,
   # a little above PX4's MPC_JERK_MAX = 8 m/s^3 (PX4's mission-mode MPC_JERK_AUTO is 4). With T = 10 s
   # and 100 m between start and end, 5 m/s^2 still lets the UAVs cross in time (at 2 m/s^2 they could
-  # not: the shortest mission would be 14.5 s). Start and end in hover (the default boundary velocities).
+  # not: the shortest mission would be 15 s). Start and end in hover (the default boundary velocities).
   a_max_mps2: 5
   j_max_mps3: 10
 ground:

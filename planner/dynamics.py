@@ -10,7 +10,9 @@ through its slot points u[0..N], clamped to the boundary velocities
 * acceleration: ``|a| <= a_max`` at both knots (acceleration is linear in t between
   knots, so its peak norm is at a knot: exact);
 * jerk: ``|j| <= j_max`` (constant per interval: exact);
-* boundary velocities: v(0) and v(T) are the scenario's start/end velocities (by construction).
+* boundary states: v(0) and v(T) are the scenario's start/end velocities (by construction)
+  and a(0) = a(T) = 0, so the acceleration does not step where the reference meets the
+  constant-velocity (hover) states before t0 and after T.
 
 All of these are second-order cones in the slot points and knot velocities, which are
 tied together by the linear spline-continuity equations; so P8/P10 stay SOCPs.
@@ -74,6 +76,9 @@ def spline_constraints(P, V, a_max_n, j_max_n, margin: float = _SOLVE_MARGIN) ->
             cp.norm(V, 2, axis=1) <= margin]
     if P.shape[0] > 2:
         cons.append(a1[:-1] == a0[1:])  # C2: acceleration continuous at interior knots
+    # outside [0, T] the reference moves at constant velocity (a hover by default): a = 0 at both ends,
+    # or the acceleration would step at t0 and T (infinite jerk) and a jerk-limited vehicle lag behind
+    cons += [a0[0] == 0, a1[-1] == 0]
     if a_max_n is not None:
         cons += [cp.norm(a0, 2, axis=1) <= margin * a_max_n, cp.norm(a1[-1:], 2, axis=1) <= margin * a_max_n]
     if j_max_n is not None:
@@ -136,6 +141,12 @@ def dynamics_violations(ref: Reference, lim: Limits, who: str = "", rel_tol: flo
     for name, want, got in (("start", lim.v_start_mps, v[0]), ("end", lim.v_end_mps, v[-1])):
         if np.linalg.norm(want - got) > rel_tol * max(lim.v_max_mps, 1.0):
             out.append(f"{tag}{name} velocity {got.tolist()} m/s, expected {want.tolist()} m/s")
+    acc = ref.acc_mps2
+    a_scale = max(lim.a_max_mps2 or 0.0, lim.v_max_mps / h, 1.0)
+    for name, got in (("start", acc[0]), ("end", acc[-1])):
+        if np.linalg.norm(got) > 10 * rel_tol * a_scale:
+            out.append(f"{tag}{name} acceleration {np.linalg.norm(got):.3g} m/s^2, expected 0 (the reference "
+                       "continues at constant velocity outside [0, T])")
     return out
 
 

@@ -11,7 +11,7 @@ import json
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, Phase, given, settings
+from hypothesis import HealthCheck, Phase, assume, given, settings
 from hypothesis import strategies as st
 
 from planner.errors import ScenarioError
@@ -63,6 +63,8 @@ def check_file_limits(text: str) -> dict:
         for end, row in (("start", 0), ("end", -1)):
             want = np.array(uav.get(f"{u}_{end}_velocity_mps", [0.0, 0.0]), float)
             assert np.linalg.norm(v[row] - want) <= REL * vmax, (u, end, v[row], want)
+            # no acceleration step where the reference meets the constant-velocity states outside [0, T]
+            assert np.linalg.norm(a[row]) <= 1e-4 * max(amax or 0.0, 1.0), (u, end, a[row])
         peaks[u] = (speed, accel, jerk)
     if len(who) == 2:
         pa, _, _ = _states(doc, "alice")
@@ -112,7 +114,7 @@ def test_absent_keys_keep_the_paper_scenario():
 
 
 @pytest.mark.parametrize("over, needle", [
-    ({"uav.a_max_mps2": 2.0}, "T >= 14.5 s (29 slots)"),
+    ({"uav.a_max_mps2": 2.0}, "T >= 15 s (30 slots)"),
     ({"uav.a_max_mps2": 5.0, "uav.j_max_mps3": 0.5}, "the jerk limit binds"),
     ({"uav.a_max_mps2": -1}, "uav.a_max_mps2: got -1"),
     ({"uav.j_max_mps3": "fast"}, "uav.j_max_mps3: got 'fast'"),
@@ -137,8 +139,12 @@ def _random_scenario(data):
         ang = data.draw(st.floats(-np.pi, np.pi), label=f"{who} heading")
         dist = data.draw(st.floats(0.0, 0.45 * reach), label=f"{who} distance")
         ends[who] = [round(dist * np.cos(ang), 2), round(dist * np.sin(ang), 2)]
-    d["uav"].update({"alice_end_m": ends["alice"], "jack_end_m": ends["jack"], "jack_start_m": [0.0, 0.0],
-                     "h_j_m": data.draw(st.sampled_from([100.0, 110.0]), label="H_j"),
+    h_j = data.draw(st.sampled_from([100.0, 110.0]), label="H_j")
+    jack_start = [0.0, 0.0]
+    if h_j > 100.0:  # |H_a - H_j| < d_min: (3) binds; Jack starts 30 m south and ends 30 m south of Alice
+        jack_start, ends["jack"] = [0.0, -30.0], [ends["alice"][0], ends["alice"][1] - 30.0]
+    d["uav"].update({"alice_end_m": ends["alice"], "jack_end_m": ends["jack"], "jack_start_m": jack_start,
+                     "h_j_m": h_j,
                      "a_max_mps2": data.draw(st.floats(3.0, 12.0), label="a_max")})
     if data.draw(st.booleans(), label="jerk limited"):
         d["uav"]["j_max_mps3"] = data.draw(st.floats(6.0, 30.0), label="j_max")
@@ -157,13 +163,12 @@ def _random_scenario(data):
         return None
 
 
-@settings(max_examples=4, deadline=None, derandomize=True, suppress_health_check=list(HealthCheck),
+@settings(max_examples=5, deadline=None, derandomize=True, suppress_health_check=list(HealthCheck),
           phases=(Phase.explicit, Phase.generate))  # each example plans four schemes: no shrinking
 @given(st.data())
 def test_every_scheme_keeps_the_limits_from_the_plan_file(data):
     sc = _random_scenario(data)
-    if sc is None:
-        return  # the scenario check refused it (unreachable end under the limits): nothing to plan
+    assume(sc is not None)  # the scenario check refused it (unreachable end under the limits): draw another
     for name in ALL_SCHEMES:
         plan = SCHEMES[name]().plan(sc)
         text = plan.to_json()
