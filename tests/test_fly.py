@@ -155,7 +155,12 @@ def test_plain_pymavlink_drives_offboard_and_the_vehicle_follows(vehicles):
             time.sleep(0.05)
         assert switched and last_pos is not None
         assert math.dist(last_pos, target_ned) < 0.5, last_pos
-        hb = m.recv_match(type="HEARTBEAT", blocking=True, timeout=3)
+        hb, end = None, time.monotonic() + 5  # keep streaming while waiting: silence > COM_OF_LOSS_T = failsafe
+        while hb is None and time.monotonic() < end:
+            mav.set_position_target_local_ned_send(int((time.monotonic() - t_start) * 1000), 1, 1,
+                                                   mavutil.mavlink.MAV_FRAME_LOCAL_NED, mask, *target_ned,
+                                                   0, 0, 0, 0, 0, 0, 0, 0)
+            hb = m.recv_match(type="HEARTBEAT", blocking=True, timeout=0.1)
         assert hb is not None and hb.custom_mode == 6 << 16  # still OFFBOARD while the stream goes on
     finally:
         m.close()
