@@ -16,6 +16,8 @@ uav:
   # a little above PX4's MPC_JERK_MAX = 8 m/s^3 (PX4's mission-mode MPC_JERK_AUTO is 4). With T = 10 s
   # and 100 m between start and end, 5 m/s^2 still lets the UAVs cross in time (at 2 m/s^2 they could
   # not: the shortest mission would be 15 s). Start and end in hover (the default boundary velocities).
+  # `a2g-isac run` flies them on an emulated airframe with twice this acceleration and four times this
+  # jerk, the headroom its position controller needs to correct errors (docs/sim.md).
   a_max_mps2: 5
   j_max_mps3: 10
 ground:
