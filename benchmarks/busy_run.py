@@ -1,7 +1,7 @@
 """Run `a2g-isac run MISSION` N times in a row on a busy machine and tabulate what each run reports.
 
     .venv/bin/python benchmarks/busy_run.py [--mission missions/case1-flyable.yaml] [--runs 20]
-        [--burners 2] [--timeout 600] [--extra-args="--speedup 20 --accel-cost 0"] [--keep]
+        [--burners 2] [--timeout 600] [--extra-args="--scheme fhf --no-other-mode-cost"] [--keep]
 
 Each run is `a2g-isac run MISSION -o DIR [extra args]`, started as a subprocess with the
 console script of this Python environment (``a2g-isac`` next to ``sys.executable``, else

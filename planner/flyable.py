@@ -88,7 +88,7 @@ class _FlyableTrack:
         sep = other_m is not None and dh2 < sc.d_min_m**2
         p["sep_g"].value, p["sep_c"].value = np.zeros((n - 1, 2)), -np.ones(n - 1)
         track = None
-        for _ in range(_SEP_ROUNDS if sep else 1):
+        for rnd in range(_SEP_ROUNDS if sep else 1):
             self.problem.solve(solver=cp.CLARABEL)
             if self.problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or self.U.value is None:
                 raise SolverError(f"{what} ({uav}): Clarabel status {self.problem.status!r} on the flyable track "
@@ -103,6 +103,10 @@ class _FlyableTrack:
             gap2 = np.sum((x - y) ** 2, 1) * D**2 + dh2
             if np.all(gap2 >= sc.d_min_m**2 * (1 - 1e-9)):
                 break
+            if rnd == _SEP_ROUNDS - 1:
+                n_bad = int(np.argmin(gap2)) + 1
+                raise SolverError(f"{what} ({uav}): separation {np.sqrt(gap2[n_bad - 1]):.2f} m < d_min = "
+                                  f"{sc.d_min_m:g} m at slot {n_bad} after {_SEP_ROUNDS} linearisations of (3)")
             off = x - y
             tiny = np.linalg.norm(off, axis=1) < 1e-6  # on top of each other: push sideways of the leg
             off[tiny] = np.array([0.0, 1e-3])

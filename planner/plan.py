@@ -228,7 +228,7 @@ class Plan:
     @classmethod
     def from_dict(cls, doc: dict) -> "Plan":
         _check_doc(doc)
-        sc = scenario_from_dict(doc["scenario"], source="plan.scenario")
+        sc = scenario_from_dict(doc["scenario"], source="plan.scenario", check_reachability=False)
         slots = doc["slots"]
         if len(slots) != sc.n_slots:
             raise PlanFormatError(f"slots: {len(slots)} entries, but the scenario has N = {sc.n_slots} slots")

@@ -178,10 +178,15 @@ def load_scenario(path: str | Path) -> Scenario:
     return scenario_from_dict(data, source=src)
 
 
-def scenario_from_dict(data, source: str | None = None) -> Scenario:
-    """Validate a mission dict (as parsed from YAML) and build the :class:`Scenario`."""
+def scenario_from_dict(data, source: str | None = None, check_reachability: bool = True) -> Scenario:
+    """Validate a mission dict (as parsed from YAML) and build the :class:`Scenario`.
+
+    ``check_reachability=False`` skips the one check that needs a solver (the end points
+    under the dynamics limits): a plan file carries its own tracks, checked by
+    ``Plan.violations()`` instead, and reading one should not cost a conic solve.
+    """
     try:
-        return _build(data, source)
+        return _build(data, source, check_reachability)
     except ScenarioError as e:
         if e.source is None and source is not None:
             raise ScenarioError(e.path, e.value, e.allowed, source=source) from None
@@ -270,7 +275,7 @@ def _parse_field(f: Field, sec_dict: dict, path_prefix: str):
     raise AssertionError(f.kind)  # pragma: no cover
 
 
-def _build(data, source) -> Scenario:
+def _build(data, source, check_reachability: bool = True) -> Scenario:
     if not isinstance(data, dict):
         raise ScenarioError("<top level>", type(data).__name__, "a mapping with the sections " + ", ".join(s for s in SECTIONS if s))
     d = copy.deepcopy(data)
@@ -294,7 +299,7 @@ def _build(data, source) -> Scenario:
         else:
             values[f.attr] = _parse_field(f, d, "")
     sc = Scenario(**values, raw=d, source=source)
-    _check_cross_fields(sc)
+    _check_cross_fields(sc, check_reachability)
     return sc
 
 
@@ -308,7 +313,7 @@ def _spelled(sc: Scenario, section: str, attr: str) -> str:
     return f"{section}.{key}"
 
 
-def _check_dynamics(sc: Scenario) -> None:
+def _check_dynamics(sc: Scenario, check_reachability: bool = True) -> None:
     """Boundary velocities need a limit and V_max; each end must be reachable under the limits (planner.dynamics)."""
     for who in ("alice", "jack"):
         for end in ("start", "end"):
@@ -321,7 +326,7 @@ def _check_dynamics(sc: Scenario) -> None:
                                     "is set (the paper's ideal kinematics change velocity instantly)")
             if float(np.linalg.norm(v)) > sc.v_max_mps:
                 raise ScenarioError(f"uav.{key}", sc.raw["uav"][key], f"a speed of at most uav.v_max_mps = {sc.v_max_mps:g} m/s")
-    if not sc.has_dynamics_limits:
+    if not sc.has_dynamics_limits or not check_reachability:
         return
     from dataclasses import replace
 
@@ -338,12 +343,15 @@ def _check_dynamics(sc: Scenario) -> None:
             names.append(f"uav.a_max_mps2 = {lim.a_max_mps2:g} m/s^2")
         if lim.j_max_mps3 is not None:
             names.append(f"uav.j_max_mps3 = {lim.j_max_mps3:g} m/s^3")
-        binding = "the acceleration limit"
-        if lim.a_max_mps2 is not None and lim.j_max_mps3 is not None:
-            if shortest_feasible_slots(sc.n_slots, sc.dt_s, replace(lim, j_max_mps3=None), start, end) is None:
-                binding = "the jerk limit"
-        elif lim.j_max_mps3 is not None:
+        # which limit binds: drop the jerk limit, then make acceleration practically free (V_max / dt^2 * 1e3)
+        free = replace(lim, a_max_mps2=1e3 * sc.v_max_mps / sc.dt_s, j_max_mps3=None)
+        if shortest_feasible_slots(sc.n_slots, sc.dt_s, free, start, end) is not None:
+            binding = "the speed limit with the boundary velocities"
+        elif (lim.a_max_mps2 is not None and lim.j_max_mps3 is not None
+              and shortest_feasible_slots(sc.n_slots, sc.dt_s, replace(lim, j_max_mps3=None), start, end) is None):
             binding = "the jerk limit"
+        else:
+            binding = "the acceleration limit" if lim.a_max_mps2 is not None else "the jerk limit"
         shortest = "no mission up to 4096 slots" if n_ok < 0 else f"T >= {n_ok * sc.dt_s:g} s ({n_ok} slots)"
         raise ScenarioError("timing.t_s", sc.raw["timing"]["t_s"],
                             f"{shortest}: uav.{who}_end_m is not reachable from uav.{who}_start_m in "
@@ -351,7 +359,7 @@ def _check_dynamics(sc: Scenario) -> None:
                             f"({binding} binds)")
 
 
-def _check_cross_fields(sc: Scenario) -> None:
+def _check_cross_fields(sc: Scenario, check_reachability: bool = True) -> None:
     ratio = sc.t_s / sc.dt_s
     if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio) or round(ratio) < 1:
         raise ScenarioError("timing.t_s", sc.raw["timing"]["t_s"],
@@ -369,7 +377,7 @@ def _check_cross_fields(sc: Scenario) -> None:
             raise ScenarioError(f"uav.{who}_end_m", sc.raw["uav"][f"{who}_end_m"],
                                 f"a point within N * v_max * dt = {reach:g} m of uav.{who}_start_m "
                                 f"(it is {dist:.2f} m away)")
-    _check_dynamics(sc)
+    _check_dynamics(sc, check_reachability)
     dh = sc.h_a_m - sc.h_j_m
     end_sep = math.sqrt(float(np.sum((sc.alice_end_m - sc.jack_end_m) ** 2)) + dh * dh)
     if end_sep < sc.d_min_m * (1 - 1e-12):

@@ -101,7 +101,15 @@ class FlyOptions:
     frame: str = "local_ned"
     dynamics: str | None = None
     download_logs: bool = True
+    require_logs: bool = False  # `run` (emulated vehicles, which always log): no log is a failed step, not a fallback
     telemetry_hz: float = 10.0
+
+
+def _setpoint_lead(autopilot: str, opts) -> float | None:
+    """How far ahead each setpoint samples the reference: half a period (the streamer's default) only
+    for a vehicle that holds a setpoint until the next (PX4); an ArduPilot GUIDED target, and the ideal
+    point mass, move on with the setpoint's own velocity, so a lead would count twice."""
+    return 0.0 if autopilot == "ardupilot" or opts.dynamics == "ideal" else None
 
 
 def _autopilot(msg) -> str:
@@ -268,7 +276,7 @@ def fly_plan(plan, gs, targets, opts: FlyOptions, *, upload: bool, on_message=No
                     plan.reference(u), tgt(u), t0[u], clocks[u], duration_s=sc.t_s, rate_hz=opts.rate_hz,
                     prestream_s=opts.prestream_s, tail_s=opts.tail_s, autopilot=autopilot[u], frame=opts.frame,
                     origin=origin, drop_fraction=opts.drop_fraction, seed=opts.seed + targets[u].sysid,
-                    cut_at_s=opts.cut_at_s, cut_for_s=opts.cut_for_s)
+                    cut_at_s=opts.cut_at_s, cut_for_s=opts.cut_for_s, lead_s=_setpoint_lead(autopilot[u], opts))
                 return ops[u]
             return make
         budget = opts.start_margin_wall_s + (lead_s + sc.t_s + opts.tail_s) / opts.clock_rate + 30.0
@@ -310,6 +318,10 @@ def fly_plan(plan, gs, targets, opts: FlyOptions, *, upload: bool, on_message=No
         logs = {u: dataclasses.replace(logs[u], t_s=logs[u].t_s + shift[u]) if shift[u] else logs[u] for u in uavs}
         tracks, source = {u: logs[u].track() for u in uavs}, "onboard log"
     else:
+        if opts.require_logs:
+            missing = [targets[u].label for u in uavs if logs.get(u) is None]
+            raise RunError(f"downloading the onboard logs: none from {', '.join(missing)} (verification needs the "
+                           "vehicles' own logs; the live telemetry may have gaps)")
         tracks, source = telemetry, "telemetry"
         if opts.download_logs:
             log("[fly] warning: no onboard logs; verifying from the live telemetry")
@@ -403,7 +415,7 @@ def other_mode_cost(plan, control: str, dynamics: str, flown_report=None) -> dic
         other, dynamics, f.t0_s, f.tracks, getattr(f, "source", "lockstep"), f.tables,
         complete=getattr(f, "complete", {}) or {}, logs=getattr(f, "logs", {}) or {},
         streams=getattr(f, "streams", {}) or {}, offboard_mode=_offboard_log_code())
-    tol = Tolerances(position_m=0.5) if other == "offboard" else Tolerances()
+    tol = Tolerances(position_m=0.5, asr_rel=0.005) if other == "offboard" else Tolerances()
     rep = verify_flight(plan, dataclasses.replace(flight, control=other, checks=()), tol)
     sc = plan.scenario
     pos_err = max(rep.check(f"slot_position_error_{u}").value for u in flight.tracks)
@@ -447,7 +459,7 @@ def _parse_cut(text):
 
 
 def run_mission(args) -> int:
-    from planner.cli import atomic_write, check_out_dir, run_schemes, stderr_logger, write_outputs
+    from planner.outputs import atomic_write, check_out_dir, run_schemes, stderr_logger, write_outputs
     from planner.scenario import load_scenario
     from planner.schemes import SCHEMES
 
@@ -479,6 +491,7 @@ def run_mission(args) -> int:
     log(f"[run] planned {plan.scheme}: ASR {plan.asr_bps_hz:.4f} bps/Hz; wrote {out}/plan-{plan.scheme}.json")
 
     opts = FlyOptions(control=args.control, clock_rate=speedup, dynamics=args.dynamics, rate_hz=args.setpoint_rate,
+                      require_logs=True,
                       drop_fraction=float(getattr(args, "drop_setpoints", 0.0) or 0.0), cut_at_s=cut_at,
                       cut_for_s=cut_for)
     flight, info = _fly_emulated(plan, out, opts, speedup=speedup, vehicle_params=dyn_param,
@@ -641,7 +654,7 @@ def _planned_vs_flown(plan, report) -> dict:
 # --- fly ----------------------------------------------------------------------------------------------
 def fly_mission(args) -> int:
     """`a2g-isac fly PLAN.json --alice CONN --jack CONN --control offboard|mission`: see :func:`fly_plan`."""
-    from planner.cli import atomic_write, check_out_dir
+    from planner.outputs import atomic_write, check_out_dir
     from planner.plan import load_plan
 
     from mavlink_bridge.link import GroundStation

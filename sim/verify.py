@@ -524,7 +524,7 @@ def verify_flight(plan: Plan, flight: Flight, tol: Tolerances | None = None) -> 
     """
     sc = plan.scenario
     if tol is None:
-        tol = Tolerances(position_m=0.5) if flight.control == "offboard" else Tolerances()
+        tol = Tolerances(position_m=0.5, asr_rel=0.005) if flight.control == "offboard" else Tolerances()  # issue 10
     beams = FlownBeams.from_tables(plan, flight.tables["alice"], flight.tables.get("jack")) if flight.tables else None
     rep = verify(plan, flight.tracks["alice"], flight.tracks.get("jack"), flight.t0_s, beams, tol,
                  mission_complete=flight.complete if flight.control == "mission" else None, source=flight.source)

@@ -16,7 +16,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from ..cli import atomic_write  # noqa: E402
+from ..outputs import atomic_write  # noqa: E402
 from ..plan import Plan  # noqa: E402
 from ..plots import plot_secrecy_rates, plot_trajectories  # noqa: E402
 from .spec import METRICS, FigureSpec, Point  # noqa: E402

@@ -1,0 +1,131 @@
+"""What planning writes and prints: run the schemes, the summary table, plan files and plots.
+
+Library code (used by `a2g-isac plan`, `a2g-isac run` and the figures runner): every file
+is written atomically (:func:`atomic_write`), output directories are checked before any
+work starts (:func:`check_out_dir`).
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+from .errors import A2GError
+from .plan import Plan
+from .schemes import get_scheme
+
+__all__ = ["run_schemes", "write_outputs", "format_summary", "stderr_logger", "atomic_write", "check_out_dir",
+           "make_out_dir"]
+
+
+def stderr_logger(quiet: bool):
+    if quiet:
+        return None
+
+    def log(line: str) -> None:
+        print(line, file=sys.stderr, flush=True)
+
+    return log
+
+
+def run_schemes(scenario, names, log=None) -> list[Plan]:
+    """Plan ``scenario`` with each named scheme (names validated before any work starts)."""
+    schemes = [get_scheme(n) for n in names]
+    plans = []
+    for s in schemes:
+        if log:
+            log(f"[{s.name}] planning {scenario.name} ...")
+        plans.append(s.plan(scenario, log=log))
+    return plans
+
+
+def format_summary(plans) -> str:
+    """The summary table printed by `plan` (and reused by `run`)."""
+    head = (f"{'scheme':<12} {'ASR [bps/Hz]':>13} {'max speed [m/s]':>16} {'max accel [m/s^2]':>18} "
+            f"{'max jerk [m/s^3]':>17} {'min 3-D sep [m]':>16} {'min sensing margin [dB]':>24}")
+    rows = [head, "-" * len(head)]
+    for p in plans:
+        s = p.summary()
+        sep = "-" if s["min_separation_m"] is None else f"{s['min_separation_m']:.2f}"
+        mar = "-" if s["min_sensing_margin_db"] is None else f"{s['min_sensing_margin_db']:.2f}"
+        jerk = "-" if s["max_jerk_mps3"] is None else f"{s['max_jerk_mps3']:.2f}"
+        acc = f"{s['max_accel_mps2']:.2f}" + ("" if p.scenario.has_dynamics_limits else "*")
+        rows.append(f"{p.scheme:<12} {s['asr_bps_hz']:>13.4f} {s['max_speed_mps']:>16.2f} {acc:>18} {jerk:>17} "
+                    f"{sep:>16} {mar:>24}")
+    if not all(p.scenario.has_dynamics_limits for p in plans):
+        rows.append("* ideal kinematics (no uav.a_max_mps2): the largest velocity jump at a slot point divided by dt")
+    return "\n".join(rows)
+
+
+_UMASK = os.umask(0)
+os.umask(_UMASK)
+
+
+def atomic_write(path: Path, write) -> None:
+    """Call ``write(tmp)`` on a temporary file beside ``path``, then rename it into place:
+    a reader (or an interrupted run) never sees a half-written file."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix + ".tmp")
+    os.close(fd)
+    try:
+        write(Path(tmp))
+        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp creates 0600; give the file the usual mode
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def check_out_dir(out: Path, flag: str = "-o/--out") -> None:
+    """Fail early (before any work) if ``out`` cannot become a writable directory."""
+    probe = out
+    while not probe.exists():
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    if probe.exists() and not probe.is_dir():
+        raise A2GError(f"{flag}: got {str(out)!r}; allowed: a directory path ({str(probe)!r} is a file)")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise A2GError(f"{flag}: got {str(out)!r}; allowed: a directory you can write to ({str(probe)!r} is not writable)")
+
+
+def make_out_dir(out: Path, flag: str = "-o/--out") -> None:
+    check_out_dir(out, flag)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise A2GError(f"{flag}: got {str(out)!r}; allowed: a directory that can be created ({e.strerror})") from None
+
+
+def write_outputs(plans, out_dir: str | Path) -> list[Path]:
+    """plan-<scheme>.json, summary.csv and the two PNG plots; each file written atomically."""
+    from .plots import plot_secrecy_rates, plot_trajectories
+
+    out = Path(out_dir)
+    make_out_dir(out)
+    written = []
+    for p in plans:
+        path = out / f"plan-{p.scheme}.json"
+        atomic_write(path, lambda t, p=p: t.write_text(p.to_json() + "\n", encoding="utf-8"))
+        written.append(path)
+
+    def summary_csv(t: Path):
+        with t.open("w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(["scheme", "asr_bps_hz", "max_speed_mps", "max_accel_mps2", "max_jerk_mps3", "min_separation_m",
+                        "min_sensing_margin_db", "sensing_slots"])
+            for p in plans:
+                s = p.summary()
+                w.writerow([s["scheme"], f"{s['asr_bps_hz']:.6f}", f"{s['max_speed_mps']:.4f}", f"{s['max_accel_mps2']:.4f}",
+                            "" if s["max_jerk_mps3"] is None else f"{s['max_jerk_mps3']:.4f}",
+                            "" if s["min_separation_m"] is None else f"{s['min_separation_m']:.4f}",
+                            "" if s["min_sensing_margin_db"] is None else f"{s['min_sensing_margin_db']:.4f}",
+                            s["sensing_slots"]])
+
+    atomic_write(out / "summary.csv", summary_csv)
+    atomic_write(out / "trajectories.png", lambda t: plot_trajectories(plans, t))
+    atomic_write(out / "secrecy-rates.png", lambda t: plot_secrecy_rates(plans, t))
+    written += [out / "summary.csv", out / "trajectories.png", out / "secrecy-rates.png"]
+    return written
