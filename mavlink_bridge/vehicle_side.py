@@ -1,8 +1,9 @@
 """Everything a vehicle needs from the bridge, behind one object (stable API, used by ``sim``).
 
 :class:`VehicleProtocols` bundles the vehicle-side machines -- missions/fences/rally
-(:class:`~mavlink_bridge.mission_server.MissionServer`) and beamformer tables
-(:class:`~mavlink_bridge.beam_table.BeamTableServer`) -- and a codec helper.  It is
+(:class:`~mavlink_bridge.mission_server.MissionServer`), beamformer tables
+(:class:`~mavlink_bridge.beam_table.BeamTableServer`) and, given a ``log_provider``, the
+onboard logs (:class:`~mavlink_bridge.log_protocol.LogServer`) -- and a codec helper.  It is
 sans-IO like them: the emulated vehicle owns the socket and the clock.
 
 Typical loop of an emulated vehicle::
@@ -38,6 +39,7 @@ partner while one is running is answered MAV_MISSION_DENIED.
 from __future__ import annotations
 
 from .beam_table import BeamTableServer
+from .log_protocol import LogServer
 from .mission_server import DEFAULT_MISSION_COMMANDS, MissionServer
 from .transfer_results import Output, Timeouts
 
@@ -49,23 +51,34 @@ class VehicleProtocols:
 
     def __init__(self, sysid: int, compid: int = 1, *, home_at_seq0: bool = False, timeouts: Timeouts = Timeouts(),
                  supported_commands=DEFAULT_MISSION_COMMANDS, max_speed_mps: float | None = None,
-                 max_mission_items: int = 1000, max_table_entries: int = 4096, clear_allowed=None):
+                 max_mission_items: int = 1000, max_table_entries: int = 4096, clear_allowed=None,
+                 log_provider=None):
         self.sysid, self.compid = int(sysid), int(compid)
         self.mission = MissionServer(sysid, compid, home_at_seq0=home_at_seq0, supported_commands=supported_commands,
                                      max_speed_mps=max_speed_mps, max_items=max_mission_items, timeouts=timeouts,
                                      clear_allowed=clear_allowed)
         self.table = BeamTableServer(sysid, compid, max_entries=max_table_entries, timeouts=timeouts,
                                      clear_allowed=clear_allowed)
+        self.log = None if log_provider is None else LogServer(sysid, compid, log_provider)
+
+    @property
+    def servers(self) -> tuple:
+        """The machines, in the order messages are offered to them."""
+        return tuple(s for s in (self.mission, self.table, self.log) if s is not None)
 
     def receive(self, msg, now: float) -> Output:
         out = self.mission.receive(msg, now)
         if out.handled:
             return out
-        return self.table.receive(msg, now)
+        out = self.table.receive(msg, now)
+        if out.handled or self.log is None:
+            return out
+        return self.log.receive(msg, now)
 
     def tick(self, now: float) -> Output:
-        return self.mission.tick(now) + self.table.tick(now)
+        out = self.mission.tick(now) + self.table.tick(now)
+        return out if self.log is None else out + self.log.tick(now)
 
     @property
     def busy(self) -> bool:
-        return self.mission.busy or self.table.busy
+        return self.mission.busy or self.table.busy or bool(self.log is not None and self.log.busy)

@@ -158,7 +158,7 @@ class Vehicle:
     def __init__(self, config: VehicleConfig, mav, mission_server=None, table_server=None,
                  sim_now: float = 0.0, wall_now: float = 0.0):
         from mavlink_bridge.geodesy import Origin
-        from mavlink_bridge.mission_protocol import MissionServer
+        from mavlink_bridge.vehicle_side import VehicleProtocols
 
         self.cfg = config
         self.m = mav
@@ -178,13 +178,12 @@ class Vehicle:
         self.started = False  # the mission has been started (MISSION_START or mode AUTO while armed)
         self.start_at: float | None = None  # pending scheduled start (simulated time)
         self.reached: list[tuple[int, float]] = []  # (seq, simulated time) of every waypoint reached
-        if mission_server is None:
-            mission_server = MissionServer(config.sysid, config.compid, home_at_seq0=config.home_at_seq0)
-            mission_server.set_home(self.origin.lat_e7, self.origin.lon_e7, self.origin.alt_m)
-        if table_server is None:
-            table_server = _default_table_server(config)
-        self.mission_server = mission_server
-        self.table_server = table_server
+        # the bridge's vehicle-side bundle (missions, beam tables, onboard logs); tests may inject machines
+        self.protocols = VehicleProtocols(config.sysid, config.compid, home_at_seq0=config.home_at_seq0,
+                                          log_provider=self.logs)
+        self.protocols.mission.set_home(self.origin.lat_e7, self.origin.lon_e7, self.origin.alt_m)
+        self.mission_server = self.protocols.mission if mission_server is None else mission_server
+        self.table_server = self.protocols.table if table_server is None else table_server
         self.current_seq = 0
         self.tables: tuple = ()
         self._table_slots = (0, 0.0)  # (n_slots, slot length s) of the stored table
@@ -198,7 +197,8 @@ class Vehicle:
         self._failsafe_hold = False
         self._slot_t0: float | None = None  # beam-slot clock start (module docstring)
         # onboard log
-        self.flightlog, self.log_server = _default_log(config, self)
+        self.flightlog = _default_recorder(config)
+        self.log_server = self.protocols.log
         self._log_start_s = math.ceil(sim_now / LOG_PERIOD_S - 1e-9) * LOG_PERIOD_S
         hz = self.params["SIM_TLM_HZ"]
         self.streams = {name: _Stream.starting_at(sim_now, 1.0 / hz) for name in STREAMABLE}
@@ -831,25 +831,13 @@ class Vehicle:
         return self.m.MAVLink_statustext_message(severity, text.encode("ascii", "replace")[:50])
 
 
-def _default_table_server(config: VehicleConfig):
-    """The bridge's beamformer-table server."""
-    from mavlink_bridge.beam_table import TableServer
+def _default_recorder(config: VehicleConfig):
+    """The onboard log recorder (its log is served by the bridge's LogServer in ``Vehicle.protocols``)."""
+    from .flightlog import FlightLogRecorder
 
-    return TableServer(config.sysid, config.compid)
-
-
-def _default_log(config: VehicleConfig, vehicle: "Vehicle"):
-    """The onboard log recorder and the bridge's log server offering it (None, None if unavailable)."""
-    try:
-        from mavlink_bridge.log_protocol import LogServer
-
-        from .flightlog import FlightLogRecorder
-    except ImportError:  # pragma: no cover - both ship with the package
-        return None, None
-    rec = FlightLogRecorder(LOG_PERIOD_S, sysid=config.sysid, compid=config.compid, home_lat_deg=config.home_lat_deg,
-                            home_lon_deg=config.home_lon_deg, home_alt_m=config.home_alt_m,
-                            label=f"a2g-isac sysid {config.sysid}")
-    return rec, LogServer(config.sysid, config.compid, vehicle.logs)
+    return FlightLogRecorder(LOG_PERIOD_S, sysid=config.sysid, compid=config.compid, home_lat_deg=config.home_lat_deg,
+                             home_lon_deg=config.home_lon_deg, home_alt_m=config.home_alt_m,
+                             label=f"a2g-isac sysid {config.sysid}")
 
 
 @dataclass(frozen=True)
