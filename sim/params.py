@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
 
-__all__ = ["ParamDef", "PARAMS", "ParamServer"]
+__all__ = ["ParamDef", "PARAMS", "ParamServer", "render_markdown"]
 
 log = logging.getLogger(__name__)
 
@@ -162,3 +162,15 @@ def _name(pid) -> str:
     if isinstance(pid, bytes):
         pid = pid.decode("ascii", "replace")
     return str(pid).split("\x00", 1)[0].strip()
+
+
+def render_markdown() -> str:
+    """The parameter table of docs/sim.md, generated from :data:`PARAMS` (a test keeps the doc current)."""
+    rows = ["  | name | default | range | meaning |", "  | --- | --- | --- | --- |"]
+    for d in PARAMS:
+        unit = f" {d.unit}" if d.unit else ""
+        default = "--sysid" if d.name == "MAV_SYS_ID" else f"{d.default:g}{unit}"
+        rng = "read-only" if d.read_only else f"{d.lo:g} .. {d.hi:g}"
+        rows.append(f"  | {d.name} | {default} | {rng} | {d.doc} |")
+    return "\n".join(rows)
+

@@ -202,3 +202,12 @@ def test_garbage_and_unknown_messages_never_raise(wire):
             wire.v.receive(got, wire.t, wire.t)
     wire.step()
     assert wire.take("HEARTBEAT")
+
+
+def test_docs_sim_md_lists_every_parameter():
+    from pathlib import Path
+
+    from sim.params import render_markdown
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "sim.md").read_text(encoding="utf-8")
+    assert render_markdown() in doc, "docs/sim.md's parameter table is stale: paste sim.params.render_markdown()"
