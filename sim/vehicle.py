@@ -53,9 +53,11 @@ advances with its own velocity and acceleration between messages (ArduPilot's
 time since boot, ns) and ts1 echoed, so a ground station aligns its reference time with the
 clock that ``time_boot_ms`` and the flight use.
 
-**Onboard log** (:mod:`sim.flightlog`, served as log id 1 by
+**Onboard log** (:mod:`sim.flightlog`, served by
 :class:`mavlink_bridge.log_protocol.LogServer` on LOG_REQUEST_LIST/DATA/END, wall-clock
-pacing like the other servers): from boot, the *true* state at every
+pacing like the other servers): log 1 from boot, then a new log at every arming (PX4's
+SDLOG_MODE "from arming", ArduPilot's per-arm logs; the last :data:`LOGS_KEPT` are
+offered, the newest has the highest id), each with the *true* state at every
 :data:`LOG_PERIOD_S` grid point of simulated time (the flight is stepped exactly to each
 grid point): position, velocity, mode code (:data:`sim.modes.LOG_MODE_CODES`; 3 =
 failsafe hold), current mission seq, beam-table slot in use and the armed flag.  The
@@ -80,7 +82,7 @@ from .modes import CONVENTIONS, HOLD, LOG_FAILSAFE_HOLD, LOG_MODE_CODES, MISSION
 from .params import ParamServer
 
 __all__ = ["VehicleConfig", "Vehicle", "STREAMABLE", "ARM_FORCE_MAGIC", "OFFBOARD_STREAM_MIN_S",
-           "OFFBOARD_STREAM_MAX_GAP_S", "LOG_PERIOD_S", "LOG_ID"]
+           "OFFBOARD_STREAM_MAX_GAP_S", "LOG_PERIOD_S", "LOG_ID", "LOGS_KEPT"]
 
 log = logging.getLogger(__name__)
 
@@ -90,7 +92,8 @@ HOME_PERIOD_S = 5.0  # wall
 OFFBOARD_STREAM_MIN_S = 0.95  # PX4: "about 1 s" of setpoints before OFFBOARD is allowed (first to last of the stream)
 OFFBOARD_STREAM_MAX_GAP_S = 0.5  # a longer gap breaks the stream (PX4 wants > 2 Hz)
 LOG_PERIOD_S = 0.02  # onboard log grid (50 Hz, simulated time)
-LOG_ID = 1  # the one log of the vehicle's life
+LOG_ID = 1  # the boot log; each arming starts log LOG_ID + k
+LOGS_KEPT = 8  # finished logs offered besides the current one (older ones are dropped)
 
 # messages whose interval SET_MESSAGE_INTERVAL may change (simulated-time streams)
 STREAMABLE = {"GLOBAL_POSITION_INT": 33, "LOCAL_POSITION_NED": 32}
@@ -198,6 +201,8 @@ class Vehicle:
         self._slot_t0: float | None = None  # beam-slot clock start (module docstring)
         # onboard log
         self.flightlog = _default_recorder(config)
+        self.log_id = LOG_ID
+        self._old_logs: list[tuple[int, bytes]] = []  # finished logs (id, bytes), oldest first
         self.log_server = self.protocols.log
         self._log_start_s = math.ceil(sim_now / LOG_PERIOD_S - 1e-9) * LOG_PERIOD_S
         hz = self.params["SIM_TLM_HZ"]
@@ -494,10 +499,19 @@ class Vehicle:
                               max(0, min(int(self.current_seq), 65535)), self.beam_slot_at(t), self.armed)
 
     def logs(self) -> list:
-        """What the log server offers: [(id, time_utc_s, bytes)] -- one log for the vehicle's life (0 = no UTC)."""
+        """What the log server offers: [(id, time_utc_s, bytes)], the finished logs and the current one (0 = no UTC)."""
         if self.flightlog is None:
             return []
-        return [(LOG_ID, 0, self.flightlog.to_bytes())]
+        return [(i, 0, data) for i, data in self._old_logs] + [(self.log_id, 0, self.flightlog.to_bytes())]
+
+    def _new_log(self) -> None:
+        """Close the current log and start the next one at the next grid point (at arming)."""
+        if self.flightlog is None:
+            return
+        self._old_logs = (self._old_logs + [(self.log_id, self.flightlog.to_bytes())])[-LOGS_KEPT:]
+        self.log_id += 1
+        self.flightlog = _default_recorder(self.cfg)
+        self._log_start_s = math.ceil(self._sim_now / LOG_PERIOD_S - 1e-9) * LOG_PERIOD_S
 
     # ------------------------------------------------------------------ receive
     def receive(self, msg, sim_now: float, wall_now: float) -> list:
@@ -584,6 +598,7 @@ class Vehicle:
         m = self.m
         if p[0] == 1:
             if not self.armed:
+                self._new_log()
                 self.armed = True
                 extra.append(self._statustext(m.MAV_SEVERITY_INFO, "Armed"))
                 if self.mode.behaviour == MISSION and self.items:

@@ -303,3 +303,31 @@ def test_lockstep_mission_on_the_multirotor_completes_within_its_limits(flyable_
         assert np.hypot(tr.vel_mps[:, 0], tr.vel_mps[:, 1]).max() <= sc.v_max_mps * 1.01 + 1e-3
         end = sc.alice_end_m if u == "alice" else sc.jack_end_m
         assert np.linalg.norm(tr.enu_m[-1, :2] - end) < 0.2
+
+
+def test_each_arming_starts_a_new_onboard_log_and_the_newest_has_the_highest_id():
+    from mavlink_bridge import dialect
+    from sim.vehicle import LOG_ID, Vehicle, VehicleConfig
+
+    m = dialect.load()
+    v = Vehicle(VehicleConfig(sysid=1, start_enu_m=(0.0, 0.0, 30.0), params={"SIM_DYNAMICS": 1}), m)
+
+    def arm(value, t):
+        msg = m.MAVLink_command_long_message(1, 1, m.MAV_CMD_COMPONENT_ARM_DISARM, 0, value, 21196, 0, 0, 0, 0, 0)
+        msg._header = m.MAVLink_header(msg.id, srcSystem=255, srcComponent=190)
+        return [x for x in v.receive(msg, t, t) if x.get_type() == "COMMAND_ACK"][0].result
+
+    v.tick(1.0, 1.0)
+    assert [i for i, _, _ in v.logs()] == [LOG_ID]
+    assert arm(1, 1.0) == m.MAV_RESULT_ACCEPTED
+    v.tick(2.0, 2.0)
+    assert arm(0, 2.0) == m.MAV_RESULT_ACCEPTED and arm(1, 2.0) == m.MAV_RESULT_ACCEPTED
+    v.tick(3.0, 3.0)
+    logs = v.logs()
+    assert [i for i, _, _ in logs] == [LOG_ID, LOG_ID + 1, LOG_ID + 2]
+    from sim.flightlog import read_flight_log
+
+    boot, first, newest = (read_flight_log(d) for _, _, d in logs)
+    assert boot.t_s[-1] < 1.0 + 1e-9 and not boot.armed.any()
+    assert first.t_s[0] >= 1.0 - 1e-9 and first.t_s[-1] <= 2.0 + 1e-9
+    assert newest.t_s[0] >= 2.0 - 1e-9 and newest.armed.all() and len(newest) >= 49  # 50 Hz from the arming on
