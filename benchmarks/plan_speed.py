@@ -1,6 +1,6 @@
 """Plan case 1 and case 2 with all four schemes and report ASR, time per stage and solver work.
 
-    /work/venv/bin/python benchmarks/plan_speed.py [missions/case1.yaml ...] [--markdown]
+    .venv/bin/python benchmarks/plan_speed.py [missions/case1.yaml ...] [--markdown]
 
 Each mission is planned in a fresh Python process (as `a2g-isac plan` would run it), so
 the times include cvxpy's one-off compilation of every problem shape.  Per scheme: the

@@ -367,3 +367,23 @@ def test_ctrl_c_during_run_stops_both_vehicles(tmp_path):
     assert p.returncode == 130, err
     time.sleep(0.2)
     assert not [k for k in kids if Path(f"/proc/{k}").exists() and "Z" not in (Path(f"/proc/{k}") / "stat").read_text().split()[2]]
+
+
+def test_readme_main_job_case1_flyable_with_the_defaults_passes(tmp_path):
+    """The README's first command: the proposed scheme, offboard control, multirotor dynamics, 20 Hz
+    (issue "Real flight": flown ASR within 0.5 % of planned, every slot within 0.5 m and 50 ms)."""
+    out = tmp_path / "out"
+    r = a2g("run", str(ROOT / "missions" / "case1-flyable.yaml"), "-o", str(out), "--no-other-mode-cost", timeout=900)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    rep = _report(out)
+    ver = rep["verification"]
+    assert rep["scheme"] == "proposed" and ver["passed"]
+    assert ver["asr_rel_error"] < 0.005
+    checks = {c["name"]: c for c in ver["checks"]}
+    for u in ("alice", "jack"):
+        assert checks[f"slot_position_error_{u}"]["value"] <= 0.5
+        assert checks[f"slot_timing_error_{u}"]["value"] <= 0.05
+        assert checks[f"offboard_held_{u}"]["value"] == 0
+    plan = json.loads((out / "plan-proposed.json").read_text())
+    assert plan["version"] == 2 and plan["reference"]["kind"] == "cubic"
+    assert plan["summary"]["max_accel_mps2"] <= 5.0 * (1 + 1e-6) and plan["summary"]["max_jerk_mps3"] <= 10.0 * (1 + 1e-6)
