@@ -83,7 +83,11 @@ def test_offboard_run_passes_from_the_onboard_logs_with_a_fifth_of_the_setpoints
         assert s["rate_hz"] == 50.0 and s["offboard_acked_s"] < rep["t0_s"] and not s["failsafe"]
         assert 0.12 < s["dropped"] / (s["sent"] + s["dropped"]) < 0.28
         assert abs(rep["timesync"][u]["error_s"]) < 0.010
-        assert (out / f"flightlog-{u}.bin").stat().st_size > 40_000  # >= 50 Hz over the flight
+        from sim.flightlog import read_flight_log
+
+        flog = read_flight_log((out / f"flightlog-{u}.bin").read_bytes())  # the log since arming, 50 Hz
+        assert flog.period_s == 0.02 and float(np.max(np.diff(flog.t_s))) <= 0.021 and flog.armed.all()
+        assert len(flog) >= 10.0 / 0.02  # covers at least the T = 10 s flight
     assert "TIMESYNC alice: offset" in r.stdout
     assert rep["other_mode_cost"]["control"] == "mission"
     assert {"SET_POSITION_TARGET_LOCAL_NED", "TIMESYNC", "LOG_ENTRY", "LOG_DATA", "MISSION_ITEM_INT",
