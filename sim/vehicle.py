@@ -20,34 +20,8 @@ they accept and flies it.  What the vehicle answers, and how, is documented in d
 :mod:`sim.multirotor` (jerk-limited mission navigator, cascaded offboard position
 controller, braking hold).  Changing it mid-flight keeps position and velocity.
 
-**Offboard** (mode behaviour ``offboard``: PX4 OFFBOARD = main mode 6, ArduPilot GUIDED = 4).
-Setpoints are SET_POSITION_TARGET_LOCAL_NED (MAV_FRAME_LOCAL_NED: origin home, x north, y
-east, z down; converted to ENU) or SET_POSITION_TARGET_GLOBAL_INT (frames GLOBAL_INT: alt
-above mean sea level = the home altitude's datum, GLOBAL_RELATIVE_ALT_INT: alt above home;
-converted with :mod:`mavlink_bridge.geodesy`; velocities/accelerations NED), addressed to
-this system and component (0 = broadcast).  ``type_mask`` bits (POSITION_TARGET_TYPEMASK_*,
-a set bit means "ignore") select components one by one; an axis with nothing set keeps
-the position it had when the setpoint arrived; FORCE_SET accelerations and yaw are
-ignored.  A used component that is not finite, another frame, or a setpoint with
-nothing usable is dropped and counted (``stats["setpoints_rejected"]``).  Setpoints are
-used the moment they arrive and, PX4-style, *held* unchanged until the next one (no
-extrapolation: a GCS streaming a moving reference at rate f sees a lag of about v / (2 f)
-unless it leads the reference by half a period); with the ArduPilot convention the target
-advances with its own velocity and acceleration between messages (ArduPilot's
-``input_pos_vel_accel``).  Rules:
-
-* PX4 (``generic``/``px4``): setpoints are accepted in every mode.  Switching to OFFBOARD
-  (DO_SET_MODE or SET_MODE) is DENIED, with a STATUSTEXT, unless an unbroken stream (gaps
-  < :data:`OFFBOARD_STREAM_MAX_GAP_S`, i.e. > 2 Hz) has lasted at least
-  :data:`OFFBOARD_STREAM_MIN_S` and its last setpoint is recent.  In OFFBOARD, no setpoint
-  for COM_OF_LOSS_T (simulated time) triggers the offboard-loss failsafe (COM_OBL_RC_ACT =
-  5, Hold): AUTO.LOITER, braking to a hover, STATUSTEXT "Offboard lost: failsafe hold",
-  a HEARTBEAT at once, an entry in :attr:`Vehicle.failsafes`, and log mode code 3.
-* ArduPilot (``ardupilot``): GUIDED may be entered at any time (it holds position until a
-  target arrives); setpoints outside GUIDED are ignored.  After GUID_TIMEOUT without a
-  setpoint the velocity and acceleration targets are dropped: a position target is held
-  where it had got to, a velocity-only target brakes to a stop (the mode stays GUIDED;
-  recorded in :attr:`Vehicle.failsafes` as ``guided_timeout``).
+**Offboard** (mode behaviour ``offboard``: PX4 OFFBOARD, ArduPilot GUIDED): setpoints,
+the PX4 stream rule and the loss failsafes are in :mod:`sim.vehicle_offboard`.
 
 **TIMESYNC**: a request (tc1 = 0) is answered with tc1 = the vehicle's own clock (simulated
 time since boot, ns) and ts1 echoed, so a ground station aligns its reference time with the
@@ -66,6 +40,16 @@ start* lies in ((n-1) dt, n dt] (dt = the table's slot length; so at t0 + n dt i
 instant the verifier samples slot n), -1 outside or without a table.  The slot clock
 starts when the mission starts (mission mode) or at SIM_START_T when that is set (> 0),
 else on entering OFFBOARD/GUIDED.
+
+**Layout.** :class:`Vehicle` here holds the configuration, the two clocks, ``tick`` /
+``receive`` / dispatch and the onboard log; it mixes in three classes that hold the rest
+and work on the same attributes (plain methods, no state of their own):
+
+* :class:`sim.vehicle_offboard.OffboardMixin`: offboard/guided setpoints and failsafes;
+* :class:`sim.vehicle_commands.CommandsMixin`: COMMAND_LONG/INT handlers, mode changes,
+  mission start, stream intervals, parameter changes and mission/table storage;
+* :class:`sim.vehicle_messages.MessagesMixin`: the messages the vehicle builds
+  (HEARTBEAT, telemetry, MISSION_CURRENT, ...) and the fast ENU -> global conversion.
 """
 
 from __future__ import annotations
@@ -77,29 +61,23 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from . import multirotor as mr
-from .kinematics import FlightState, Limits, Route, compile_route, fast_replace, step
+from .kinematics import FlightState, Limits, Route, fast_replace, step
 from .modes import CONVENTIONS, HOLD, LOG_FAILSAFE_HOLD, LOG_MODE_CODES, MISSION, OFFBOARD
 from .params import ParamServer
+from .vehicle_commands import ARM_FORCE_MAGIC, CommandsMixin
+from .vehicle_messages import STREAMABLE, MessagesMixin, _geo_frame, _Stream
+from .vehicle_offboard import OFFBOARD_STREAM_MAX_GAP_S, OFFBOARD_STREAM_MIN_S, OffboardMixin
 
 __all__ = ["VehicleConfig", "Vehicle", "STREAMABLE", "ARM_FORCE_MAGIC", "OFFBOARD_STREAM_MIN_S",
            "OFFBOARD_STREAM_MAX_GAP_S", "LOG_PERIOD_S", "LOG_ID", "LOGS_KEPT"]
 
 log = logging.getLogger(__name__)
 
-ARM_FORCE_MAGIC = 21196  # param2 of COMPONENT_ARM_DISARM that forces (PX4 and ArduPilot)
 HEARTBEAT_PERIOD_S = 1.0  # wall
 HOME_PERIOD_S = 5.0  # wall
-OFFBOARD_STREAM_MIN_S = 0.95  # PX4: "about 1 s" of setpoints before OFFBOARD is allowed (first to last of the stream)
-OFFBOARD_STREAM_MAX_GAP_S = 0.5  # a longer gap breaks the stream (PX4 wants > 2 Hz)
 LOG_PERIOD_S = 0.02  # onboard log grid (50 Hz, simulated time)
 LOG_ID = 1  # the boot log; each arming starts log LOG_ID + k
 LOGS_KEPT = 8  # finished logs offered besides the current one (older ones are dropped)
-
-# messages whose interval SET_MESSAGE_INTERVAL may change (simulated-time streams)
-STREAMABLE = {"GLOBAL_POSITION_INT": 33, "LOCAL_POSITION_NED": 32}
-# messages REQUEST_MESSAGE can produce
-_REQUESTABLE = {0: "HEARTBEAT", 1: "SYS_STATUS", 32: "LOCAL_POSITION_NED", 33: "GLOBAL_POSITION_INT",
-                42: "MISSION_CURRENT", 148: "AUTOPILOT_VERSION", 242: "HOME_POSITION", 245: "EXTENDED_SYS_STATE"}
 
 
 @dataclass(frozen=True)
@@ -129,26 +107,7 @@ class VehicleConfig:
             raise ValueError(f"autopilot: got {self.autopilot!r}; allowed: {', '.join(CONVENTIONS)}")
 
 
-@dataclass
-class _Stream:
-    """A simulated-time stream: emitted at k * interval_s (a grid, so samples fall on slot times)."""
-
-    interval_s: float | None  # None: disabled
-    k: int = 0
-    custom: bool = False  # set by SET_MESSAGE_INTERVAL (SIM_TLM_HZ no longer applies)
-
-    @classmethod
-    def starting_at(cls, t: float, interval_s: float | None, custom: bool = False) -> "_Stream":
-        if interval_s is None:
-            return cls(None, 0, custom)
-        return cls(interval_s, math.ceil(t / interval_s - 1e-9), custom)
-
-    @property
-    def next_t(self) -> float:
-        return math.inf if self.interval_s is None else self.k * self.interval_s
-
-
-class Vehicle:
+class Vehicle(OffboardMixin, CommandsMixin, MessagesMixin):
     """One emulated autopilot (see the module docstring).
 
     ``mav``: the generated dialect module (message classes and constants).
@@ -257,26 +216,6 @@ class Vehicle:
             return -1
         n = math.ceil((t_s - self._slot_t0) / slot_s - 1e-9)
         return n if 1 <= n <= n_slots else -1
-
-    @property
-    def offboard_stream_ok(self) -> bool:
-        """PX4's condition for entering OFFBOARD: a recent, unbroken setpoint stream of about a second."""
-        if self._sp_last_t is None or self._sp_stream_start_t is None:
-            return False
-        return (self._sim_now - self._sp_last_t < OFFBOARD_STREAM_MAX_GAP_S
-                and self._sp_last_t - self._sp_stream_start_t >= OFFBOARD_STREAM_MIN_S - 1e-9)
-
-    def position_global(self):
-        """(lat_e7, lon_e7, alt_msl_m, alt_rel_m) of the current position.
-
-        A scalar pure-math version of :func:`mavlink_bridge.geodesy.enu_to_global` (the
-        telemetry hot path: pymap3d costs ~0.5 ms per scalar call); the tests cross-check
-        the two to well below the degE7 resolution.
-        """
-        e, n, u = self.flight.pos_m
-        lat, lon, h = _enu_to_geodetic(e, n, u, self._geo)
-        rel = h - self.origin.alt_m
-        return round(lat * 1e7), round(lon * 1e7), h, rel
 
     # ------------------------------------------------------------------ time
     def next_sim_event(self) -> float:
@@ -396,100 +335,6 @@ class Vehicle:
             if changed or fl.finished:
                 out.append(self._mission_current())
 
-    # ------------------------------------------------------------------ offboard
-    def _offboard_deadline(self) -> float:
-        """When the setpoint stream times out in the current mode (inf: nothing to time out)."""
-        if self.mode.behaviour != OFFBOARD or self._sp_last_t is None:
-            return math.inf
-        if self.conv.name == "ardupilot":
-            if self.setpoint is None or self._guided_timed_out:
-                return math.inf
-            return self._sp_last_t + self.params["GUID_TIMEOUT"]
-        return self._sp_last_t + self.params["COM_OF_LOSS_T"]
-
-    def _offboard_timeout(self, t: float, out: list) -> None:
-        m = self.m
-        if self.conv.name == "ardupilot":  # GUIDED: drop velocity/acceleration targets
-            self._guided_timed_out = True
-            sp = self.setpoint
-            if sp is not None and sp.has_position:
-                pos, _, _ = sp.at(t)
-                self.setpoint = mr.Setpoint(t, tuple(p if math.isfinite(p) else c for p, c in zip(pos, self.flight.pos_m)))
-            else:
-                self.setpoint = None
-            self.failsafes.append((t, "guided_timeout"))
-            out.append(self._statustext(m.MAV_SEVERITY_WARNING, "Guided: setpoint timeout, stopping"))
-            return
-        self.mode = self.conv.by_name("AUTO.LOITER")
-        self._failsafe_hold = True
-        self.failsafes.append((t, "offboard_loss"))
-        out.append(self._statustext(m.MAV_SEVERITY_CRITICAL, "Offboard lost: failsafe hold"))
-        out.append(self._heartbeat())
-
-    def _on_setpoint(self, msg) -> list:
-        """SET_POSITION_TARGET_LOCAL_NED / _GLOBAL_INT (module docstring)."""
-        self.stats["setpoints"] += 1
-        if self.conv.name == "ardupilot" and self.mode.behaviour != OFFBOARD:
-            self.stats["ignored"] += 1  # ArduPilot only takes targets in GUIDED
-            return []
-        sp = self._parse_setpoint(msg)
-        if sp is None:
-            self.stats["setpoints_rejected"] += 1
-            return []
-        now = self._sim_now
-        if self._sp_last_t is None or now - self._sp_last_t >= OFFBOARD_STREAM_MAX_GAP_S:
-            self._sp_stream_start_t = now
-        self._sp_last_t = now
-        self._guided_timed_out = False
-        self.setpoint = sp
-        return []
-
-    def _parse_setpoint(self, msg) -> "mr.Setpoint | None":
-        from mavlink_bridge.geodesy import global_to_enu
-
-        m = self.m
-        mask, frame = int(msg.type_mask), int(msg.coordinate_frame)
-        use = [not mask & bit for bit in (m.POSITION_TARGET_TYPEMASK_X_IGNORE, m.POSITION_TARGET_TYPEMASK_Y_IGNORE,
-                                          m.POSITION_TARGET_TYPEMASK_Z_IGNORE, m.POSITION_TARGET_TYPEMASK_VX_IGNORE,
-                                          m.POSITION_TARGET_TYPEMASK_VY_IGNORE, m.POSITION_TARGET_TYPEMASK_VZ_IGNORE,
-                                          m.POSITION_TARGET_TYPEMASK_AX_IGNORE, m.POSITION_TARGET_TYPEMASK_AY_IGNORE,
-                                          m.POSITION_TARGET_TYPEMASK_AZ_IGNORE)]
-        if mask & m.POSITION_TARGET_TYPEMASK_FORCE_SET:
-            use[6:9] = [False, False, False]
-        nan = math.nan
-        if msg.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
-            if frame != m.MAV_FRAME_LOCAL_NED:
-                return None
-            ned = [float(msg.x), float(msg.y), float(msg.z)]
-        else:
-            if frame not in (m.MAV_FRAME_GLOBAL_INT, m.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT) or use[0] != use[1]:
-                return None
-            alt = float(msg.alt)
-            if use[2] and not math.isfinite(alt):
-                return None
-            alt_rel = alt - self.origin.alt_m if frame == m.MAV_FRAME_GLOBAL_INT else alt
-            if use[0]:
-                e, n, u = (float(c) for c in global_to_enu(msg.lat_int, msg.lon_int, alt_rel if use[2] else 0.0, self.origin))
-            else:
-                e = n = nan
-                u = alt_rel
-            ned = [n, e, -u]
-        vals = ned + [float(msg.vx), float(msg.vy), float(msg.vz), float(msg.afx), float(msg.afy), float(msg.afz)]
-        if any(u_ and not math.isfinite(v) for u_, v in zip(use, vals)):
-            return None
-        if not any(use):
-            return None
-        vals = [v if u_ else nan for u_, v in zip(use, vals)]
-
-        def enu(i):  # NED triple at i -> ENU
-            return (vals[i + 1], vals[i], -vals[i + 2] if math.isfinite(vals[i + 2]) else nan)
-
-        pos, vel, acc = list(enu(0)), enu(3), enu(6)
-        for k in range(3):  # an axis with nothing to track keeps where it is
-            if not (math.isfinite(pos[k]) or math.isfinite(vel[k]) or math.isfinite(acc[k])):
-                pos[k] = float(self.flight.pos_m[k])
-        return mr.Setpoint(self._sim_now, tuple(pos), vel, acc, extrapolate=self.conv.name == "ardupilot")
-
     # ------------------------------------------------------------------ onboard log
     def _log_due(self) -> float:
         return max(self.flightlog.next_due_s, self._log_start_s)
@@ -574,277 +419,6 @@ class Vehicle:
         self.stats["ignored"] += 1
         return []
 
-    # ------------------------------------------------------------------ commands
-    def _command(self, msg, src) -> list:
-        m = self.m
-        cmd = int(msg.command)
-        p = [msg.param1, msg.param2, msg.param3, msg.param4]
-        extra: list = []
-        handler = {
-            m.MAV_CMD_COMPONENT_ARM_DISARM: self._cmd_arm,
-            m.MAV_CMD_DO_SET_MODE: self._cmd_set_mode,
-            m.MAV_CMD_MISSION_START: self._cmd_mission_start,
-            m.MAV_CMD_REQUEST_MESSAGE: self._cmd_request_message,
-            m.MAV_CMD_SET_MESSAGE_INTERVAL: self._cmd_set_interval,
-            m.MAV_CMD_GET_MESSAGE_INTERVAL: self._cmd_get_interval,
-            m.MAV_CMD_GET_HOME_POSITION: lambda p, extra: (extra.append(self._home_position()), m.MAV_RESULT_ACCEPTED)[1],
-            m.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: lambda p, extra: (extra.append(self._autopilot_version()), m.MAV_RESULT_ACCEPTED)[1],
-        }.get(cmd)
-        result = m.MAV_RESULT_UNSUPPORTED if handler is None else handler(p, extra)
-        ack = m.MAVLink_command_ack_message(cmd, result, 0, 0, src[0], src[1])
-        return [ack] + extra
-
-    def _cmd_arm(self, p, extra) -> int:
-        m = self.m
-        if p[0] == 1:
-            if not self.armed:
-                self._new_log()
-                self.armed = True
-                extra.append(self._statustext(m.MAV_SEVERITY_INFO, "Armed"))
-                if self.mode.behaviour == MISSION and self.items:
-                    self._request_start(self.current_seq, extra)
-            return m.MAV_RESULT_ACCEPTED
-        if p[0] == 0:
-            if self.armed and not self.landed and int(p[1]) != ARM_FORCE_MAGIC:
-                extra.append(self._statustext(m.MAV_SEVERITY_WARNING, "Disarm refused: not landed"))
-                return m.MAV_RESULT_DENIED
-            self.armed = False
-            self.started = False
-            self.start_at = None
-            return m.MAV_RESULT_ACCEPTED
-        return m.MAV_RESULT_DENIED
-
-    def _cmd_set_mode(self, p, extra) -> int:
-        if not int(p[0]) & self.m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-            return self.m.MAV_RESULT_DENIED
-        mode = self.conv.from_do_set_mode(p[1], p[2])
-        if mode is None:
-            return self.m.MAV_RESULT_DENIED
-        return self.m.MAV_RESULT_ACCEPTED if self._set_mode(mode, extra) else self.m.MAV_RESULT_DENIED
-
-    def _set_mode(self, mode, extra) -> bool:
-        """Change mode (DO_SET_MODE, SET_MODE); False if refused (PX4: OFFBOARD without a setpoint stream)."""
-        changed = mode != self.mode
-        if changed and mode.behaviour == OFFBOARD:
-            if self.conv.name != "ardupilot" and not self.offboard_stream_ok:
-                extra.append(self._statustext(self.m.MAV_SEVERITY_CRITICAL, "Offboard denied: no setpoint stream"))
-                return False
-            if self.conv.name == "ardupilot":  # GUIDED holds where it is until a target arrives
-                self.setpoint, self._guided_timed_out = None, False
-            t_sched = self.params["SIM_START_T"]
-            self._slot_t0 = t_sched if t_sched > 0 else self._sim_now
-        self.mode = mode
-        if changed:
-            self._failsafe_hold = False
-            extra.append(self._heartbeat())
-        if mode.behaviour == MISSION and self.armed and self.items and not self.started:
-            self._request_start(self.current_seq, extra)
-        if mode.behaviour == HOLD:
-            self.start_at = None
-        return True
-
-    def _cmd_mission_start(self, p, extra) -> int:
-        m = self.m
-        if not self.items:
-            extra.append(self._statustext(m.MAV_SEVERITY_WARNING, "Mission start refused: no mission"))
-            return m.MAV_RESULT_DENIED
-        if not self.armed:
-            extra.append(self._statustext(m.MAV_SEVERITY_WARNING, "Mission start refused: not armed"))
-            return m.MAV_RESULT_DENIED
-        first = int(p[0]) if _finite(p[0]) and p[0] > 0 else self._first_seq()
-        if first >= len(self.items):
-            return m.MAV_RESULT_DENIED
-        self.mode = self._mission_mode()
-        self._failsafe_hold = False
-        self.current_seq = first
-        self._request_start(first, extra)
-        extra.append(self._heartbeat())
-        return m.MAV_RESULT_ACCEPTED
-
-    def _request_start(self, seq: int, extra) -> None:
-        """Start at ``seq`` now, or at the scheduled time SIM_START_T if that is still ahead."""
-        self.current_seq = max(seq, self._first_seq())
-        t_sched = self.params["SIM_START_T"]
-        if t_sched > self._sim_now + 1e-9:
-            self.start_at = round(t_sched, 3)  # ms grid: time_boot_ms resolution
-            extra.append(self._statustext(self.m.MAV_SEVERITY_INFO, f"Mission start scheduled at t={self.start_at:.3f} s"))
-        else:
-            self._begin_mission(extra)
-
-    def _begin_mission(self, out) -> None:
-        idx = self.route.index_of_seq(self.current_seq)
-        if idx is None:  # current seq is not flown (home at seq 0): the next flown item
-            idx = next((i for i, a in enumerate(self.route.actions) if a.seq > self.current_seq), len(self.route.actions))
-        self.flight = self.flight.start(self.route, idx)
-        self.started = True
-        self._slot_t0 = self._sim_now
-        out.append(self._statustext(self.m.MAV_SEVERITY_INFO, f"Mission started at item {self.current_seq}"))
-        out.append(self._mission_current())
-
-    def _cmd_request_message(self, p, extra) -> int:
-        name = _REQUESTABLE.get(int(p[0]) if _finite(p[0]) else -1)
-        if name is None:
-            return self.m.MAV_RESULT_UNSUPPORTED
-        extra.append(self._build(name))
-        return self.m.MAV_RESULT_ACCEPTED
-
-    def _cmd_set_interval(self, p, extra) -> int:
-        msg_id, interval_us = int(p[0]) if _finite(p[0]) else -1, p[1]
-        name = next((n for n, i in STREAMABLE.items() if i == msg_id), None)
-        if name is None or not _finite(interval_us):
-            return self.m.MAV_RESULT_UNSUPPORTED if name is None else self.m.MAV_RESULT_DENIED
-        if interval_us == -1:
-            self._set_interval(name, None)
-        elif interval_us == 0:
-            self._set_interval(name, 1.0 / self.params["SIM_TLM_HZ"], custom=False)
-        elif interval_us > 0:
-            self._set_interval(name, max(interval_us * 1e-6, 1e-3))
-        else:
-            return self.m.MAV_RESULT_DENIED
-        return self.m.MAV_RESULT_ACCEPTED
-
-    def _cmd_get_interval(self, p, extra) -> int:
-        msg_id = int(p[0]) if _finite(p[0]) else -1
-        name = next((n for n, i in STREAMABLE.items() if i == msg_id), None)
-        if name is None:
-            return self.m.MAV_RESULT_UNSUPPORTED
-        s = self.streams[name]
-        extra.append(self.m.MAVLink_message_interval_message(msg_id, -1 if s.interval_s is None else int(round(s.interval_s * 1e6))))
-        return self.m.MAV_RESULT_ACCEPTED
-
-    def _set_interval(self, name: str, interval_s: float | None, custom: bool = True) -> None:
-        self.streams[name] = _Stream.starting_at(self._sim_now + 1e-9, interval_s, custom)
-
-    def _params_changed(self) -> None:
-        self._mrp = mr.MultirotorParams.from_params(self.params)
-        dyn = int(self.params["SIM_DYNAMICS"])
-        if dyn != self._dynamics:  # switch flight model, keeping position, velocity and mission progress
-            fl = self.flight
-            if dyn == 0:
-                self.flight = FlightState(fl.t_s, fl.pos_m, fl.vel_mps, fl.active, fl.index, fl.speed_mps, fl.hold_left_s,
-                                          fl.finished, fl.pos_m)
-            else:
-                self.flight = replace(mr.RotorState.from_flight(fl), active=fl.active, hold_left_s=fl.hold_left_s)
-            self._dynamics = dyn
-        hz = self.params["SIM_TLM_HZ"]
-        for name, s in self.streams.items():
-            if not s.custom and s.interval_s != 1.0 / hz:
-                self._set_interval(name, 1.0 / hz, custom=False)
-
-    # ------------------------------------------------------------------ mission storage (called by sim.services)
-    def store_mission(self, items) -> None:
-        """A mission upload (or clear) was accepted by the mission server: fly this from now on."""
-        from mavlink_bridge.geodesy import global_to_enu
-        from mavlink_bridge.items import RELATIVE_ALT_FRAMES, GLOBAL_FRAMES
-
-        self.items = list(items)
-        enu = []
-        for it in self.items:
-            pos = None
-            if it.frame in GLOBAL_FRAMES and not (it.x == 0 and it.y == 0):
-                alt_rel = it.z if it.frame in RELATIVE_ALT_FRAMES else it.z - self.origin.alt_m
-                e, n, u = global_to_enu(it.x, it.y, alt_rel, self.origin)
-                pos = (float(e), float(n), float(u))
-            enu.append(_Positioned(it, pos))
-        self.route = compile_route(enu, home_enu_m=(0.0, 0.0, 0.0), default_radius_m=self.params["NAV_ACC_RAD"],
-                                   skip_seq0=self.cfg.home_at_seq0)
-        self.started = False
-        self.start_at = None
-        self.flight = replace(self.flight, active=False, finished=False)
-        self.current_seq = self._first_seq() if self.items else 0
-
-    def store_tables(self, tables) -> None:
-        """A beamformer table was stored (or cleared): a ``BeamTable`` (entries, n_slots, slot_s) or its entries."""
-        entries = tuple(getattr(tables, "entries", tables))
-        self.tables = entries
-        n_slots = int(getattr(tables, "n_slots", 0)) or max((int(e.slot) for e in entries), default=0)
-        self._table_slots = (n_slots, float(getattr(tables, "slot_s", 0.0)))
-
-    def _first_seq(self) -> int:
-        return 1 if self.cfg.home_at_seq0 and len(self.items) > 1 else 0
-
-    def _seq_of_index(self, index: int) -> int:
-        acts = self.route.actions
-        if index < len(acts):
-            return acts[index].seq
-        return len(self.items) - 1 if self.items else 0
-
-    def _mission_mode(self):
-        return next(md for md in self.conv.modes if md.behaviour == MISSION)
-
-    # ------------------------------------------------------------------ messages
-    def _build(self, name: str):
-        return {"HEARTBEAT": self._heartbeat, "SYS_STATUS": self._sys_status, "HOME_POSITION": self._home_position,
-                "GLOBAL_POSITION_INT": lambda: self._telemetry("GLOBAL_POSITION_INT"),
-                "LOCAL_POSITION_NED": lambda: self._telemetry("LOCAL_POSITION_NED"),
-                "MISSION_CURRENT": self._mission_current, "AUTOPILOT_VERSION": self._autopilot_version,
-                "EXTENDED_SYS_STATE": self._extended_sys_state}[name]()
-
-    def _heartbeat(self):
-        m = self.m
-        base = m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | self.mode.base_flags | (m.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
-        status = m.MAV_STATE_ACTIVE if self.armed else m.MAV_STATE_STANDBY
-        return m.MAVLink_heartbeat_message(m.MAV_TYPE_QUADROTOR, self.conv.autopilot, base, self.mode.custom_mode, status, 3)
-
-    def _sys_status(self):
-        m = self.m
-        sensors = (m.MAV_SYS_STATUS_SENSOR_3D_GYRO | m.MAV_SYS_STATUS_SENSOR_3D_ACCEL | m.MAV_SYS_STATUS_SENSOR_3D_MAG
-                   | m.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | m.MAV_SYS_STATUS_SENSOR_GPS)
-        health = sensors | m.MAV_SYS_STATUS_GEOFENCE  # no fence present; healthy so GCSs report no breach
-        return m.MAVLink_sys_status_message(sensors, sensors, health, 100, 16800, 500, 100, 0, 0, 0, 0, 0, 0)
-
-    def _extended_sys_state(self):
-        m = self.m
-        if self.landed:
-            landed = m.MAV_LANDED_STATE_ON_GROUND
-        else:
-            landed = m.MAV_LANDED_STATE_IN_AIR
-        return m.MAVLink_extended_sys_state_message(m.MAV_VTOL_STATE_MC, landed)
-
-    def _home_position(self):
-        o = self.origin
-        return self.m.MAVLink_home_position_message(o.lat_e7, o.lon_e7, int(round(o.alt_m * 1000)), 0.0, 0.0, 0.0,
-                                                    [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, int(self._sim_now * 1e6))
-
-    def _autopilot_version(self):
-        m = self.m
-        caps = (m.MAV_PROTOCOL_CAPABILITY_MISSION_INT | m.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-                | m.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE | m.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-                | m.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT * 0)
-        return m.MAVLink_autopilot_version_message(caps, 1 << 24, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0,
-                                                   self.cfg.sysid)
-
-    def _mission_current(self):
-        m = self.m
-        if not self.items:
-            state = m.MISSION_STATE_NO_MISSION
-        elif self.flight.finished and not self.flight.active:
-            state = m.MISSION_STATE_COMPLETE
-        elif self.started and self.executing:
-            state = m.MISSION_STATE_ACTIVE
-        elif self.started:
-            state = m.MISSION_STATE_PAUSED
-        else:
-            state = m.MISSION_STATE_NOT_STARTED
-        in_mission = 1 if self.mode.behaviour == MISSION else 2
-        # pymavlink 2.4.50's common.xml has no mission_id/opaque_id extensions yet
-        return m.MAVLink_mission_current_message(self.current_seq, len(self.items), state, in_mission)
-
-    def _telemetry(self, name: str):
-        m = self.m
-        e, n, u = self.flight.pos_m
-        ve, vn, vu = self.flight.vel_mps
-        t_ms = int(round(self._sim_now * 1000))
-        if name == "LOCAL_POSITION_NED":
-            return m.MAVLink_local_position_ned_message(t_ms, n, e, -u, vn, ve, -vu)
-        lat, lon, alt_msl, alt_rel = self.position_global()
-        hdg = int(round(math.degrees(math.atan2(ve, vn)) % 360 * 100)) if (ve or vn) else 65535
-        return m.MAVLink_global_position_int_message(t_ms, lat, lon, int(round(alt_msl * 1000)), int(round(alt_rel * 1000)),
-                                                     int(round(vn * 100)), int(round(ve * 100)), int(round(-vu * 100)), hdg)
-
-    def _statustext(self, severity: int, text: str):
-        return self.m.MAVLink_statustext_message(severity, text.encode("ascii", "replace")[:50])
-
 
 def _default_recorder(config: VehicleConfig):
     """The onboard log recorder (its log is served by the bridge's LogServer in ``Vehicle.protocols``)."""
@@ -854,51 +428,3 @@ def _default_recorder(config: VehicleConfig):
                              home_lon_deg=config.home_lon_deg, home_alt_m=config.home_alt_m,
                              label=f"a2g-isac sysid {config.sysid}")
 
-
-@dataclass(frozen=True)
-class _Positioned:
-    """A stored mission item with its position converted to local ENU (what kinematics needs)."""
-
-    item: object
-    pos_m: tuple | None
-
-    def __getattr__(self, name):
-        return getattr(self.item, name)
-
-
-_WGS84_A = 6378137.0
-_WGS84_F = 1.0 / 298.257223563
-_WGS84_E2 = _WGS84_F * (2.0 - _WGS84_F)
-
-
-def _geo_frame(lat_deg: float, lon_deg: float, h_m: float) -> tuple:
-    """Origin of the local ENU frame: its ECEF position and the trigonometry of its latitude/longitude."""
-    phi, lam = math.radians(lat_deg), math.radians(lon_deg)
-    sp, cp, sl, cl = math.sin(phi), math.cos(phi), math.sin(lam), math.cos(lam)
-    n = _WGS84_A / math.sqrt(1.0 - _WGS84_E2 * sp * sp)
-    return ((n + h_m) * cp * cl, (n + h_m) * cp * sl, (n * (1.0 - _WGS84_E2) + h_m) * sp, sp, cp, sl, cl)
-
-
-def _enu_to_geodetic(e: float, n: float, u: float, geo: tuple) -> tuple[float, float, float]:
-    """ENU metres around ``geo`` -> (lat_deg, lon_deg, ellipsoidal height m), WGS-84 (ENU -> ECEF -> geodetic)."""
-    x0, y0, z0, sp, cp, sl, cl = geo
-    x = x0 - sl * e - sp * cl * n + cp * cl * u
-    y = y0 + cl * e - sp * sl * n + cp * sl * u
-    z = z0 + cp * n + sp * u
-    lon = math.atan2(y, x)
-    p = math.hypot(x, y)
-    lat = math.atan2(z, p * (1.0 - _WGS84_E2))
-    h = 0.0
-    for _ in range(8):  # fixed-point iteration; converges to < 1e-12 rad within a few passes near the surface
-        s = math.sin(lat)
-        nn = _WGS84_A / math.sqrt(1.0 - _WGS84_E2 * s * s)
-        h = p / math.cos(lat) - nn if abs(lat) < 1.5 else z / s - nn * (1.0 - _WGS84_E2)
-        lat = math.atan2(z, p * (1.0 - _WGS84_E2 * nn / (nn + h)))
-    return math.degrees(lat), math.degrees(lon), h
-
-
-def _finite(x) -> bool:
-    try:
-        return math.isfinite(float(x))
-    except (TypeError, ValueError):
-        return False

@@ -1,0 +1,163 @@
+"""Messages the emulated vehicle builds: HEARTBEAT, SYS_STATUS, telemetry, MISSION_CURRENT, ...
+
+:class:`MessagesMixin` is mixed into :class:`sim.vehicle.Vehicle` and reads its state
+(mode, armed, flight, items, origin, clocks); it never changes it.  ``STREAMABLE`` and
+``_Stream`` describe the simulated-time position streams (SET_MESSAGE_INTERVAL), and
+``_REQUESTABLE`` the messages REQUEST_MESSAGE can produce.  ``position_global`` converts
+the ENU position to degE7 with a scalar WGS-84 formula (``_geo_frame`` /
+``_enu_to_geodetic``), the telemetry hot path.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from .modes import MISSION
+
+__all__ = ["MessagesMixin", "STREAMABLE"]
+
+# messages whose interval SET_MESSAGE_INTERVAL may change (simulated-time streams)
+STREAMABLE = {"GLOBAL_POSITION_INT": 33, "LOCAL_POSITION_NED": 32}
+# messages REQUEST_MESSAGE can produce
+_REQUESTABLE = {0: "HEARTBEAT", 1: "SYS_STATUS", 32: "LOCAL_POSITION_NED", 33: "GLOBAL_POSITION_INT",
+                42: "MISSION_CURRENT", 148: "AUTOPILOT_VERSION", 242: "HOME_POSITION", 245: "EXTENDED_SYS_STATE"}
+
+
+@dataclass
+class _Stream:
+    """A simulated-time stream: emitted at k * interval_s (a grid, so samples fall on slot times)."""
+
+    interval_s: float | None  # None: disabled
+    k: int = 0
+    custom: bool = False  # set by SET_MESSAGE_INTERVAL (SIM_TLM_HZ no longer applies)
+
+    @classmethod
+    def starting_at(cls, t: float, interval_s: float | None, custom: bool = False) -> "_Stream":
+        if interval_s is None:
+            return cls(None, 0, custom)
+        return cls(interval_s, math.ceil(t / interval_s - 1e-9), custom)
+
+    @property
+    def next_t(self) -> float:
+        return math.inf if self.interval_s is None else self.k * self.interval_s
+
+
+
+class MessagesMixin:
+    """The message builders of :class:`sim.vehicle.Vehicle` (module docstring)."""
+
+    def position_global(self):
+        """(lat_e7, lon_e7, alt_msl_m, alt_rel_m) of the current position.
+
+        A scalar pure-math version of :func:`mavlink_bridge.geodesy.enu_to_global` (the
+        telemetry hot path: pymap3d costs ~0.5 ms per scalar call); the tests cross-check
+        the two to well below the degE7 resolution.
+        """
+        e, n, u = self.flight.pos_m
+        lat, lon, h = _enu_to_geodetic(e, n, u, self._geo)
+        rel = h - self.origin.alt_m
+        return round(lat * 1e7), round(lon * 1e7), h, rel
+
+    def _build(self, name: str):
+        return {"HEARTBEAT": self._heartbeat, "SYS_STATUS": self._sys_status, "HOME_POSITION": self._home_position,
+                "GLOBAL_POSITION_INT": lambda: self._telemetry("GLOBAL_POSITION_INT"),
+                "LOCAL_POSITION_NED": lambda: self._telemetry("LOCAL_POSITION_NED"),
+                "MISSION_CURRENT": self._mission_current, "AUTOPILOT_VERSION": self._autopilot_version,
+                "EXTENDED_SYS_STATE": self._extended_sys_state}[name]()
+
+    def _heartbeat(self):
+        m = self.m
+        base = m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | self.mode.base_flags | (m.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
+        status = m.MAV_STATE_ACTIVE if self.armed else m.MAV_STATE_STANDBY
+        return m.MAVLink_heartbeat_message(m.MAV_TYPE_QUADROTOR, self.conv.autopilot, base, self.mode.custom_mode, status, 3)
+
+    def _sys_status(self):
+        m = self.m
+        sensors = (m.MAV_SYS_STATUS_SENSOR_3D_GYRO | m.MAV_SYS_STATUS_SENSOR_3D_ACCEL | m.MAV_SYS_STATUS_SENSOR_3D_MAG
+                   | m.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | m.MAV_SYS_STATUS_SENSOR_GPS)
+        health = sensors | m.MAV_SYS_STATUS_GEOFENCE  # no fence present; healthy so GCSs report no breach
+        return m.MAVLink_sys_status_message(sensors, sensors, health, 100, 16800, 500, 100, 0, 0, 0, 0, 0, 0)
+
+    def _extended_sys_state(self):
+        m = self.m
+        if self.landed:
+            landed = m.MAV_LANDED_STATE_ON_GROUND
+        else:
+            landed = m.MAV_LANDED_STATE_IN_AIR
+        return m.MAVLink_extended_sys_state_message(m.MAV_VTOL_STATE_MC, landed)
+
+    def _home_position(self):
+        o = self.origin
+        return self.m.MAVLink_home_position_message(o.lat_e7, o.lon_e7, int(round(o.alt_m * 1000)), 0.0, 0.0, 0.0,
+                                                    [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, int(self._sim_now * 1e6))
+
+    def _autopilot_version(self):
+        m = self.m
+        caps = (m.MAV_PROTOCOL_CAPABILITY_MISSION_INT | m.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                | m.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE | m.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+                | m.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT * 0)
+        return m.MAVLink_autopilot_version_message(caps, 1 << 24, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0,
+                                                   self.cfg.sysid)
+
+    def _mission_current(self):
+        m = self.m
+        if not self.items:
+            state = m.MISSION_STATE_NO_MISSION
+        elif self.flight.finished and not self.flight.active:
+            state = m.MISSION_STATE_COMPLETE
+        elif self.started and self.executing:
+            state = m.MISSION_STATE_ACTIVE
+        elif self.started:
+            state = m.MISSION_STATE_PAUSED
+        else:
+            state = m.MISSION_STATE_NOT_STARTED
+        in_mission = 1 if self.mode.behaviour == MISSION else 2
+        # pymavlink 2.4.50's common.xml has no mission_id/opaque_id extensions yet
+        return m.MAVLink_mission_current_message(self.current_seq, len(self.items), state, in_mission)
+
+    def _telemetry(self, name: str):
+        m = self.m
+        e, n, u = self.flight.pos_m
+        ve, vn, vu = self.flight.vel_mps
+        t_ms = int(round(self._sim_now * 1000))
+        if name == "LOCAL_POSITION_NED":
+            return m.MAVLink_local_position_ned_message(t_ms, n, e, -u, vn, ve, -vu)
+        lat, lon, alt_msl, alt_rel = self.position_global()
+        hdg = int(round(math.degrees(math.atan2(ve, vn)) % 360 * 100)) if (ve or vn) else 65535
+        return m.MAVLink_global_position_int_message(t_ms, lat, lon, int(round(alt_msl * 1000)), int(round(alt_rel * 1000)),
+                                                     int(round(vn * 100)), int(round(ve * 100)), int(round(-vu * 100)), hdg)
+
+    def _statustext(self, severity: int, text: str):
+        return self.m.MAVLink_statustext_message(severity, text.encode("ascii", "replace")[:50])
+
+
+_WGS84_A = 6378137.0
+_WGS84_F = 1.0 / 298.257223563
+_WGS84_E2 = _WGS84_F * (2.0 - _WGS84_F)
+
+
+def _geo_frame(lat_deg: float, lon_deg: float, h_m: float) -> tuple:
+    """Origin of the local ENU frame: its ECEF position and the trigonometry of its latitude/longitude."""
+    phi, lam = math.radians(lat_deg), math.radians(lon_deg)
+    sp, cp, sl, cl = math.sin(phi), math.cos(phi), math.sin(lam), math.cos(lam)
+    n = _WGS84_A / math.sqrt(1.0 - _WGS84_E2 * sp * sp)
+    return ((n + h_m) * cp * cl, (n + h_m) * cp * sl, (n * (1.0 - _WGS84_E2) + h_m) * sp, sp, cp, sl, cl)
+
+
+def _enu_to_geodetic(e: float, n: float, u: float, geo: tuple) -> tuple[float, float, float]:
+    """ENU metres around ``geo`` -> (lat_deg, lon_deg, ellipsoidal height m), WGS-84 (ENU -> ECEF -> geodetic)."""
+    x0, y0, z0, sp, cp, sl, cl = geo
+    x = x0 - sl * e - sp * cl * n + cp * cl * u
+    y = y0 + cl * e - sp * sl * n + cp * sl * u
+    z = z0 + cp * n + sp * u
+    lon = math.atan2(y, x)
+    p = math.hypot(x, y)
+    lat = math.atan2(z, p * (1.0 - _WGS84_E2))
+    h = 0.0
+    for _ in range(8):  # fixed-point iteration; converges to < 1e-12 rad within a few passes near the surface
+        s = math.sin(lat)
+        nn = _WGS84_A / math.sqrt(1.0 - _WGS84_E2 * s * s)
+        h = p / math.cos(lat) - nn if abs(lat) < 1.5 else z / s - nn * (1.0 - _WGS84_E2)
+        lat = math.atan2(z, p * (1.0 - _WGS84_E2 * nn / (nn + h)))
+    return math.degrees(lat), math.degrees(lon), h
