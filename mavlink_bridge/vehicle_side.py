@@ -3,7 +3,7 @@
 :class:`VehicleProtocols` bundles the vehicle-side machines -- missions/fences/rally
 (:class:`~mavlink_bridge.mission_server.MissionServer`), beamformer tables
 (:class:`~mavlink_bridge.beam_table.BeamTableServer`) and, given a ``log_provider``, the
-onboard logs (:class:`~mavlink_bridge.log_protocol.LogServer`) -- and a codec helper.  It is
+onboard logs (:class:`~mavlink_bridge.log_server.LogServer`) -- and a codec helper.  It is
 sans-IO like them: the emulated vehicle owns the socket and the clock.
 
 Typical loop of an emulated vehicle::
@@ -39,7 +39,7 @@ partner while one is running is answered MAV_MISSION_DENIED.
 from __future__ import annotations
 
 from .beam_table import BeamTableServer
-from .log_protocol import LogServer
+from .log_server import LogServer
 from .mission_server import DEFAULT_MISSION_COMMANDS, MissionServer
 from .transfer_results import Output, Timeouts
 

@@ -28,7 +28,7 @@ time since boot, ns) and ts1 echoed, so a ground station aligns its reference ti
 clock that ``time_boot_ms`` and the flight use.
 
 **Onboard log** (:mod:`sim.flightlog`, served by
-:class:`mavlink_bridge.log_protocol.LogServer` on LOG_REQUEST_LIST/DATA/END, wall-clock
+:class:`mavlink_bridge.log_server.LogServer` on LOG_REQUEST_LIST/DATA/END, wall-clock
 pacing like the other servers): log 1 from boot, then a new log at every arming (PX4's
 SDLOG_MODE "from arming", ArduPilot's per-arm logs; the last :data:`LOGS_KEPT` are
 offered, the newest has the highest id), each with the *true* state at every
