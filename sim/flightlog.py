@@ -120,7 +120,7 @@ class FlightLog:
 
     def track(self):
         """The log as a :class:`sim.verify.FlownTrack` (what :func:`sim.verify.verify` takes)."""
-        from .verify import FlownTrack  # lazy: verify imports the planner
+        from .verify_types import FlownTrack  # lazy: verify_types imports the planner
 
         return FlownTrack(self.t_s, self.pos_m, self.vel_mps)
 

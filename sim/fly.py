@@ -20,7 +20,7 @@ flight for :func:`sim.verify.verify_flight`; failures raise :class:`sim.procs.Ru
    **mission**: SIM_START_T = t0 and MISSION_START on both, wait until both report
    COMPLETE after t0 + T;
 6. download each vehicle's onboard flight log (LOG_* protocol,
-   :class:`mavlink_bridge.log_protocol.LogFetchOp`) and read it (:mod:`sim.flightlog`):
+   :class:`mavlink_bridge.log_client.LogFetchOp`) and read it (:mod:`sim.flightlog`):
    verification uses the log; the live telemetry is progress display and an
    informational gap statistic.
 """
@@ -106,7 +106,7 @@ def fly_plan(plan, gs, targets, opts: FlyOptions, *, upload: bool, on_message=No
     from mavlink_bridge.uploader import upload_plan
 
     from .telemetry import TrackRecorder
-    from .verify import Check, Flight
+    from .verify_types import Check, Flight
 
     sc = plan.scenario
     targets = {t.name: t for t in targets}
@@ -319,7 +319,7 @@ def telemetry_rate(dt_s: float, hz: float, clock_rate: float) -> float:
 def _shift_track(track, shift_s: float):
     if not shift_s:
         return track
-    from .verify import FlownTrack
+    from .verify_types import FlownTrack
 
     return FlownTrack(track.t_s + shift_s, track.enu_m, track.vel_mps)
 
@@ -343,7 +343,7 @@ def _offboard_log_code():
 def _download_logs(gs, uavs, tgt, feed, log, check_alive) -> dict:
     """Each vehicle's newest onboard log over the LOG_* protocol, read (None where unavailable)."""
     try:
-        from mavlink_bridge.log_protocol import LogFetchOp
+        from mavlink_bridge.log_client import LogFetchOp
 
         from .flightlog import read_flight_log
     except ImportError as e:  # the log service is not in this build

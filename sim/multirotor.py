@@ -15,9 +15,8 @@ m/s, accelerations m/s^2, jerks m/s^3, times seconds of simulated time.  Three p
 
 This module re-exports all of them (the vehicle uses ``sim.multirotor`` as ``mr``).
 
-The ideal point mass of :mod:`sim.kinematics` stays the model for reproducing the paper;
-:func:`ideal_offboard_step` is its offboard counterpart (the point is exactly where the
-setpoint's own kinematics put it).
+The ideal point mass of :mod:`sim.kinematics` stays the model for reproducing the paper
+(its offboard counterpart, :func:`ideal_offboard_step`, is in :mod:`sim.position_control`).
 
 Parameters (:class:`MultirotorParams`, names as PX4 names them; PX4 v1.14 defaults unless
 noted; ArduPilot Copter equivalents):

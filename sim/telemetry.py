@@ -62,7 +62,7 @@ class TrackRecorder:
     def track(self):
         from mavlink_bridge.geodesy import global_to_enu
 
-        from .verify import FlownTrack
+        from .verify_types import FlownTrack
 
         if not self._t:
             return FlownTrack(np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)))
