@@ -30,7 +30,7 @@ import zlib
 
 import numpy as np
 
-from . import dialect
+from .command import RequestOp
 from .log_types import LAST_LOG, LOG_DATA_BYTES, TO_END, LogEntry, LogOutcome, missing_runs, n_chunks
 from .mission_protocol import NOTHING, Output, Progress, Result, Timeouts
 
@@ -41,25 +41,12 @@ def _src(msg) -> tuple:
     return (msg.get_srcSystem(), msg.get_srcComponent())
 
 
-class _LogOp:
-    """Common lifecycle of the GCS log operations (the :class:`~mavlink_bridge.command.RequestOp` contract)."""
+class _LogOp(RequestOp):
+    """Common lifecycle of the GCS log operations: :class:`~mavlink_bridge.command.RequestOp`'s
+    state (target, timeouts, deadline, retries, outcome), with their own start/tick/finish."""
 
     label = "log"
     step = "waiting for the vehicle"
-
-    def __init__(self, target, timeouts: Timeouts):
-        self.target = (int(target[0]), int(target[1]))
-        self.timeouts = timeouts
-        self.deadline: float | None = None
-        self.retries = 0
-        self.heard = False
-        self.outcome: LogOutcome | None = None
-        self._started = False
-        self._m = dialect.load()
-
-    @property
-    def done(self) -> bool:
-        return self.outcome is not None
 
     def _from_target(self, msg, kind: str) -> bool:
         return not self.done and self._started and msg.get_type() == kind and _src(msg) == self.target
