@@ -63,7 +63,7 @@ def cmd_upload(args) -> int:
 
     from .mission_protocol import Timeouts
     from .signing import Signing, resolve_key
-    from .uploader import UploadError, VehicleTarget, upload_plan
+    from .uploader import UploadError, plan_targets, upload_plan
 
     try:
         if args.timeout <= 0 or args.item_timeout <= 0 or args.retries < 0:
@@ -71,14 +71,8 @@ def cmd_upload(args) -> int:
         plan = load_plan(args.plan)
         key = resolve_key(args.signing_key, args.signing_passphrase)
         signing = Signing(key) if key is not None else None
-        sc = plan.scenario
-        home0 = sc.home_at_seq0 if args.home_at_seq0 is None else args.home_at_seq0
-        targets = [VehicleTarget("alice", args.alice, sc.alice_sysid, 1, home0)]
-        if plan.jack_m is not None:
-            if not args.jack:
-                raise A2GError(f"plan {plan.scheme!r} has Jack; give --jack CONN")
-            targets.append(VehicleTarget("jack", args.jack, sc.jack_sysid, 1, home0))
-        elif args.jack and not args.quiet:
+        targets = plan_targets(plan, args.alice, args.jack, args.home_at_seq0)
+        if plan.jack_m is None and args.jack and not args.quiet:
             print(f"note: plan {plan.scheme!r} is single-UAV; --jack ignored", file=sys.stderr)
         timeouts = Timeouts(args.timeout, args.item_timeout, args.retries)
         progress, on_result = _reporters(args.quiet)

@@ -77,15 +77,8 @@ class LogListOp(_LogOp):
     def entries(self) -> tuple:
         return tuple(self._entries[i] for i in sorted(self._entries))
 
-    def _request(self):
+    def _msg(self):  # RequestOp.start sends it; tick repeats it
         return self._m.MAVLink_log_request_list_message(self.target[0], self.target[1], 0, LAST_LOG)
-
-    def start(self, now: float) -> Output:
-        if self._started:
-            return NOTHING
-        self._started = True
-        self.deadline = now + self.timeouts.default_s
-        return Output(send=(self._request(),))
 
     def receive(self, msg, now: float) -> Output:
         if not self._from_target(msg, "LOG_ENTRY"):
@@ -116,7 +109,7 @@ class LogListOp(_LogOp):
                                                 f"{self.timeouts.default_s:g} s each", items=self.entries)
         self.retries += 1
         self.deadline = now + self.timeouts.default_s
-        return Output(send=(self._request(),))
+        return Output(send=(self._msg(),))
 
 
 class LogDownloadOp(_LogOp):

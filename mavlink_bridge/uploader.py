@@ -30,7 +30,7 @@ from .mission import MissionError, download_op, upload_op
 from .mission_encoding import encode_mission, uav_names
 from .mission_protocol import Timeouts
 
-__all__ = ["VehicleTarget", "Payload", "VehicleReport", "UploadReport", "UploadError", "payload_for", "upload_plan",
+__all__ = ["plan_targets", "VehicleTarget", "Payload", "VehicleReport", "UploadReport", "UploadError", "payload_for", "upload_plan",
            "verify_downloads", "open_links", "upload_jobs", "check_plan_targets"]
 
 
@@ -125,6 +125,20 @@ def verify_downloads(target: VehicleTarget, payload: Payload, mission_items, tab
     elif tuple(table_entries) != tuple(payload.table.entries):
         out.append(f"{target.label}: beam table verify: entries differ although the CRC32 matches")
     return out
+
+
+def plan_targets(plan, alice: str, jack: str | None, home_at_seq0: bool | None = None) -> list:
+    """The VehicleTargets a plan needs (Jack only if the plan has him); ``--jack`` missing is a user error."""
+    from planner.errors import A2GError
+
+    sc = plan.scenario
+    home0 = sc.home_at_seq0 if home_at_seq0 is None else home_at_seq0
+    targets = [VehicleTarget("alice", alice, sc.alice_sysid, 1, home0)]
+    if plan.jack_m is not None:
+        if not jack:
+            raise A2GError(f"plan {plan.scheme!r} has Jack; give --jack CONN")
+        targets.append(VehicleTarget("jack", jack, sc.jack_sysid, 1, home0))
+    return targets
 
 
 def check_plan_targets(plan, targets) -> None:

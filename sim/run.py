@@ -318,7 +318,7 @@ def fly_mission(args) -> int:
 
     from mavlink_bridge.link import GroundStation
     from mavlink_bridge.signing import Signing, resolve_key
-    from mavlink_bridge.uploader import VehicleTarget, check_plan_targets, open_links
+    from mavlink_bridge.uploader import check_plan_targets, open_links, plan_targets
 
     from .verify import verify_flight
 
@@ -329,12 +329,7 @@ def fly_mission(args) -> int:
     cut_at, cut_for = _parse_cut(getattr(args, "cut_stream", None))
     plan = load_plan(args.plan)
     sc = plan.scenario
-    home0 = sc.home_at_seq0 if args.home_at_seq0 is None else args.home_at_seq0
-    targets = [VehicleTarget("alice", args.alice, sc.alice_sysid, 1, home0)]
-    if plan.jack_m is not None:
-        if not args.jack:
-            raise A2GError(f"plan {plan.scheme!r} has Jack; give --jack CONN")
-        targets.append(VehicleTarget("jack", args.jack, sc.jack_sysid, 1, home0))
+    targets = plan_targets(plan, args.alice, args.jack, args.home_at_seq0)
     check_plan_targets(plan, targets)
     out = Path(args.out or Path("out") / f"{sc.name}-fly")
     check_out_dir(out)
