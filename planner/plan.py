@@ -57,6 +57,8 @@ class Plan:
     w_j: np.ndarray
     targets: np.ndarray
     solver: dict = field(default_factory=dict)
+    # wall-clock times of the planning run: reported, never written to the plan file (same input, same bytes)
+    timing: dict = field(default_factory=dict, compare=False)
 
     def __post_init__(self):
         n, m = self.scenario.n_slots, self.scenario.antennas

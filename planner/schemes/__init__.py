@@ -13,6 +13,7 @@ from ..errors import A2GError
 from ..plan import Plan
 from ..scenario import Scenario
 from .benchmarks import FlyHoverFly, SingleUav
+from .fast import Fast
 from .proposed import FhfBeamforming, Proposed
 
 __all__ = ["Scheme", "SCHEMES", "DEFAULT_SCHEMES", "get_scheme"]
@@ -25,6 +26,7 @@ class Scheme(Protocol):
 
 
 SCHEMES: dict[str, type] = {
+    Fast.name: Fast,
     Proposed.name: Proposed,
     FhfBeamforming.name: FhfBeamforming,
     FlyHoverFly.name: FlyHoverFly,

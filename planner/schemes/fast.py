@@ -1,0 +1,145 @@
+"""The ``fast`` scheme (beyond the paper): closed-form beams, a beam-aware trajectory search,
+Algorithm 2 for the sensing slots.
+
+1. **Trajectories on R\\*.**  The rate of a slot with every beam optimised, R*(u_a, u_j),
+   is a closed form plus a one-dimensional search (:mod:`planner.optim.fast_beams`).  Two
+   starts: the FHF paths (flyable ones under dynamics limits) and the lattice programme's
+   paths projected onto the feasible set (:mod:`planner.optim.fast_search`); both are
+   refined by trust-region SCA on R* under speed, separation and the acceleration/jerk
+   limits (:mod:`planner.optim.fast_socp`).  The higher mean R* is kept.
+2. **Sensing slots** by Algorithm 2 on those tracks (as ``proposed``).
+3. **Beams.**  SC slots: the closed form (Jack on the full-power family from "towards Eve"
+   to "null at Bob", Alice the principal generalised eigenvector), which is the exact
+   optimum of the slot.  SCS slots: the best of Jack's family, Alice's AN family and AN
+   fraction by branch and bound with the sensing constraint left out; where that design
+   meets Gamma it is optimal, where Gamma binds the slot gets the paper's P13 (SDR + SCA)
+   from the least-sensing-power start (:func:`planner.optim.scs.scs_phase`).
+
+No randomness and no wall-clock decisions: the same scenario gives the same plan.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ..beams import covariance
+from ..dynamics import dynamics_violations, limits_for
+from ..errors import SolverError
+from ..model import constraint_violations, sensing_gain
+from ..optim.beamforming import SENSING_MARGIN
+from ..optim.fast_beams import beams_at, sc_optimum, scs_optimum, slot_channels
+from ..optim.fast_search import LATTICE_CELLS, MACRO_STEPS, lattice_paths, refine
+from ..optim.fast_socp import CLARABEL_SETTINGS, TrackProgram
+from ..optim.scs import choose_sensing_slots, scs_phase
+from ..optim.solve import SolveStats
+from ..plan import Plan
+from ..reference import CUBIC, Reference
+from .benchmarks import _flyable_info, fhf_paths
+
+__all__ = ["Fast"]
+
+
+def _meets_gamma(sc, ua, uj, targets, w_a, R_r, w_j) -> np.ndarray:
+    """(n,) bool: zeta >= Gamma (54b) for the slot's target (every target for ``all``)."""
+    zeta = sensing_gain(ua, sc.h_a_m, sc.targets_m, covariance(w_a), R_r, sc.antennas, sc.spacing_wavelengths,
+                        uj, sc.h_j_m, covariance(w_j))
+    need = zeta >= sc.gamma_w * (1 + SENSING_MARGIN / 2)
+    if sc.sensing_constraint == "all":
+        return np.all(need, axis=1)
+    return need[np.arange(len(targets)), targets]
+
+
+def _check_tracks(sc, alice, jack) -> None:
+    """The kept tracks must satisfy (1)-(3) and the limits: fail loudly instead of a wrong plan."""
+    zeros = np.zeros((sc.n_slots, sc.antennas, sc.antennas))
+    bad = constraint_violations(sc, alice, zeros, None, jack, zeros)
+    if sc.has_dynamics_limits:
+        for uav, track in (("alice", alice), ("jack", jack)):
+            lim = limits_for(sc, uav)
+            ref = Reference.build(CUBIC, track, sc.dt_s, 0.0, lim.v_start_mps, lim.v_end_mps)
+            bad += dynamics_violations(ref, lim, who=uav.capitalize())
+    if bad:
+        raise SolverError("fast: the refined tracks break a constraint: " + "; ".join(bad))
+
+
+class Fast:
+    """Closed-form beams, lattice programme + SCA on R*, Algorithm 2, B&B / P13 in sensing slots."""
+
+    name = "fast"
+
+    def plan(self, scenario, log=None) -> Plan:
+        sc, t0, stats = scenario, time.perf_counter(), SolveStats()
+        times: dict = {}
+        how: dict = {}
+        prog = TrackProgram(sc)
+        a0, j0 = fhf_paths(sc, how)
+        starts = [("fhf", a0, j0)]
+        t = time.perf_counter()
+        lat = lattice_paths(sc, a0, j0)
+        lattice_info: dict = {"lattice_cells_target": LATTICE_CELLS, "macro_steps_max": MACRO_STEPS}
+        if lat is None:
+            lattice_info["lattice"] = "no lattice path keeps d_min; FHF start only"
+        else:
+            a_l, j_l, info = lat
+            lattice_info.update(info)
+            try:
+                starts.append(("lattice", *prog.project(a_l, j_l)))
+            except SolverError as e:
+                lattice_info["lattice"] = str(e)
+        times["lattice"] = time.perf_counter() - t
+        t = time.perf_counter()
+        runs = []
+        for name, a, j in starts:
+            res = refine(sc, prog, a, j)
+            runs.append((name, res))
+            if log:
+                log(f"[{self.name}/{name}] R* {res.rate_bps_hz:.4f} bps/Hz after {res.iterations} SCA steps "
+                    f"({res.accepted} accepted)")
+        times["refine"] = time.perf_counter() - t
+        kept, best = max(runs, key=lambda r: r[1].rate_bps_hz)  # first of equals: FHF
+        alice, jack = best.alice_m, best.jack_m
+        _check_tracks(sc, alice, jack)
+        t = time.perf_counter()
+        targets = choose_sensing_slots(sc, alice, jack)
+        ua, uj = alice[1:], jack[1:]
+        ch = slot_channels(sc, ua, uj)
+        u, _ = sc_optimum(ch)
+        w_a, w_j, R_r = beams_at(sc, ch, u)
+        sens = np.flatnonzero(targets >= 0)
+        sensing: dict = {"sensing_slots": (sens + 1).tolist(), "targets": targets.tolist()}
+        if sens.size:
+            ch_s = slot_channels(sc, ua[sens], uj[sens])
+            us, ws, ps, _ = scs_optimum(ch_s)
+            wa_s, wj_s, R_s = beams_at(sc, ch_s, us, ws, ps)
+            ok = _meets_gamma(sc, ua[sens], uj[sens], targets[sens], wa_s, R_s, wj_s)
+            w_a[sens[ok]], w_j[sens[ok]], R_r[sens[ok]] = wa_s[ok], wj_s[ok], R_s[ok]
+            bind = sens[~ok]
+            sensing.update({"closed_form_slots": (sens[ok] + 1).tolist(), "p13_slots": (bind + 1).tolist(),
+                            "an_fraction": ps.tolist()})
+            if bind.size:  # Gamma binds: the paper's P13 from the least-sensing-power start
+                only = np.where(np.isin(np.arange(sc.n_slots), bind), targets, -1)
+                zeros = np.zeros(sc.n_slots)
+                with stats.stage("scs"):
+                    scs = scs_phase(sc, alice, jack, w_a, w_j, covariance(w_a), covariance(w_j), zeros, zeros,
+                                    stats, scheme=self.name, targets=only)
+                w_a[bind], w_j[bind], R_r[bind] = scs.w_a[bind], scs.w_j[bind], scs.R_r[bind]
+                sensing["p13_slots_improved"] = scs.info.get("p13_slots_improved", [])
+        times["beams"] = time.perf_counter() - t
+        solver = {"method": "closed-form beams (generalised eigenvector; Jack on the full-power Pareto family), "
+                            "lattice programme + trust-region SCA on the beam-optimised rate, greedy sensing "
+                            "slots (Algorithm 2), branch and bound over AN designs (P13 where Gamma binds)",
+                  "starts": [{"start": n, "rate_star_bps_hz": r.rate_bps_hz, "sca_iterations": r.iterations,
+                              "sca_accepted": r.accepted} for n, r in runs],
+                  "kept_start": kept, **lattice_info, **sensing,
+                  "conic_solves": dict(stats.solves), "conic_solves_total": stats.n_solves,
+                  "clarabel_settings": dict(CLARABEL_SETTINGS), "random_seeds": "none (deterministic)",
+                  **_flyable_info(how, True, self.name, log)}
+        timing = {"stage_time_s": {**stats.stage_time_s, **times}, "wall_time_s": time.perf_counter() - t0}
+        plan = Plan(self.name, sc, alice, jack, covariance(w_a), covariance(w_j), R_r, w_a, w_j, targets, solver,
+                    timing=timing)
+        if log:
+            log(f"[{self.name}] ASR {plan.asr_bps_hz:.4f} bps/Hz with {sens.size} sensing slots "
+                f"({time.perf_counter() - t0:.2f} s)")
+        return plan
