@@ -12,7 +12,7 @@ from pathlib import Path
 from .outputs import (atomic_write, check_out_dir, format_summary, make_out_dir, run_schemes, stderr_logger,  # noqa: F401
                       write_outputs)  # noqa: F401 (re-exported for callers of the old names)
 from .scenario import load_scenario
-from .schemes import DEFAULT_SCHEMES
+from .schemes import DEFAULT_SCHEMES, SCHEMES
 
 __all__ = ["register", "cmd_plan"]
 
@@ -20,13 +20,14 @@ __all__ = ["register", "cmd_plan"]
 def register(sub) -> None:
     p = sub.add_parser(
         "plan", help="plan a mission: plan-<scheme>.json, summary, PNG plots",
-        description="Plan MISSION.yaml with the named schemes (default: all) and write plan-<scheme>.json, "
+        description="Plan MISSION.yaml with the named schemes and write plan-<scheme>.json, "
                     "summary.csv, trajectories.png and secrecy-rates.png to OUT/. Nothing is written if "
                     "the mission is invalid or a scheme fails.")
     p.add_argument("mission", help="mission YAML file (see docs/scenario.md)")
     p.add_argument("-o", "--out", required=True, help="output directory (created if missing)")
-    p.add_argument("--scheme", action="append", metavar="NAME",
-                   help=f"scheme to plan; repeatable (default: {', '.join(DEFAULT_SCHEMES)})")
+    p.add_argument("--scheme", action="extend", nargs="+", metavar="NAME",
+                   help=f"schemes to plan, e.g. --scheme fast proposed; repeatable (default: {', '.join(DEFAULT_SCHEMES)}; "
+                        f"also: {', '.join(s for s in SCHEMES if s not in DEFAULT_SCHEMES)})")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     p.set_defaults(func=cmd_plan)
 

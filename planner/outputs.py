@@ -44,8 +44,8 @@ def run_schemes(scenario, names, log=None) -> list[Plan]:
 
 def format_summary(plans) -> str:
     """The summary table printed by `plan` (and reused by `run`)."""
-    head = (f"{'scheme':<12} {'ASR [bps/Hz]':>13} {'max speed [m/s]':>16} {'max accel [m/s^2]':>18} "
-            f"{'max jerk [m/s^3]':>17} {'min 3-D sep [m]':>16} {'min sensing margin [dB]':>24}")
+    head = (f"{'scheme':<12} {'ASR [bps/Hz]':>13} {'bound here':>11} {'bound any':>10} {'max speed [m/s]':>16} "
+            f"{'max accel [m/s^2]':>18} {'max jerk [m/s^3]':>17} {'min 3-D sep [m]':>16} {'min sensing margin [dB]':>24}")
     rows = [head, "-" * len(head)]
     for p in plans:
         s = p.summary()
@@ -53,8 +53,12 @@ def format_summary(plans) -> str:
         mar = "-" if s["min_sensing_margin_db"] is None else f"{s['min_sensing_margin_db']:.2f}"
         jerk = "-" if s["max_jerk_mps3"] is None else f"{s['max_jerk_mps3']:.2f}"
         acc = f"{s['max_accel_mps2']:.2f}" + ("" if p.scenario.has_dynamics_limits else "*")
-        rows.append(f"{p.scheme:<12} {s['asr_bps_hz']:>13.4f} {s['max_speed_mps']:>16.2f} {acc:>18} {jerk:>17} "
+        c = p.certificate
+        rows.append(f"{p.scheme:<12} {s['asr_bps_hz']:>13.4f} {c['upper_bound_bps_hz']:>11.4f} "
+                    f"{c['mission_upper_bound_bps_hz']:>10.4f} {s['max_speed_mps']:>16.2f} {acc:>18} {jerk:>17} "
                     f"{sep:>16} {mar:>24}")
+    rows.append("bound here: no beams beat it at the plan's positions; bound any: no feasible design of the "
+                "mission beats it (docs/plan-format.md, certificate)")
     if not all(p.scenario.has_dynamics_limits for p in plans):
         rows.append("* ideal kinematics (no uav.a_max_mps2): the largest velocity jump at a slot point divided by dt")
     return "\n".join(rows)
@@ -114,11 +118,12 @@ def write_outputs(plans, out_dir: str | Path) -> list[Path]:
     def summary_csv(t: Path):
         with t.open("w", newline="") as f:
             w = csv.writer(f)
-            w.writerow(["scheme", "asr_bps_hz", "max_speed_mps", "max_accel_mps2", "max_jerk_mps3", "min_separation_m",
-                        "min_sensing_margin_db", "sensing_slots"])
+            w.writerow(["scheme", "asr_bps_hz", "upper_bound_bps_hz", "mission_upper_bound_bps_hz", "max_speed_mps",
+                        "max_accel_mps2", "max_jerk_mps3", "min_separation_m", "min_sensing_margin_db", "sensing_slots"])
             for p in plans:
-                s = p.summary()
-                w.writerow([s["scheme"], f"{s['asr_bps_hz']:.6f}", f"{s['max_speed_mps']:.4f}", f"{s['max_accel_mps2']:.4f}",
+                s, c = p.summary(), p.certificate
+                w.writerow([s["scheme"], f"{s['asr_bps_hz']:.6f}", f"{c['upper_bound_bps_hz']:.6f}",
+                            f"{c['mission_upper_bound_bps_hz']:.6f}", f"{s['max_speed_mps']:.4f}", f"{s['max_accel_mps2']:.4f}",
                             "" if s["max_jerk_mps3"] is None else f"{s['max_jerk_mps3']:.4f}",
                             "" if s["min_separation_m"] is None else f"{s['min_separation_m']:.4f}",
                             "" if s["min_sensing_margin_db"] is None else f"{s['min_sensing_margin_db']:.4f}",

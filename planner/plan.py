@@ -120,6 +120,14 @@ class Plan:
         return ("alice",) if self.jack_m is None else ("alice", "jack")
 
     @cached_property
+    def certificate(self) -> dict:
+        """Upper bounds on the ASR at the plan's positions and over every feasible design, and the
+        plan's gaps to them (:mod:`planner.certificate`); derived from the plan, never read from a file."""
+        from .certificate import certificate
+
+        return certificate(self)
+
+    @cached_property
     def dynamics(self) -> dict:
         """Peak speed, acceleration and jerk of each UAV's continuous reference (:func:`planner.dynamics.dynamics_report`)."""
         return {u: dynamics_report(self.reference(u)) for u in self.uavs}
@@ -209,6 +217,7 @@ class Plan:
             "scheme": self.scheme,
             "asr_bps_hz": self.asr_bps_hz,
             "summary": _jsonable(self.summary()),
+            "certificate": _jsonable(self.certificate),
             "scenario": sc.to_dict(),
             "solver": _jsonable(self.solver),
             "start": {"alice": pos(self.alice_m[0], sc.h_a_m, "alice", 0),

@@ -51,7 +51,7 @@ def register(sub) -> None:
                     "Exit 0 only if every check passes; 1 if a check fails (a failsafe included).  See docs/sim.md.")
     r.add_argument("mission", help="mission YAML file")
     r.add_argument("-o", "--out", default=None, help="output directory (default out/<mission name>)")
-    r.add_argument("--scheme", default="proposed", help="planning scheme (default proposed)")
+    r.add_argument("--scheme", default="fast", help="planning scheme (default fast; proposed is the paper's method)")
     _flight_args(r)
     r.add_argument("--dynamics", default="multirotor", choices=DYNAMICS_CHOICES,
                    help="vehicle dynamics (SIM_DYNAMICS): multirotor = PX4-like jerk-limited navigator and position "

@@ -1,4 +1,4 @@
-"""The schemes `proposed` and `fhf_bf` end to end on small instances."""
+"""The optimising schemes (`fast`, `proposed`, `fhf_bf`) end to end on small instances."""
 
 import json
 
@@ -15,16 +15,20 @@ from planner.schemes import DEFAULT_SCHEMES, SCHEMES, get_scheme
 @pytest.fixture(scope="module")
 def plans(small):
     lines = []
-    out = {name: get_scheme(name).plan(small, log=lines.append) for name in DEFAULT_SCHEMES}
+    out = {name: get_scheme(name).plan(small, log=lines.append) for name in SCHEMES}
     return out, lines
 
 
-def test_registry_runs_all_four_in_order():
-    assert DEFAULT_SCHEMES == ("proposed", "fhf_bf", "fhf", "single_uav")
-    assert set(SCHEMES) == set(DEFAULT_SCHEMES)
+def test_registry_defaults_to_fast_and_the_benchmarks():
+    assert DEFAULT_SCHEMES == ("fast", "fhf_bf", "fhf", "single_uav")
+    assert set(SCHEMES) == set(DEFAULT_SCHEMES) | {"proposed"}
 
 
-@pytest.mark.parametrize("name", ["proposed", "fhf_bf"])
+def test_fast_at_least_as_good_as_proposed_on_the_small_instance(plans):
+    assert plans[0]["fast"].asr_bps_hz >= plans[0]["proposed"].asr_bps_hz - 1e-9
+
+
+@pytest.mark.parametrize("name", ["fast", "proposed", "fhf_bf"])
 def test_plan_is_feasible_and_meets_gamma(plans, name):
     plan = plans[0][name]
     assert plan.violations() == []
@@ -32,7 +36,7 @@ def test_plan_is_feasible_and_meets_gamma(plans, name):
     assert plan.min_sensing_margin_db >= 0.0
 
 
-@pytest.mark.parametrize("name", ["proposed", "fhf_bf"])
+@pytest.mark.parametrize("name", ["fast", "proposed", "fhf_bf"])
 def test_asr_is_the_model_on_the_plans_own_beams_and_survives_json(plans, name):
     plan = plans[0][name]
     sc = plan.scenario

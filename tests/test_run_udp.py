@@ -374,14 +374,14 @@ def test_ctrl_c_during_run_stops_both_vehicles(tmp_path):
 
 
 def test_readme_main_job_case1_flyable_with_the_defaults_passes(tmp_path):
-    """The README's first command: the proposed scheme, offboard control, multirotor dynamics, 20 Hz
+    """The README's first command: the fast scheme, offboard control, multirotor dynamics, 20 Hz
     (issue "Real flight": flown ASR within 0.5 % of planned, every slot within 0.5 m and 50 ms)."""
     out = tmp_path / "out"
     r = a2g("run", str(ROOT / "missions" / "case1-flyable.yaml"), "-o", str(out), "--no-other-mode-cost", timeout=900)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     rep = _report(out)
     ver = rep["verification"]
-    assert rep["scheme"] == "proposed" and ver["passed"]
+    assert rep["scheme"] == "fast" and ver["passed"]
     assert ver["asr_rel_error"] < 0.005
     checks = {c["name"]: c for c in ver["checks"]}
     for u in ("alice", "jack"):

@@ -255,7 +255,7 @@ def _bound_mp(ch: SlotChannels, m_lo, m_hi, p_lo, p_hi):
                  _e(ch.c2a, sh))
 
 
-def scs_search(ch: SlotChannels, start: int = 16, keep: int = 64, rounds: int = 24):
+def scs_search(ch: SlotChannels, start: int = 32, keep: int = 1024, rounds: int = 5):
     """Best AN slope parameter m and AN fraction p of each SCS slot, its rate, and a rigorous
     upper bound of the rate over every beam and sensing covariance (sensing constraint dropped).
 
@@ -323,28 +323,103 @@ def _slack(b):
     return b + BOUND_SLACK * np.maximum(b, 1.0)
 
 
-def sc_upper_bound(ch: SlotChannels, coarse: int = 256, refine_top: int = 8, fine: int = 128):
+def sc_upper_bound(ch: SlotChannels, start: int = 256, keep: int = 128, split: int = 8, rounds: int = 5):
     """Upper bound (n,) of the best SC-slot rate over every Jack and Alice beam (any power).
 
-    Intervals of u: ``coarse`` uniform ones, then the ``refine_top`` highest split into
-    ``fine`` each; the bound is the largest interval bound that remains.
+    Branch and bound on intervals of u with a fixed number of intervals per slot: each
+    round the ``keep`` intervals with the highest bounds are split in ``split``; the bounds
+    of the others are settled (kept as a number).  The bound is the largest that remains.
     """
     n = len(ch.a0)
-    e = np.linspace(0.0, 1.0, coarse + 1)
-    b = _box_bound(ch, np.tile(e[:-1], (n, 1)), np.tile(e[1:], (n, 1)), 0.0, 0.0, 0.0, 0.0)
-    order = np.argsort(-b, axis=1, kind="stable")
-    top = order[:, :refine_top]  # (n, R)
-    rest = np.take_along_axis(b, order[:, refine_top:], axis=1).max(axis=1, initial=0.0)
-    sub = np.linspace(0.0, 1.0, fine + 1)
-    lo = e[top][..., None] + (e[1] - e[0]) * sub[None, None, :-1]
-    hi = e[top][..., None] + (e[1] - e[0]) * sub[None, None, 1:]
-    bf = _box_bound(ch, lo, np.minimum(hi, 1.0), 0.0, 0.0, 0.0, 0.0).reshape(n, -1).max(axis=1)
-    return _slack(np.maximum(rest, bf))
+    lo = np.tile(np.arange(start) / start, (n, 1))
+    width = np.full((n, start), 1.0 / start)
+    settled = np.zeros(n)
+    sub = np.arange(split) / split
+    for r in range(rounds + 1):
+        b = _box_bound(ch, lo, np.minimum(lo + width, 1.0), 0.0, 0.0, 0.0, 0.0)
+        if r == rounds:
+            break
+        order = np.argsort(-b, axis=1, kind="stable")
+        settled = np.maximum(settled, np.take_along_axis(b, order[:, keep:], axis=1).max(axis=1, initial=0.0))
+        t_lo = np.take_along_axis(lo, order[:, :keep], axis=1)
+        t_w = np.take_along_axis(width, order[:, :keep], axis=1)
+        lo = (t_lo[:, :, None] + t_w[:, :, None] * sub[None, None]).reshape(n, -1)
+        width = np.repeat(t_w / split, split, axis=1)
+    return _slack(np.maximum(settled, b.max(axis=1)))
 
 
-def scs_upper_bound(ch: SlotChannels):
-    """Upper bound (n,) of the best SCS-slot rate with the sensing constraint dropped (:func:`scs_search`)."""
-    return scs_search(ch)[4]
+def _support(c_e, c_b, c2, mu):
+    """max over the (Bob, Eve) AN region of one family of (mu e - b), in closed form: the largest
+    eigenvalue of mu c_e u_e u_e^H - c_b u_b u_b^H (2 x 2 in span{u_e, u_b}), never below 0."""
+    T = mu * c_e - c_b
+    return T / 2 + np.sqrt(T * T / 4 + mu * c_e * c_b * np.maximum(1.0 - c2, 0.0))
+
+
+def _bob_an_lower(ch: SlotChannels, e, p_hi, shape, grid: int = 24, zoom: int = 2):
+    """A lower bound of Bob's AN b over every design whose AN at Eve is >= e and whose AN
+    fraction is <= p_hi (arrays of ``shape``): the Lagrangian dual of the Minkowski sum of
+    Jack's region and p_hi times Alice's, max over mu >= 0 of mu e - h_J(mu) - p_hi h_A(mu).
+    Every mu gives a valid bound; a log grid and two zoom rounds pick a good one."""
+    je, jb, c2j = _e(ch.je, shape)[..., None], _e(ch.jb, shape)[..., None], _e(ch.c2j, shape)[..., None]
+    re, rb, c2a = _e(ch.re, shape)[..., None], _e(ch.rb, shape)[..., None], _e(ch.c2a, shape)[..., None]
+    e, p = np.asarray(e, float)[..., None], np.asarray(p_hi, float)[..., None]
+    scale = (jb + p * rb + 1e-300) / (je + p * re + 1e-300)  # the slope b/e of the families' MRT ends
+
+    def dual(log_mu):
+        mu = scale * np.exp(log_mu)
+        return mu * e - _support(je, jb, c2j, mu) - p * _support(re, rb, c2a, mu)
+
+    log_mu = np.broadcast_to(np.linspace(-16.0, 16.0, grid), shape + (grid,))
+    step = 32.0 / (grid - 1)
+    val = dual(log_mu)
+    best = val.max(axis=-1)
+    for _ in range(zoom):
+        centre = np.take_along_axis(log_mu, np.argmax(val, axis=-1)[..., None], axis=-1)
+        log_mu = centre + np.linspace(-step, step, 9)
+        step /= 4
+        val = dual(log_mu)
+        best = np.maximum(best, val.max(axis=-1))
+    return np.maximum(best, 0.0)  # mu = 0: b >= 0
+
+
+def scs_upper_bound(ch: SlotChannels, start: int = 16, keep: int = 512, rounds: int = 8):
+    """Upper bound (n,) of the best SCS-slot rate, the sensing constraint dropped: the smaller of
+    two rigorous bounds, :func:`scs_search`'s (tight when Jack's and Alice's AN families are
+    well conditioned) and this one.
+
+    Boxes in (e, p): e the AN power at Eve (per unit noise, as a fraction of its largest
+    value J_e + r_e), p Alice's AN fraction.  On a box every design has AN at Eve <= e_hi,
+    signal power <= 1 - p_lo and AN at Bob >= the dual bound of :func:`_bob_an_lower` at
+    (e_lo, p_hi) (the feasible (b, e) set grows with p), so the rate is at most the rate at
+    those values.  Branch and bound with ``keep`` boxes split in four per round.
+    """
+    n = len(ch.a0)
+    emax = (ch.je + ch.re)[:, None]
+    g = np.arange(start) / start
+    lo = np.tile(np.stack(np.meshgrid(g, g, indexing="ij"), -1).reshape(1, -1, 2), (n, 1, 1))
+    width = np.full((n, lo.shape[1]), 1.0 / start)
+    settled = np.zeros(n)
+    corners = np.array([[0, 0], [0, 1], [1, 0], [1, 1]], float) / 2
+    for r in range(rounds + 1):
+        hi = np.minimum(lo + width[..., None], 1.0)
+        e_lo, e_hi = lo[..., 0] * emax, hi[..., 0] * emax
+        p_lo, p_hi = lo[..., 1], hi[..., 1]
+        sh = e_lo.shape
+        b_lo = _bob_an_lower(ch, e_lo, p_hi, sh)
+        reach = e_lo <= _e(ch.je, sh) + p_hi * _e(ch.re, sh)  # AN at Eve cannot exceed both MRT beams
+        q = 1.0 - p_lo
+        ub = _rate(q * _e(ch.a0, sh) / (1.0 + b_lo), q * _e(ch.b0, sh) / (1.0 + np.minimum(e_hi, _e(ch.je, sh) + p_hi * _e(ch.re, sh))),
+                   _e(ch.c2a, sh))
+        ub = np.where(reach, ub, 0.0)
+        if r == rounds:
+            break
+        order = np.argsort(-ub, axis=1, kind="stable")
+        settled = np.maximum(settled, np.take_along_axis(ub, order[:, keep:], axis=1).max(axis=1, initial=0.0))
+        t_lo = np.take_along_axis(lo, order[:, :keep, None], axis=1)
+        t_w = np.take_along_axis(width, order[:, :keep], axis=1)
+        lo = (t_lo[:, :, None, :] + t_w[:, :, None, None] * corners[None, None]).reshape(n, -1, 2)
+        width = np.repeat(t_w / 2, 4, axis=1)
+    return np.minimum(_slack(np.maximum(settled, ub.max(axis=1))), scs_search(ch)[4])
 
 
 # --- the beams of a point of the families -------------------------------------------------------

@@ -33,8 +33,9 @@ SCHEMES: dict[str, type] = {
     SingleUav.name: SingleUav,
 }
 
-# the schemes `a2g-isac plan` runs when none is named
-DEFAULT_SCHEMES: tuple[str, ...] = tuple(SCHEMES)
+# the schemes `a2g-isac plan` runs when none is named: fast (at least as good as proposed on every
+# shipped mission, in a tenth of the time) and the paper's benchmarks; `--scheme proposed` adds the paper's method
+DEFAULT_SCHEMES: tuple[str, ...] = (Fast.name, FhfBeamforming.name, FlyHoverFly.name, SingleUav.name)
 
 
 def get_scheme(name: str) -> Scheme:

@@ -1,0 +1,187 @@
+"""Certificates: upper bounds on the secrecy rate that no design can beat (beyond the paper).
+
+Two bounds come with every plan (docs/plan-format.md, "certificate"):
+
+* **At the plan's positions** (``upper_bound_bps_hz``): per slot, the largest secrecy rate
+  of any beams at the plan's UAV positions, every power split allowed:
+  SC slots over Jack's AN beam and Alice's beam; SCS slots also over a sensing
+  covariance R_r acting as Alice's AN, with the sensing constraint (54b) dropped
+  (which can only raise the optimum).  Both are rigorous interval / branch-and-bound
+  arguments on the closed forms of :mod:`planner.optim.fast_beams`.  The mission value
+  is their mean over the N slots; the plan's ASR can only fall short of it by the gap.
+* **Over every feasible trajectory** (``mission_upper_bound_bps_hz``): slot by slot, the
+  largest rate over all positions each UAV can occupy at slot n (the lens of
+  points within n V_max dt of its start and (N - n) V_max dt of its end; acceleration
+  limits and separation only shrink it), relaxed further: Jack's AN as strong at Eve
+  as from his closest reachable point and absent at Bob; Alice's channel gains and the
+  alignment of her Bob and Eve channels bounded over boxes of her lens (branch and
+  bound).  In the N_s = K delta_ns sensing slots Alice may spend part p of P_a as AN
+  (bounded over intervals of p); the bound adds the N_s largest sensing-slot gains.
+
+Both bounds hold for every scheme and every plan of the scenario; tests/test_certificate.py
+checks them against all schemes and against brute-force multistart.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .model import distance_m
+from .optim.fast_beams import BOUND_SLACK, _rate, alice_side, combine, jack_side, sc_upper_bound, scs_upper_bound
+from .trajectory import closest_reachable_points
+
+__all__ = ["slot_upper_bounds", "mission_upper_bound", "certificate", "METHOD"]
+
+METHOD = ("per slot at the plan's positions: interval bound over Jack's full-power Pareto family (SC slots), "
+          "branch and bound over the joint AN frontier and Alice's AN fraction (SCS slots, sensing constraint "
+          "dropped); mission: slot-decoupled branch and bound over each slot's reachable lens with Jack's best "
+          "jamming at Eve and none at Bob")
+
+
+def slot_upper_bounds(sc, alice_m, jack_m, targets) -> np.ndarray:
+    """(N,) upper bound of the secrecy rate of each slot at the given positions (N, 2).
+
+    ``jack_m`` None: no Jack (single-UAV); ``targets`` (N,): -1 in SC slots.
+    """
+    alice_m = np.asarray(alice_m, float)
+    targets = np.asarray(targets)
+    ch = combine(alice_side(sc, alice_m), jack_side(sc, jack_m, len(alice_m)))
+    out = sc_upper_bound(ch)
+    sens = np.flatnonzero(targets >= 0)
+    if sens.size:
+        ch_s = combine(alice_side(sc, alice_m[sens]), jack_side(sc, None if jack_m is None else np.asarray(jack_m)[sens],
+                                                                 sens.size))
+        out[sens] = scs_upper_bound(ch_s)
+    return out
+
+
+# --- the mission bound --------------------------------------------------------------------------
+def _fejer_min(lo, hi, antennas: int, spacing: float):
+    """min over Delta in [lo, hi] of |sum_i exp(j 2 pi s i Delta)|^2 / M^2 (the alignment c2)."""
+    M, s = antennas, spacing
+    if M == 1:
+        return np.ones_like(lo)
+
+    def fejer(d):
+        x = np.pi * s * d
+        num, den = np.sin(M * x) ** 2, np.sin(x) ** 2
+        return np.where(den > 1e-300, num / np.maximum(den, 1e-300) / M**2, 1.0)
+
+    k_lo, k_hi = np.ceil(lo * s * M - 1e-12), np.floor(hi * s * M + 1e-12)
+    has = k_lo <= k_hi
+    # a zero k / (s M) with k not a multiple of M lies in the interval: two integers, or one non-multiple
+    zero = has & ((k_hi - k_lo >= 1) | (np.mod(k_lo, M) != 0))
+    return np.where(zero, 0.0, np.minimum(fejer(lo), fejer(hi)))
+
+
+def _box_distances(lo, hi, node, h):
+    """(d_min, d_max) 3-D distances from a ground node to horizontal boxes at altitude h."""
+    near = np.clip(node, lo, hi)
+    far = np.where(np.abs(lo - node) > np.abs(hi - node), lo, hi)
+    return (np.sqrt(np.sum((near - node) ** 2, -1) + h * h), np.sqrt(np.sum((far - node) ** 2, -1) + h * h))
+
+
+def _alice_box_bound(sc, lo, hi, x_e_jack, p_grid: int = 0):
+    """Bound of the rate over Alice boxes (n, B, 2) with Jack's Eve-side noise factor (n, 1)
+    and none at Bob; ``p_grid`` > 0: also over Alice's AN fraction p in that many intervals."""
+    M, s, beta = sc.antennas, sc.spacing_wavelengths, sc.beta
+    dab_lo, dab_hi = _box_distances(lo, hi, np.asarray(sc.bob_m, float), sc.h_a_m)
+    dae_lo, dae_hi = _box_distances(lo, hi, np.asarray(sc.eve_m, float), sc.h_a_m)
+    a0_hi = sc.p_a_max_w * M * beta / (sc.noise_bob_w * dab_lo**2)
+    b0_lo = sc.p_a_max_w * M * beta / (sc.noise_eve_w * dae_hi**2)
+    re_hi = sc.phi_re * sc.p_a_max_w * M * beta / (sc.noise_eve_w * dae_lo**2)
+    H = sc.h_a_m
+    delta_lo = H / dae_hi - H / dab_lo  # cos(theta_e) - cos(theta_b)
+    delta_hi = H / dae_lo - H / dab_hi
+    c2 = _fejer_min(delta_lo, delta_hi, M, s)
+    if p_grid == 0:
+        return _rate(a0_hi, b0_lo / x_e_jack, c2)
+    e = np.linspace(0.0, 1.0, p_grid + 1)
+    p_lo, p_hi = e[:-1], e[1:]
+    q = (1.0 - p_lo)[None, None, :]  # signal power; the AN at Bob is >= 0, at Eve <= p_hi P_a (all of it there)
+    x_e = x_e_jack[..., None] + p_hi[None, None, :] * re_hi[..., None]
+    return _rate(q * a0_hi[..., None], q * b0_lo[..., None] / x_e, c2[..., None]).max(axis=-1)
+
+
+def _lens_boxes(start, end, n_slots, d, grid):
+    """Per slot n = 1..N the bounding box of its lens, cut into grid x grid boxes: (lo, hi) (N, G^2, 2)."""
+    n = np.arange(1, n_slots + 1, dtype=float)
+    r1, r2 = n * d, (n_slots - n) * d
+    lo = np.maximum(start - r1[:, None], end - r2[:, None])
+    hi = np.minimum(start + r1[:, None], end + r2[:, None])
+    e = np.arange(grid) / grid
+    cells = np.stack(np.meshgrid(e, e, indexing="ij"), -1).reshape(-1, 2)
+    w = (hi - lo)[:, None, :] / grid
+    blo = lo[:, None, :] + cells[None] * (hi - lo)[:, None, :]
+    return blo, blo + w, r1, r2
+
+
+def _outside(lo, hi, centre, radius):
+    """Boxes that surely miss the disc (their nearest point is farther than the radius)."""
+    near = np.clip(centre, lo, hi)
+    return np.linalg.norm(near - centre, axis=-1) > radius[:, None] * (1 + 1e-12) + 1e-9
+
+
+def _lens_bound(sc, x_e_jack, p_grid: int, grid: int = 16, keep: int = 48, rounds: int = 8) -> np.ndarray:
+    """(N,) bound of Alice's rate over her lens per slot (branch and bound on boxes)."""
+    start, end = np.asarray(sc.alice_start_m, float), np.asarray(sc.alice_end_m, float)
+    d = sc.v_max_mps * sc.dt_s
+    lo, hi, r1, r2 = _lens_boxes(start, end, sc.n_slots, d, grid)
+    n = sc.n_slots
+    settled = np.full(n, -np.inf)
+    corners = np.array([[0, 0], [0, 1], [1, 0], [1, 1]], float) / 2
+    xe = x_e_jack[:, None]
+    for r in range(rounds + 1):
+        b = _alice_box_bound(sc, lo, hi, xe, p_grid)
+        b = np.where(_outside(lo, hi, start, r1) | _outside(lo, hi, end, r2), -np.inf, b)
+        if r == rounds:
+            break
+        order = np.argsort(-b, axis=1, kind="stable")
+        settled = np.maximum(settled, np.take_along_axis(b, order[:, keep:], axis=1).max(axis=1, initial=-np.inf))
+        top = order[:, :keep]
+        t_lo = np.take_along_axis(lo, top[..., None], axis=1)
+        t_w = np.take_along_axis(hi - lo, top[..., None], axis=1)
+        lo = (t_lo[:, :, None, :] + t_w[:, :, None, :] * corners[None, None]).reshape(n, -1, 2)
+        hi = lo + np.repeat(t_w / 2, 4, axis=1)
+    return np.maximum(settled, b.max(axis=1))
+
+
+_MISSION_CACHE: dict[str, float] = {}  # scenario text -> bound (a pure function of the scenario)
+
+
+def _mission_bound(sc) -> float:
+    d = sc.v_max_mps * sc.dt_s
+    # Jack's strongest AN at Eve: from his closest reachable point to Eve in each slot
+    near = closest_reachable_points(sc.jack_start_m, sc.jack_end_m, sc.eve_m, sc.n_slots, d)[1:]
+    dje = distance_m(near, sc.h_j_m, sc.eve_m)
+    x_e = 1.0 + sc.phi_je * sc.p_j_max_w * sc.antennas * sc.beta / (sc.noise_eve_w * dje**2)
+    sc_b = _lens_bound(sc, x_e, 0)
+    scs_b = np.maximum(_lens_bound(sc, x_e, 32), sc_b) if sc.n_sensing else sc_b
+    gain = np.sort(scs_b - sc_b)[::-1][:sc.n_sensing]
+    total = (float(np.sum(sc_b)) + float(np.sum(gain))) / sc.n_slots
+    return total * (1 + BOUND_SLACK)
+
+
+def mission_upper_bound(sc) -> float:
+    """Upper bound of the ASR of every feasible design of the scenario (module docstring)."""
+    import json
+
+    key = json.dumps(sc.raw, sort_keys=True, default=str)
+    if key not in _MISSION_CACHE:
+        if len(_MISSION_CACHE) >= 64:
+            _MISSION_CACHE.pop(next(iter(_MISSION_CACHE)))
+        _MISSION_CACHE[key] = _mission_bound(sc)
+    return _MISSION_CACHE[key]
+
+
+def certificate(plan) -> dict:
+    """The certificate section of a plan file: both bounds and the plan's gaps to them."""
+    targets = np.asarray(plan.targets)
+    ub = slot_upper_bounds(plan.scenario, plan.alice_slots_m, plan.jack_slots_m, targets)
+    asr = plan.asr_bps_hz
+    mission = mission_upper_bound(plan.scenario)
+    mean_ub = float(np.mean(ub))
+    return {"upper_bound_bps_hz": mean_ub, "gap_bps_hz": mean_ub - asr,
+            "mission_upper_bound_bps_hz": mission, "mission_gap_bps_hz": mission - asr,
+            "slot_upper_bound_bps_hz": ub.tolist(), "method": METHOD,
+            "relative_slack": BOUND_SLACK}
