@@ -38,6 +38,9 @@ METHOD = ("per slot at the plan's positions: interval bound over Jack's full-pow
           "jamming at Eve and none at Bob")
 
 
+_SLOT_CACHE: dict[tuple, np.ndarray] = {}  # (scenario, positions, targets) -> bounds: FHF and FHF+BF share tracks
+
+
 def slot_upper_bounds(sc, alice_m, jack_m, targets) -> np.ndarray:
     """(N,) upper bound of the secrecy rate of each slot at the given positions (N, 2).
 
@@ -45,6 +48,22 @@ def slot_upper_bounds(sc, alice_m, jack_m, targets) -> np.ndarray:
     """
     alice_m = np.asarray(alice_m, float)
     targets = np.asarray(targets)
+    key = (_scenario_key(sc), alice_m.tobytes(), None if jack_m is None else np.asarray(jack_m, float).tobytes(),
+           targets.astype(int).tobytes())
+    if key not in _SLOT_CACHE:
+        if len(_SLOT_CACHE) >= 64:
+            _SLOT_CACHE.pop(next(iter(_SLOT_CACHE)))
+        _SLOT_CACHE[key] = _slot_upper_bounds(sc, alice_m, jack_m, targets)
+    return _SLOT_CACHE[key].copy()
+
+
+def _scenario_key(sc) -> str:
+    import json
+
+    return json.dumps(sc.raw, sort_keys=True, default=str)
+
+
+def _slot_upper_bounds(sc, alice_m, jack_m, targets) -> np.ndarray:
     ch = combine(alice_side(sc, alice_m), jack_side(sc, jack_m, len(alice_m)))
     out = sc_upper_bound(ch)
     sens = np.flatnonzero(targets >= 0)
@@ -164,9 +183,7 @@ def _mission_bound(sc) -> float:
 
 def mission_upper_bound(sc) -> float:
     """Upper bound of the ASR of every feasible design of the scenario (module docstring)."""
-    import json
-
-    key = json.dumps(sc.raw, sort_keys=True, default=str)
+    key = _scenario_key(sc)
     if key not in _MISSION_CACHE:
         if len(_MISSION_CACHE) >= 64:
             _MISSION_CACHE.pop(next(iter(_MISSION_CACHE)))

@@ -10,12 +10,23 @@
   and as a warm start; :mod:`.sdr`: the real embedding and the normalised units;
   :mod:`.rates`: the model's rates for the accept tests; :mod:`.solve`: status checks
   and statistics.
+
+The ``fast`` scheme's modules (beyond the paper) need no cvxpy: :mod:`.fast_beams` (closed-form
+beams and per-slot bounds), :mod:`.fast_search` (lattice programme and SCA on R*),
+:mod:`.fast_socp` (its SOCPs, straight to Clarabel).  The names below are imported on first
+use, so importing one of those does not pay for cvxpy's import (about 2 s).
 """
 
-from .bcd import BcdResult, run_bcd
-from .beamforming import ScBeamforming, ScsBeamforming
-from .scs import ScsResult, scs_phase
-from .trajectory import AliceTrajectory, JackTrajectory
+import importlib
 
-__all__ = ["ScBeamforming", "ScsBeamforming", "AliceTrajectory", "JackTrajectory", "run_bcd", "BcdResult",
-           "scs_phase", "ScsResult"]
+_LAZY = {"ScBeamforming": ".beamforming", "ScsBeamforming": ".beamforming", "AliceTrajectory": ".trajectory",
+         "JackTrajectory": ".trajectory", "run_bcd": ".bcd", "BcdResult": ".bcd", "scs_phase": ".scs",
+         "ScsResult": ".scs"}
+
+__all__ = list(_LAZY)
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        return getattr(importlib.import_module(_LAZY[name], __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -45,7 +45,7 @@ import numpy as np
 from ..model import channel
 
 __all__ = ["lambda_max", "SlotChannels", "slot_channels", "alice_side", "jack_side", "combine", "sc_rates", "scs_rates", "sc_optimum",
-           "scs_optimum", "scs_search", "sc_upper_bound", "scs_upper_bound", "beams_at", "BOUND_SLACK"]
+           "scs_optimum", "scs_search", "sc_upper_bound", "scs_upper_bound", "scs_dual_bound", "beams_at", "BOUND_SLACK"]
 
 # relative slack added to every bound (floating-point rounding of the closed forms)
 BOUND_SLACK = 1e-9
@@ -382,10 +382,26 @@ def _bob_an_lower(ch: SlotChannels, e, p_hi, shape, grid: int = 24, zoom: int = 
     return np.maximum(best, 0.0)  # mu = 0: b >= 0
 
 
-def scs_upper_bound(ch: SlotChannels, start: int = 16, keep: int = 512, rounds: int = 8):
-    """Upper bound (n,) of the best SCS-slot rate, the sensing constraint dropped: the smaller of
-    two rigorous bounds, :func:`scs_search`'s (tight when Jack's and Alice's AN families are
-    well conditioned) and this one.
+def _take(ch: SlotChannels, idx) -> SlotChannels:
+    return SlotChannels(*(None if x is None else x[idx] for x in
+                          (ch.a0, ch.b0, ch.c2a, ch.jb, ch.je, ch.c2j, ch.rb, ch.re, ch.t_zf, ch.tau_zf,
+                           ch.h_ab, ch.h_ae, ch.h_jb, ch.h_je)))
+
+
+def scs_upper_bound(ch: SlotChannels, loose_bps_hz: float = 0.05):
+    """Upper bound (n,) of the best SCS-slot rate, the sensing constraint dropped: the bound of
+    :func:`scs_search` (tight when Jack's and Alice's AN families are well conditioned), and
+    where it exceeds the best design by more than ``loose_bps_hz`` the smaller of it and
+    :func:`scs_dual_bound`."""
+    *_, best, bound = scs_search(ch)
+    loose = np.flatnonzero(bound - best > loose_bps_hz)
+    if loose.size:
+        bound[loose] = np.minimum(bound[loose], scs_dual_bound(_take(ch, loose)))
+    return bound
+
+
+def scs_dual_bound(ch: SlotChannels, start: int = 16, keep: int = 256, rounds: int = 8):
+    """Upper bound (n,) of the best SCS-slot rate, the sensing constraint dropped.
 
     Boxes in (e, p): e the AN power at Eve (per unit noise, as a fraction of its largest
     value J_e + r_e), p Alice's AN fraction.  On a box every design has AN at Eve <= e_hi,
@@ -419,7 +435,7 @@ def scs_upper_bound(ch: SlotChannels, start: int = 16, keep: int = 512, rounds: 
         t_w = np.take_along_axis(width, order[:, :keep], axis=1)
         lo = (t_lo[:, :, None, :] + t_w[:, :, None, None] * corners[None, None]).reshape(n, -1, 2)
         width = np.repeat(t_w / 2, 4, axis=1)
-    return np.minimum(_slack(np.maximum(settled, ub.max(axis=1))), scs_search(ch)[4])
+    return _slack(np.maximum(settled, ub.max(axis=1)))
 
 
 # --- the beams of a point of the families -------------------------------------------------------

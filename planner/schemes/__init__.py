@@ -9,12 +9,11 @@ from __future__ import annotations
 
 from typing import Callable, Protocol
 
+import importlib
+
 from ..errors import A2GError
 from ..plan import Plan
 from ..scenario import Scenario
-from .benchmarks import FlyHoverFly, SingleUav
-from .fast import Fast
-from .proposed import FhfBeamforming, Proposed
 
 __all__ = ["Scheme", "SCHEMES", "DEFAULT_SCHEMES", "get_scheme"]
 
@@ -25,17 +24,27 @@ class Scheme(Protocol):
     def plan(self, scenario: Scenario, log: Callable[[str], None] | None = None) -> Plan: ...
 
 
-SCHEMES: dict[str, type] = {
-    Fast.name: Fast,
-    Proposed.name: Proposed,
-    FhfBeamforming.name: FhfBeamforming,
-    FlyHoverFly.name: FlyHoverFly,
-    SingleUav.name: SingleUav,
+class _SchemeClass:
+    """The class of a scheme, imported when first called (the SDR schemes import cvxpy, ~2 s)."""
+
+    def __init__(self, name: str, module: str, cls: str):
+        self.name, self._module, self._cls = name, module, cls
+
+    def __call__(self):
+        return getattr(importlib.import_module(self._module, __name__), self._cls)()
+
+
+SCHEMES: dict[str, _SchemeClass] = {
+    "fast": _SchemeClass("fast", ".fast", "Fast"),
+    "proposed": _SchemeClass("proposed", ".proposed", "Proposed"),
+    "fhf_bf": _SchemeClass("fhf_bf", ".proposed", "FhfBeamforming"),
+    "fhf": _SchemeClass("fhf", ".benchmarks", "FlyHoverFly"),
+    "single_uav": _SchemeClass("single_uav", ".benchmarks", "SingleUav"),
 }
 
 # the schemes `a2g-isac plan` runs when none is named: fast (at least as good as proposed on every
 # shipped mission, in a tenth of the time) and the paper's benchmarks; `--scheme proposed` adds the paper's method
-DEFAULT_SCHEMES: tuple[str, ...] = (Fast.name, FhfBeamforming.name, FlyHoverFly.name, SingleUav.name)
+DEFAULT_SCHEMES: tuple[str, ...] = ("fast", "fhf_bf", "fhf", "single_uav")
 
 
 def get_scheme(name: str) -> Scheme:

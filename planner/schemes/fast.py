@@ -28,12 +28,10 @@ from ..beams import covariance
 from ..dynamics import dynamics_violations, limits_for
 from ..errors import SolverError
 from ..model import constraint_violations, sensing_gain
-from ..optim.beamforming import SENSING_MARGIN
 from ..optim.fast_beams import beams_at, sc_optimum, scs_optimum, slot_channels
 from ..optim.fast_search import LATTICE_CELLS, MACRO_STEPS, lattice_paths, refine
 from ..optim.fast_socp import CLARABEL_SETTINGS, TrackProgram
-from ..optim.scs import choose_sensing_slots, scs_phase
-from ..optim.solve import SolveStats
+from ..sensing_slots import select_sensing_slots, weighted_distance
 from ..plan import Plan
 from ..reference import CUBIC, Reference
 from .benchmarks import _flyable_info, fhf_paths
@@ -45,6 +43,8 @@ def _meets_gamma(sc, ua, uj, targets, w_a, R_r, w_j) -> np.ndarray:
     """(n,) bool: zeta >= Gamma (54b) for the slot's target (every target for ``all``)."""
     zeta = sensing_gain(ua, sc.h_a_m, sc.targets_m, covariance(w_a), R_r, sc.antennas, sc.spacing_wavelengths,
                         uj, sc.h_j_m, covariance(w_j))
+    from ..optim.beamforming import SENSING_MARGIN  # the margin P13 keeps (imports cvxpy: only here)
+
     need = zeta >= sc.gamma_w * (1 + SENSING_MARGIN / 2)
     if sc.sensing_constraint == "all":
         return np.all(need, axis=1)
@@ -70,7 +70,8 @@ class Fast:
     name = "fast"
 
     def plan(self, scenario, log=None) -> Plan:
-        sc, t0, stats = scenario, time.perf_counter(), SolveStats()
+        sc, t0 = scenario, time.perf_counter()
+        solves: dict = {}
         times: dict = {}
         how: dict = {}
         prog = TrackProgram(sc)
@@ -102,7 +103,9 @@ class Fast:
         alice, jack = best.alice_m, best.jack_m
         _check_tracks(sc, alice, jack)
         t = time.perf_counter()
-        targets = choose_sensing_slots(sc, alice, jack)
+        targets = np.full(sc.n_slots, -1, dtype=int)  # Algorithm 2 (as optim.scs.choose_sensing_slots)
+        if sc.n_sensing:
+            targets = select_sensing_slots(weighted_distance(sc, alice[1:], jack[1:]), sc.delta_ns)
         ua, uj = alice[1:], jack[1:]
         ch = slot_channels(sc, ua, uj)
         u, _ = sc_optimum(ch)
@@ -119,11 +122,17 @@ class Fast:
             sensing.update({"closed_form_slots": (sens[ok] + 1).tolist(), "p13_slots": (bind + 1).tolist(),
                             "an_fraction": ps.tolist()})
             if bind.size:  # Gamma binds: the paper's P13 from the least-sensing-power start
+                from ..optim.scs import scs_phase  # cvxpy: only when Gamma binds
+                from ..optim.solve import SolveStats
+
+                stats = SolveStats()
                 only = np.where(np.isin(np.arange(sc.n_slots), bind), targets, -1)
                 zeros = np.zeros(sc.n_slots)
-                with stats.stage("scs"):
-                    scs = scs_phase(sc, alice, jack, w_a, w_j, covariance(w_a), covariance(w_j), zeros, zeros,
-                                    stats, scheme=self.name, targets=only)
+                t_p13 = time.perf_counter()
+                scs = scs_phase(sc, alice, jack, w_a, w_j, covariance(w_a), covariance(w_j), zeros, zeros,
+                                stats, scheme=self.name, targets=only)
+                times["p13"] = time.perf_counter() - t_p13
+                solves = dict(stats.solves)
                 w_a[bind], w_j[bind], R_r[bind] = scs.w_a[bind], scs.w_j[bind], scs.R_r[bind]
                 sensing["p13_slots_improved"] = scs.info.get("p13_slots_improved", [])
         times["beams"] = time.perf_counter() - t
@@ -133,10 +142,10 @@ class Fast:
                   "starts": [{"start": n, "rate_star_bps_hz": r.rate_bps_hz, "sca_iterations": r.iterations,
                               "sca_accepted": r.accepted} for n, r in runs],
                   "kept_start": kept, **lattice_info, **sensing,
-                  "conic_solves": dict(stats.solves), "conic_solves_total": stats.n_solves,
+                  "conic_solves": solves, "conic_solves_total": int(sum(solves.values())),
                   "clarabel_settings": dict(CLARABEL_SETTINGS), "random_seeds": "none (deterministic)",
                   **_flyable_info(how, True, self.name, log)}
-        timing = {"stage_time_s": {**stats.stage_time_s, **times}, "wall_time_s": time.perf_counter() - t0}
+        timing = {"stage_time_s": times, "wall_time_s": time.perf_counter() - t0}
         plan = Plan(self.name, sc, alice, jack, covariance(w_a), covariance(w_j), R_r, w_a, w_j, targets, solver,
                     timing=timing)
         if log:
