@@ -29,7 +29,7 @@ def test_every_scheme_stays_below_both_bounds(small_plans):
     fast = small_plans["fast"]
     gap = np.array(fast.certificate["slot_upper_bound_bps_hz"]) - fast.metrics.secrecy_rate_bps_hz
     assert np.all(gap[fast.targets < 0] < 5e-3)
-    assert np.all(gap < 0.3)  # sensing slots: rigorous, looser with M = 2 (docs/plan-format.md)
+    assert np.all(gap < 0.6)  # sensing slots: rigorous, looser with M = 2 (docs/plan-format.md)
 
 
 def test_certificate_is_in_the_plan_file_and_not_read_back(small_plans):

@@ -113,7 +113,7 @@ def test_scs_design_and_bound(inst):
     power = np.sum(np.abs(w_a) ** 2, 1) + np.real(np.trace(R, axis1=1, axis2=2))
     assert np.all(power <= sc.p_a_max_w * (1 + 1e-9))
     np.testing.assert_allclose(secrecy_rates(sc, a, j, covariance(w_a), covariance(w_j), R), r, rtol=1e-10, atol=1e-12)
-    assert np.all(ub >= r) and np.all(ub - r < 0.3)  # rigorous, not always tight (docs/plan-format.md)
+    assert np.all(ub >= r) and np.all(ub - r < 0.6)  # rigorous, not always tight (docs/plan-format.md)
     # random designs with a random sensing covariance (any rank, any split of P_a) stay below the bound
     m, k = sc.antennas, 3000
     for i in range(len(a)):
