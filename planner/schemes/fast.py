@@ -36,15 +36,18 @@ from ..plan import Plan
 from ..reference import CUBIC, Reference
 from .benchmarks import _flyable_info, fhf_paths
 
-__all__ = ["Fast"]
+__all__ = ["Fast", "SENSING_MARGIN", "SCREEN_STEPS"]
+
+SCREEN_STEPS = 10  # SCA steps from every start before the best one is refined to convergence
+
+# P13's margin on Gamma (planner.optim.beamforming.SENSING_MARGIN, which imports cvxpy; a test ties the two)
+SENSING_MARGIN = 1e-4
 
 
 def _meets_gamma(sc, ua, uj, targets, w_a, R_r, w_j) -> np.ndarray:
     """(n,) bool: zeta >= Gamma (54b) for the slot's target (every target for ``all``)."""
     zeta = sensing_gain(ua, sc.h_a_m, sc.targets_m, covariance(w_a), R_r, sc.antennas, sc.spacing_wavelengths,
                         uj, sc.h_j_m, covariance(w_j))
-    from ..optim.beamforming import SENSING_MARGIN  # the margin P13 keeps (imports cvxpy: only here)
-
     need = zeta >= sc.gamma_w * (1 + SENSING_MARGIN / 2)
     if sc.sensing_constraint == "all":
         return np.all(need, axis=1)
@@ -92,15 +95,17 @@ class Fast:
         times["lattice"] = time.perf_counter() - t
         t = time.perf_counter()
         runs = []
-        for name, a, j in starts:
-            res = refine(sc, prog, a, j)
+        for name, a, j in starts:  # a few SCA steps from each start, then the best one to convergence
+            res = refine(sc, prog, a, j, max_iter=SCREEN_STEPS)
             runs.append((name, res))
-            if log:
-                log(f"[{self.name}/{name}] R* {res.rate_bps_hz:.4f} bps/Hz after {res.iterations} SCA steps "
-                    f"({res.accepted} accepted)")
-        times["refine"] = time.perf_counter() - t
         kept, best = max(runs, key=lambda r: r[1].rate_bps_hz)  # first of equals: FHF
-        alice, jack = best.alice_m, best.jack_m
+        final = refine(sc, prog, best.alice_m, best.jack_m)
+        if log:
+            log(f"[{self.name}] R* after {SCREEN_STEPS} SCA steps: " + ", ".join(
+                f"{n} {r.rate_bps_hz:.4f}" for n, r in runs) + f" bps/Hz; {kept} refined to {final.rate_bps_hz:.4f} "
+                f"in {final.iterations} more steps")
+        times["refine"] = time.perf_counter() - t
+        alice, jack = final.alice_m, final.jack_m
         _check_tracks(sc, alice, jack)
         t = time.perf_counter()
         targets = np.full(sc.n_slots, -1, dtype=int)  # Algorithm 2 (as optim.scs.choose_sensing_slots)
@@ -141,7 +146,7 @@ class Fast:
                             "slots (Algorithm 2), branch and bound over AN designs (P13 where Gamma binds)",
                   "starts": [{"start": n, "rate_star_bps_hz": r.rate_bps_hz, "sca_iterations": r.iterations,
                               "sca_accepted": r.accepted} for n, r in runs],
-                  "kept_start": kept, **lattice_info, **sensing,
+                  "kept_start": kept, "rate_star_bps_hz": final.rate_bps_hz, "sca_iterations_final": final.iterations, **lattice_info, **sensing,
                   "conic_solves": solves, "conic_solves_total": int(sum(solves.values())),
                   "clarabel_settings": dict(CLARABEL_SETTINGS), "random_seeds": "none (deterministic)",
                   **_flyable_info(how, True, self.name, log)}
