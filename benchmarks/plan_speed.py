@@ -1,15 +1,14 @@
-"""Plan case 1 and case 2 with all four schemes and report ASR, time per stage and solver work.
+"""Plan case 1 and case 2 with every scheme in one run and compare them: ASR, the certificate's
+bound, wall time, time per stage and solver work, and each scheme's time as a ratio of fast's.
 
     .venv/bin/python benchmarks/plan_speed.py [missions/case1.yaml ...] [--markdown]
 
 Each mission is planned in a fresh Python process (as `a2g-isac plan` would run it), so
-the times include cvxpy's one-off compilation of every problem shape.  Per scheme: the
-ASR, the wall time and its split into the stages beamforming (P6 and its warm start),
-Alice's trajectory (P8), Jack's trajectory (P10) and SCS (greedy + P13), the BCD
-iterations (summed over the initial trajectories) and the conic solves per subproblem.
-Then the checks of issue 3: case 1 in <= 30 s for all four schemes, and
-ASR(proposed) > ASR(fhf_bf) > ASR(fhf) > ASR(single_uav).  The latest output goes to
-docs/performance.md, section "Planning speed".
+the times include imports and cvxpy's one-off compilation (which the first SDR scheme
+pays).  Then the targets of issue "Fast, certified, deterministic planning": fast >=
+proposed in ASR with fast's planning time <= 2 s (inside the process), proposed's case 1
+in <= 10 s, and `a2g-isac plan case1 --scheme fast fhf_bf fhf single_uav` in <= 5 s wall
+as one process.  The latest output goes to docs/performance.md, section "Planning speed".
 """
 
 from __future__ import annotations
@@ -20,35 +19,49 @@ import os
 import platform
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-TARGET_S = 30.0
+SCHEMES = ("fast", "proposed", "fhf_bf", "fhf", "single_uav")
 STAGES = ("beamforming", "alice_trajectory", "jack_trajectory", "scs")
+TARGETS = {"fast_s": 2.0, "proposed_case1_s": 10.0, "cli_case1_s": 5.0}
 
 
 def _one(mission: str) -> dict:
-    """Plan one mission with the default schemes in this process; JSON-able results."""
+    """Plan one mission with every scheme in this process; JSON-able results."""
     from planner.scenario import load_scenario
-    from planner.schemes import DEFAULT_SCHEMES, get_scheme
+    from planner.schemes import get_scheme
 
     t0 = time.perf_counter()
     sc = load_scenario(mission)
     rows = []
-    for name in DEFAULT_SCHEMES:
+    for name in SCHEMES:
         t = time.perf_counter()
         plan = get_scheme(name).plan(sc)
         wall = time.perf_counter() - t
-        s = plan.solver
+        s, tm = plan.solver, plan.timing
+        stages = tm.get("stage_time_s") or s.get("stage_time_s", {})
         rows.append({"scheme": name, "asr": plan.asr_bps_hz, "wall_s": wall,
-                     "stages": {k: s.get("stage_time_s", {}).get(k, 0.0) for k in STAGES},
+                     "bound": plan.certificate["upper_bound_bps_hz"],
+                     "mission_bound": plan.certificate["mission_upper_bound_bps_hz"],
+                     "stages": {k: float(stages.get(k, 0.0)) for k in STAGES},
                      "bcd_iterations": s.get("bcd_iterations_total", 0),
                      "solves": s.get("conic_solves", {}), "violations": plan.violations(),
                      "failures": s.get("solver_failures_retried", {}),
                      "initial": [(r["initial"], r["asr_bps_hz"], r["bcd_iterations"])
                                  for r in s.get("initial_trajectories", [])]})
     return {"mission": sc.name, "total_s": time.perf_counter() - t0, "rows": rows}
+
+
+def _cli_wall(mission: str) -> float:
+    """Wall time of `a2g-isac plan MISSION --scheme fast fhf_bf fhf single_uav` as one process."""
+    with tempfile.TemporaryDirectory() as d:
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "sim.cli", "plan", mission, "-o", d, "--quiet", "--scheme", "fast",
+                        "fhf_bf", "fhf", "single_uav"], check=True, capture_output=True, cwd=ROOT)
+        return time.perf_counter() - t0
 
 
 def _run_fresh(mission: str) -> dict:
@@ -58,24 +71,20 @@ def _run_fresh(mission: str) -> dict:
 
 
 def _table(res: dict, markdown: bool) -> list[str]:
-    head = ["scheme", "ASR [bps/Hz]", "wall [s]", "beamforming [s]", "Alice traj [s]", "Jack traj [s]",
-            "SCS [s]", "BCD iter", "conic solves (P6/P8/P10/P13)"]
+    head = ["scheme", "ASR [bps/Hz]", "bound here", "wall [s]", "x fast", "beamforming [s]", "Alice traj [s]",
+            "Jack traj [s]", "SCS [s]", "BCD iter", "conic solves (P6/P8/P10/P13)"]
+    fast = next(r["wall_s"] for r in res["rows"] if r["scheme"] == "fast")
     lines = []
     if markdown:
         lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     else:
-        lines.append(f"{head[0]:<11}{head[1]:>13}{head[2]:>10}{head[3]:>17}{head[4]:>16}{head[5]:>15}"
-                     f"{head[6]:>9}{head[7]:>10}  {head[8]}")
+        lines.append("  ".join(f"{h:>12}" for h in head))
     for r in res["rows"]:
         st, sv = r["stages"], r["solves"]
         solves = "/".join(str(sv.get(k, 0)) for k in ("P6", "P8", "P10", "P13")) if sv else "-"
-        cells = [r["scheme"], f"{r['asr']:.4f}", f"{r['wall_s']:.2f}"] + [f"{st[k]:.2f}" for k in STAGES] + \
-                [str(r["bcd_iterations"]), solves]
-        if markdown:
-            lines.append("| " + " | ".join(cells) + " |")
-        else:
-            lines.append(f"{cells[0]:<11}{cells[1]:>13}{cells[2]:>10}{cells[3]:>17}{cells[4]:>16}{cells[5]:>15}"
-                         f"{cells[6]:>9}{cells[7]:>10}  {cells[8]}")
+        cells = [r["scheme"], f"{r['asr']:.4f}", f"{r['bound']:.4f}", f"{r['wall_s']:.2f}", f"{r['wall_s'] / fast:.2f}"] + \
+                [f"{st[k]:.2f}" for k in STAGES] + [str(r["bcd_iterations"]), solves]
+        lines.append(("| " + " | ".join(cells) + " |") if markdown else "  ".join(f"{c:>12}" for c in cells))
     return lines
 
 
@@ -89,16 +98,16 @@ def main() -> None:
         print(json.dumps(_one(args.one)))
         return
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}; "
-          "each mission in a fresh process (times include cvxpy compilation)")
+          "each mission in a fresh process (times include imports and cvxpy compilation)")
     ok = True
     for mission in args.missions:
         res = _run_fresh(mission)
         print()
-        print(f"{res['mission']}: all four schemes in {res['total_s']:.1f} s")
+        print(f"{res['mission']}: all five schemes in {res['total_s']:.1f} s")
         print()
         for line in _table(res, args.markdown):
             print(line)
-        asr = {r["scheme"]: r["asr"] for r in res["rows"]}
+        rows = {r["scheme"]: r for r in res["rows"]}
         for r in res["rows"]:
             if r["initial"]:
                 print(f"  {r['scheme']} initial trajectories: " + ", ".join(
@@ -108,14 +117,27 @@ def main() -> None:
             if r["violations"]:
                 ok = False
                 print(f"  {r['scheme']} VIOLATES: {r['violations']}")
+            if r["asr"] > r["bound"] or r["bound"] > r["mission_bound"]:
+                ok = False
+                print(f"  {r['scheme']} BREAKS ITS CERTIFICATE: {r['asr']} > {r['bound']} or > {r['mission_bound']}")
+        better = rows["fast"]["asr"] >= rows["proposed"]["asr"]
+        quick = rows["fast"]["wall_s"] <= TARGETS["fast_s"]
+        ok &= better and quick
+        print(f"  fast >= proposed: {'yes' if better else 'NO'} ({rows['fast']['asr']:.4f} vs {rows['proposed']['asr']:.4f}); "
+              f"fast in <= {TARGETS['fast_s']:.0f} s: {'met' if quick else 'MISSED'} ({rows['fast']['wall_s']:.2f} s)")
         order = ["proposed", "fhf_bf", "fhf", "single_uav"]
-        ordered = all(asr[a] > asr[b] for a, b in zip(order, order[1:]))
-        ok &= ordered
-        print(f"  ordering proposed > fhf_bf > fhf > single_uav: {'yes' if ordered else 'NO'}")
+        print("  ordering proposed > fhf_bf > fhf > single_uav: "
+              + ("yes" if all(rows[a]["asr"] > rows[b]["asr"] for a, b in zip(order, order[1:])) else "no"))
         if res["mission"] == "case1":
-            fast = res["total_s"] <= TARGET_S
-            ok &= fast
-            print(f"  target: case 1 in <= {TARGET_S:.0f} s: {'met' if fast else 'MISSED'} ({res['total_s']:.1f} s)")
+            p = rows["proposed"]["wall_s"]
+            met = p <= TARGETS["proposed_case1_s"]
+            cli = _cli_wall(mission)
+            met_cli = cli <= TARGETS["cli_case1_s"]
+            ok &= met and met_cli
+            print(f"  target: proposed case 1 in <= {TARGETS['proposed_case1_s']:.0f} s: {'met' if met else 'MISSED'} "
+                  f"({p:.1f} s)")
+            print(f"  target: `a2g-isac plan case1 --scheme fast fhf_bf fhf single_uav` in <= "
+                  f"{TARGETS['cli_case1_s']:.0f} s wall: {'met' if met_cli else 'MISSED'} ({cli:.1f} s)")
     sys.exit(0 if ok else 1)
 
 

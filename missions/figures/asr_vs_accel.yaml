@@ -12,7 +12,7 @@ series:
   # the paper's ideal kinematics (no acceleration or jerk limit): a flat reference line
   - {label: "ideal kinematics", overrides: {uav.a_max_mps2: null, uav.j_max_mps3: null}}
 metric: asr
-schemes: [proposed, fhf_bf, fhf, single_uav]
+schemes: [proposed, fast, fhf_bf, fhf, single_uav]
 quick:
   values: [3, 5, 12]
   overrides: {timing.t_s: 8}

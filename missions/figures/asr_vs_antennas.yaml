@@ -11,7 +11,7 @@ series:
   - {label: "P_a = 20 dBm", overrides: {radio.p_a_max_dbm: 20}}
   - {label: "P_a = 30 dBm", overrides: {radio.p_a_max_dbm: 30}}
 metric: asr
-schemes: [proposed, fhf_bf, fhf, single_uav]
+schemes: [proposed, fast, fhf_bf, fhf, single_uav]
 quick:
   values: [2, 4]
   overrides: {timing.t_s: 8}

@@ -12,7 +12,7 @@ series:
   - {label: "phi = -20 dB", overrides: {radio.phi_rb_db: -20, radio.phi_jb_db: -20}}
   - {label: "phi = -10 dB", overrides: {radio.phi_rb_db: -10, radio.phi_jb_db: -10}}
 metric: asr
-schemes: [proposed, fhf_bf, fhf, single_uav]
+schemes: [proposed, fast, fhf_bf, fhf, single_uav]
 quick:
   values: [-20, 0]
   overrides: {timing.t_s: 8}

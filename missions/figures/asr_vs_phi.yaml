@@ -12,7 +12,7 @@ series:
   - {label: "P_a = 30 dBm", overrides: {radio.p_a_max_dbm: 30}}
   - {label: "P_a = 20 dBm", overrides: {radio.p_a_max_dbm: 20}}
 metric: asr
-schemes: [proposed, fhf_bf, fhf, single_uav]
+schemes: [proposed, fast, fhf_bf, fhf, single_uav]
 quick:
   values: [-20, 0]
   overrides: {timing.t_s: 8}

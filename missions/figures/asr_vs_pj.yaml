@@ -11,7 +11,7 @@ series:
   - {label: "M = 2", overrides: {radio.antennas: 2}}
   - {label: "M = 4", overrides: {radio.antennas: 4}}
 metric: asr
-schemes: [proposed, fhf_bf, fhf, single_uav]
+schemes: [proposed, fast, fhf_bf, fhf, single_uav]
 quick:
   values: [15, 25]
   overrides: {timing.t_s: 8}

@@ -11,7 +11,7 @@ x:
 series:
   - {label: "", overrides: {}}
 metric: asr
-schemes: [proposed, fhf_bf, fhf, single_uav]
+schemes: [proposed, fast, fhf_bf, fhf, single_uav]
 quick:
   values: [1, 2]
   overrides: {timing.t_s: 10}

@@ -12,7 +12,7 @@ series:
   - {label: "Gamma = -10 dBm", overrides: {sensing.gamma_dbm: -10}}
   - {label: "Gamma = 0 dBm", overrides: {sensing.gamma_dbm: 0}}   # above the largest gain (18) allows: infeasible
 metric: asr
-schemes: [proposed, fhf_bf, fhf, single_uav]
+schemes: [proposed, fast, fhf_bf, fhf, single_uav]
 quick:
   values: [1, 2]
   overrides: {timing.t_s: 8}

@@ -10,6 +10,6 @@ x:
 series:
   - {label: "", overrides: {}}
 metric: sum_rate
-schemes: [proposed, fhf_bf, fhf, single_uav]
+schemes: [proposed, fast, fhf_bf, fhf, single_uav]
 quick:
   values: [6, 8]

@@ -30,7 +30,7 @@ def register(sub) -> None:
     p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel processes (default: all cores)")
     p.add_argument("--quick", action="store_true", help="coarse grids and short missions, for smoke tests")
     p.add_argument("--scheduler", metavar="ADDR", help="run points on a Dask distributed scheduler (tcp://host:8786)")
-    p.add_argument("--scheme", action="append", metavar="NAME", help="only these schemes (repeatable)")
+    p.add_argument("--scheme", action="extend", nargs="+", metavar="NAME", help="only these schemes (repeatable)")
     p.add_argument("--cache", metavar="DIR", help="point cache directory (default: OUT/.cache)")
     p.add_argument("--figures-dir", default=str(FIGURES_DIR), help="where figure files live (default: missions/figures)")
     p.add_argument("--quiet", action="store_true", help="no progress output")

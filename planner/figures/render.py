@@ -23,7 +23,7 @@ from .spec import METRICS, FigureSpec, Point  # noqa: E402
 
 __all__ = ["write_figure"]
 
-_COLORS = {"proposed": "tab:blue", "fhf_bf": "tab:orange", "fhf": "tab:green", "single_uav": "tab:red"}
+_COLORS = {"proposed": "tab:blue", "fast": "tab:purple", "fhf_bf": "tab:orange", "fhf": "tab:green", "single_uav": "tab:red"}
 _STYLES = ["-", "--", ":", "-."]
 _MARKERS = ["o", "s", "^", "D"]
 
