@@ -44,7 +44,7 @@ def run_schemes(scenario, names, log=None) -> list[Plan]:
 
 def format_summary(plans) -> str:
     """The summary table printed by `plan` (and reused by `run`)."""
-    head = (f"{'scheme':<12} {'ASR [bps/Hz]':>13} {'bound here':>11} {'bound any':>10} {'max speed [m/s]':>16} "
+    head = (f"{'scheme':<12} {'ASR [bps/Hz]':>13} {'bound here':>11} {'gap':>7} {'bound any':>10} {'max speed [m/s]':>16} "
             f"{'max accel [m/s^2]':>18} {'max jerk [m/s^3]':>17} {'min 3-D sep [m]':>16} {'min sensing margin [dB]':>24}")
     rows = [head, "-" * len(head)]
     for p in plans:
@@ -54,11 +54,11 @@ def format_summary(plans) -> str:
         jerk = "-" if s["max_jerk_mps3"] is None else f"{s['max_jerk_mps3']:.2f}"
         acc = f"{s['max_accel_mps2']:.2f}" + ("" if p.scenario.has_dynamics_limits else "*")
         c = p.certificate
-        rows.append(f"{p.scheme:<12} {s['asr_bps_hz']:>13.4f} {c['upper_bound_bps_hz']:>11.4f} "
+        rows.append(f"{p.scheme:<12} {s['asr_bps_hz']:>13.4f} {c['upper_bound_bps_hz']:>11.4f} {c['gap_bps_hz']:>7.4f} "
                     f"{c['mission_upper_bound_bps_hz']:>10.4f} {s['max_speed_mps']:>16.2f} {acc:>18} {jerk:>17} "
                     f"{sep:>16} {mar:>24}")
-    rows.append("bound here: no beams beat it at the plan's positions; bound any: no feasible design of the "
-                "mission beats it (docs/plan-format.md, certificate)")
+    rows.append("bound here: no beams beat it at the plan's positions (gap: bound here - ASR); bound any: no "
+                "feasible design of the mission beats it (docs/plan-format.md, certificate)")
     if not all(p.scenario.has_dynamics_limits for p in plans):
         rows.append("* ideal kinematics (no uav.a_max_mps2): the largest velocity jump at a slot point divided by dt")
     return "\n".join(rows)

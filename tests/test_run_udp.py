@@ -388,6 +388,6 @@ def test_readme_main_job_case1_flyable_with_the_defaults_passes(tmp_path):
         assert checks[f"slot_position_error_{u}"]["value"] <= 0.5
         assert checks[f"slot_timing_error_{u}"]["value"] <= 0.05
         assert checks[f"offboard_held_{u}"]["value"] == 0
-    plan = json.loads((out / "plan-proposed.json").read_text())
+    plan = json.loads((out / "plan-fast.json").read_text())
     assert plan["version"] == 2 and plan["reference"]["kind"] == "cubic"
     assert plan["summary"]["max_accel_mps2"] <= 5.0 * (1 + 1e-6) and plan["summary"]["max_jerk_mps3"] <= 10.0 * (1 + 1e-6)
