@@ -37,7 +37,7 @@ def solve_status(problem: cp.Problem) -> str:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # "solution may be inaccurate": we read the status instead
         try:
-            problem.solve(solver=cp.CLARABEL, **CLARABEL_OPTIONS)
+            problem.solve(solver=cp.CLARABEL, warm_start=False, **CLARABEL_OPTIONS)
         except cp.error.SolverError as e:  # Clarabel gave up (numerical error, max iterations)
             return f"solver_error ({str(e).splitlines()[0][:80]})"
     return str(problem.status)
