@@ -34,18 +34,22 @@ import math
 from dataclasses import dataclass
 from functools import lru_cache
 
+import clarabel
 import cvxpy as cp
 import numpy as np
 
 from ..errors import SolverError
+from . import sdr as _sdr
 from .sdr import NormalisedSlots, embed, embed_outer, hermitian_from_embedding
-from .solve import SolveStats, assert_dpp
+from .solve import SolveStats, assert_dpp, clarabel_solve
 
 __all__ = ["ScBeamforming", "ScsBeamforming", "SENSING_MARGIN", "SdrIterate"]
 
 # zeta >= Gamma (1 + SENSING_MARGIN) inside P13, so that the rank-one extraction (which drops
 # Jack's lambda_2 part) cannot push the transmitted beams below Gamma (0.0004 dB).
 SENSING_MARGIN = 1e-4
+
+COORDS = _sdr.FreeEmbedding
 
 
 @dataclass
@@ -199,13 +203,12 @@ def sca_beamforming(cls, ch: NormalisedSlots, start: SdrIterate, merit, *, rank_
     """The SCA loop (t_1 of Algorithm 1, or t_4) on a block of slots.
 
     ``merit(it) -> (n,)``: the true per-slot rate (bps/Hz, no [.]^+, from the model) minus
-    the rank penalty, which the iterations cannot decrease.  A failed solve is retried once
-    from a perturbed start; if that fails too, the slots are solved one by one to name the
-    slot that fails (:class:`SolverError`), and the block continues if none does.
-    Returns the last iterate and statistics.
+    the rank penalty, which the iterations cannot decrease.  The block's problem is a sum of
+    independent per-slot problems, so each iteration solves the slots one by one
+    (:func:`solve_slots`, the same optimum as the joint problem).  A failed slot solve is
+    retried once from a perturbed start; if that fails too, :class:`SolverError` names the
+    slot.  Returns the last iterate and statistics.
     """
-    kc = ch.s_a.shape[1] if cls.sensing else 0
-    prob = cls.compiled(ch.n, ch.g_ab.shape[1], kc)
     kappa = rank_penalty * math.log(2.0)  # bps/Hz -> nats per normalised power unit
     it = start.copy()
     m_it = merit(it)
@@ -215,7 +218,7 @@ def sca_beamforming(cls, ch: NormalisedSlots, start: SdrIterate, merit, *, rank_
     # point that does (the solver's iterates do), else a better-rate infeasible start would win
     keepable = sensing_feasible(ch, it) if cls.sensing else np.ones(ch.n, dtype=bool)
     for _ in range(sca_max_iter):
-        new = _solve_block(prob, cls, ch, it, kappa, stats, slot_numbers)
+        new = _solve_all(cls, ch, it, kappa, stats, slot_numbers)
         n_iter += 1
         m_new = merit(new)
         # MM cannot lower a slot's merit; a solver inexactness that does keeps the slot's old point
@@ -229,6 +232,161 @@ def sca_beamforming(cls, ch: NormalisedSlots, start: SdrIterate, merit, *, rank_
         if history[-1] - history[-2] < sca_tol:
             break
     return it, {"iterations": n_iter, "merit_bps_hz": history}
+
+
+def _solve_all(cls, ch, it, kappa, stats, slot_numbers) -> SdrIterate:
+    """One SCA iteration on every slot.
+
+    A slot whose solve is not ``optimal`` is retried once from a perturbed start; on the retry
+    an ``optimal_inaccurate`` solution (Clarabel's reduced tolerances, about 1e-8 away from its
+    full ones) is used: the caller's test on the model's merit keeps the slot's old point if it
+    is worse.  Any other status of the retry raises :class:`SolverError` naming the slot."""
+    out, status = solve_slots(cls, ch, it, kappa, stats)
+    bad = np.flatnonzero([st != cp.OPTIMAL for st in status])
+    if bad.size:
+        retry, status2 = solve_slots(cls, _take_slots(ch, bad), _take_iterate(it, bad).perturbed(), kappa, stats,
+                                     accept_inaccurate=True)
+        for k, i in enumerate(bad):
+            if status2[k] not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
+                raise SolverError(f"{cls.block} beamforming: Clarabel status {status2[k]!r} in slot "
+                                  f"{int(slot_numbers[i])} (first attempt {status[i]!r}, retried from a perturbed start)")
+        out.W_a[bad], out.W_j[bad] = retry.W_a, retry.W_j
+        if out.R is not None:
+            out.R[bad] = retry.R
+    return out
+
+
+def _outer(v):
+    return v[..., :, None] * np.conj(v[..., None, :])
+
+
+def _basis(vectors) -> np.ndarray:
+    """(n, M, r) orthonormal bases whose span contains the given (n, M) vectors (Householder QR, r <= M)."""
+    V = np.stack(vectors, axis=-1)
+    return np.linalg.qr(V, mode="reduced")[0]
+
+
+def _proj(Q, g):
+    """Q^H g per slot: (n, M, r), (n, M) -> (n, r)."""
+    return np.einsum("nmr,nm->nr", np.conj(Q), g)
+
+
+def slot_problems(cls, ch: NormalisedSlots, it: SdrIterate, kappa_nats: float):
+    """The conic data of (P6.t_1)/(P13.t_4) at the point ``it``, one problem per slot.
+
+    The same problem as the cvxpy formulation of :class:`ScBeamforming`/:class:`ScsBeamforming`
+    (whose ``set_point`` defines the coefficients), written for Clarabel directly and in a
+    smaller but exact parameterisation: every term that involves W_a is a quadratic form in
+    g_ab, g_ae, p_a (and s_a), plus tr W_a; projecting W_a onto the span of those vectors keeps
+    the quadratic forms and lowers the trace, so (with kappa > 0) every optimum lies in that
+    span (likewise W_j: g_jb, g_je, p_j, s_j; R: g_ab, g_ae, s_a).  Each covariance is therefore
+    ``Q Z Q^H`` with an orthonormal basis Q (M x r, r = min(M, number of vectors)) and Z an r x r
+    Hermitian PSD variable in the coordinates of :func:`planner.optim.sdr.hvec`.
+
+    Returns ``(q, A, b, cones, bases, sizes)``: q (n, nv), A (n, rows, nv), b (n, rows).
+    """
+    m = ch.g_ab.shape[1]
+    sensing = cls.sensing
+    kc = ch.s_a.shape[1] if sensing else 0
+    R = it.R if sensing else np.zeros_like(it.W_a)
+    eve_total = _qf(ch.g_ae, it.W_a) + ch.phi_je * _qf(ch.g_je, it.W_j) + ch.phi_re * _qf(ch.g_ae, R) + 1.0
+    bob_in = ch.phi_jb * _qf(ch.g_jb, it.W_j) + ch.phi_rb * _qf(ch.g_ab, R) + 1.0
+    b_ = (1.0 / eve_total)[:, None, None]  # (27)/(58) in nats
+    c_ = (1.0 / bob_in)[:, None, None]  # (28)/(59)
+    bob_t = _qf(ch.g_ab, it.W_a) + bob_in
+    eve_t = ch.phi_je * _qf(ch.g_je, it.W_j) + ch.phi_re * _qf(ch.g_ae, R) + 1.0
+    sb, se = (1.0 / bob_t)[:, None, None], (1.0 / eve_t)[:, None, None]
+    pa, pj = _principal(it.W_a), _principal(it.W_j)
+    sa = [ch.s_a[:, k] for k in range(kc)]
+    sj = [ch.s_j[:, k] for k in range(kc)]
+    Qa = _basis([ch.g_ab, ch.g_ae, pa] + sa)
+    Qj = _basis([ch.g_jb, ch.g_je, pj] + sj)
+    Qr = _basis([ch.g_ab, ch.g_ae] + sa) if sensing else None
+    ra, rj = Qa.shape[-1], Qj.shape[-1]
+    rr = Qr.shape[-1] if sensing else 0
+    n = ch.n
+    C = COORDS
+    na, nj, nr = C.size(ra), C.size(rj), C.size(rr) if rr else 0
+    ia, ij, ir = slice(0, na), slice(na, na + nj), slice(na + nj, na + nj + nr)
+    itb, ite = na + nj + nr, na + nj + nr + 1
+    nv = ite + 1
+
+    def rank1(Q, g, scale=1.0):
+        return C.coef(scale * _outer(_proj(Q, g)))
+
+    def pen(Q, p):
+        r = Q.shape[-1]
+        return C.coef(kappa_nats * (np.eye(r)[None] - _outer(_proj(Q, p))))
+
+    q = np.zeros((n, nv))
+    q[:, ia] = rank1(Qa, ch.g_ae, b_) + pen(Qa, pa)
+    q[:, ij] = rank1(Qj, ch.g_je, b_ * ch.phi_je) + rank1(Qj, ch.g_jb, c_ * ch.phi_jb) + pen(Qj, pj)
+    if sensing:
+        q[:, ir] = rank1(Qr, ch.g_ae, b_ * ch.phi_re) + rank1(Qr, ch.g_ab, c_ * ch.phi_rb)
+    q[:, itb] = q[:, ite] = -1.0
+    dpsd = [r * (2 * r + 1) for r in (ra, rj, rr) if r]
+    n_lin = 2 + kc
+    rows = n_lin + 6 + sum(dpsd)
+    A = np.zeros((n, rows, nv))
+    b = np.zeros((n, rows))
+    A[:, 0, ij] = C.coef(np.eye(rj))  # tr W_j <= 1  (24c)/(54d)
+    b[:, 0] = 1.0
+    A[:, 1, ia] = C.coef(np.eye(ra))  # tr W_a [+ tr R] <= 1  (24b)/(54c)
+    if sensing:
+        A[:, 1, ir] = C.coef(np.eye(rr))
+    b[:, 1] = 1.0
+    for k in range(kc):  # zeta_k / Gamma >= 1 + margin  (54b)
+        A[:, 2 + k, ia] = -rank1(Qa, sa[k])
+        A[:, 2 + k, ij] = -rank1(Qj, sj[k])
+        A[:, 2 + k, ir] = -rank1(Qr, sa[k])
+        b[:, 2 + k] = -(1.0 + SENSING_MARGIN)
+    e = n_lin  # (t_b, 1, bob + one_b) in K_exp: t_b <= log(bob + one_b)
+    A[:, e, itb] = -1.0
+    b[:, e + 1] = 1.0
+    A[:, e + 2, ia] = -rank1(Qa, ch.g_ab, sb)
+    A[:, e + 2, ij] = -rank1(Qj, ch.g_jb, sb * ch.phi_jb)
+    if sensing:
+        A[:, e + 2, ir] = -rank1(Qr, ch.g_ab, sb * ch.phi_rb)
+    b[:, e + 2] = 1.0 / bob_t
+    e += 3  # (t_e, 1, eve + one_e)
+    A[:, e, ite] = -1.0
+    b[:, e + 1] = 1.0
+    A[:, e + 2, ij] = -rank1(Qj, ch.g_je, se * ch.phi_je)
+    if sensing:
+        A[:, e + 2, ir] = -rank1(Qr, ch.g_ae, se * ch.phi_re)
+    b[:, e + 2] = 1.0 / eve_t
+    row = e + 3
+    for r, cols in ((ra, ia), (rj, ij), (rr, ir)):
+        if r:
+            T = C.psd_rows(r)
+            A[:, row:row + len(T), cols] = -T
+            row += len(T)
+    cones = [clarabel.NonnegativeConeT(n_lin), clarabel.ExponentialConeT(), clarabel.ExponentialConeT()]
+    cones += [clarabel.PSDTriangleConeT(2 * r) for r in (ra, rj, rr) if r]
+    return q, A, b, cones, (Qa, Qj, Qr), (ra, rj, rr)
+
+
+def solve_slots(cls, ch: NormalisedSlots, it: SdrIterate, kappa_nats: float, stats: SolveStats,
+                accept_inaccurate: bool = False):
+    """Solve the per-slot problems of :func:`slot_problems`: (new iterate, status per slot).
+
+    A slot whose solve fails keeps its incoming point in the returned iterate."""
+    q, A, b, cones, (Qa, Qj, Qr), (ra, rj, rr) = slot_problems(cls, ch, it, kappa_nats)
+    out = it.copy() if cls.sensing else SdrIterate(it.W_a.copy(), it.W_j.copy(), None)
+    status = []
+    C = COORDS
+    na, nj = C.size(ra), C.size(rj)
+    for i in range(ch.n):
+        st, x = clarabel_solve(q[i], A[i], b[i], cones)
+        stats.record(cls.block, st)
+        status.append(st)
+        if x is None or st != cp.OPTIMAL and not accept_inaccurate:
+            continue
+        out.W_a[i] = Qa[i] @ C.herm(x[:na], ra) @ np.conj(Qa[i].T)
+        out.W_j[i] = Qj[i] @ C.herm(x[na:na + nj], rj) @ np.conj(Qj[i].T)
+        if cls.sensing:
+            out.R[i] = Qr[i] @ C.herm(x[na + nj:na + nj + C.size(rr)], rr) @ np.conj(Qr[i].T)
+    return out, status
 
 
 def sensing_feasible(ch: NormalisedSlots, it: SdrIterate, rtol: float = 1e-9) -> np.ndarray:
@@ -247,36 +405,10 @@ def _merge(new: SdrIterate, old: SdrIterate, use_old: np.ndarray) -> SdrIterate:
                       None if new.R is None else np.where(k, old.R, new.R))
 
 
-def _solve_block(prob, cls, ch, it, kappa, stats, slot_numbers) -> SdrIterate:
-    status = prob.solve_at(ch, it, kappa, stats)
-    if status == cp.OPTIMAL:
-        return prob.read()
-    status2 = prob.solve_at(ch, it.perturbed(), kappa, stats)
-    if status2 == cp.OPTIMAL:
-        return prob.read()
-    # name the failing slot: solve the slots one at a time (compiled once for shape n = 1)
-    single = cls.compiled(1, prob.antennas, prob.n_constrained)
-    parts = []
-    for i in range(ch.n):
-        ch_i = _slice_slots(ch, i)
-        it_i = _slice_iterate(it, i)
-        st = single.solve_at(ch_i, it_i, kappa, stats)
-        if st != cp.OPTIMAL:
-            st = single.solve_at(ch_i, it_i.perturbed(), kappa, stats)
-        if st != cp.OPTIMAL:
-            raise SolverError(f"{cls.block} beamforming: Clarabel status {st!r} in slot {int(slot_numbers[i])} "
-                              f"(block status {status!r}, retried from a perturbed start)")
-        parts.append(single.read())
-    return SdrIterate(np.concatenate([p.W_a for p in parts]), np.concatenate([p.W_j for p in parts]),
-                      None if parts[0].R is None else np.concatenate([p.R for p in parts]))
+def _take_slots(ch: NormalisedSlots, idx) -> NormalisedSlots:
+    return NormalisedSlots(ch.g_ab[idx], ch.g_ae[idx], ch.g_jb[idx], ch.g_je[idx], ch.phi_jb, ch.phi_je,
+                           ch.phi_rb, ch.phi_re, ch.s_a[idx], ch.s_j[idx])
 
 
-def _slice_slots(ch: NormalisedSlots, i: int) -> NormalisedSlots:
-    sl = slice(i, i + 1)
-    return NormalisedSlots(ch.g_ab[sl], ch.g_ae[sl], ch.g_jb[sl], ch.g_je[sl], ch.phi_jb, ch.phi_je,
-                           ch.phi_rb, ch.phi_re, ch.s_a[sl], ch.s_j[sl])
-
-
-def _slice_iterate(it: SdrIterate, i: int) -> SdrIterate:
-    sl = slice(i, i + 1)
-    return SdrIterate(it.W_a[sl], it.W_j[sl], None if it.R is None else it.R[sl])
+def _take_iterate(it: SdrIterate, idx) -> SdrIterate:
+    return SdrIterate(it.W_a[idx], it.W_j[idx], None if it.R is None else it.R[idx])

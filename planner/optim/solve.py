@@ -1,5 +1,17 @@
-"""Solving a compiled cvxpy problem with Clarabel, checking its status, and the statistics
-every optimiser block records (conic solves, iterations, wall time per stage).
+"""Solving conic problems with Clarabel, checking their status, and the statistics every
+optimiser block records (conic solves, iterations, wall time per stage).
+
+Two paths: :func:`clarabel_solve` hands matrices that a block assembled itself straight to
+Clarabel (the beamforming and trajectory subproblems, one fresh solver per solve); and
+:func:`solve_status` solves a compiled cvxpy problem (the flyable trajectory problems and the
+reference formulations the tests check the direct matrices against).
+
+Determinism: a plan must be a function of the mission only.  Every solve builds a fresh
+Clarabel solver with the fixed settings :data:`CLARABEL_SETTINGS` (single-threaded QDLDL);
+cvxpy's default ``warm_start=True`` would instead keep the solver of a compiled problem and
+only ``update()`` its data, and Clarabel then reuses the equilibration of the first data it
+saw, so a solve depended on what the process had solved before.  :func:`solver_record`
+writes these settings and the library versions into the plan.
 
 Only ``optimal`` counts as success: ``optimal_inaccurate`` and every other status are
 failures that the caller retries from a perturbed start before raising
@@ -10,16 +22,65 @@ from __future__ import annotations
 
 import time
 import warnings
+from importlib.metadata import PackageNotFoundError, version
 from collections import defaultdict
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 
+import clarabel
 import cvxpy as cp
+import numpy as np
+import scipy.sparse as sp
 
-__all__ = ["SolveStats", "solve_status", "assert_dpp", "STAGES"]
+__all__ = ["SolveStats", "solve_status", "assert_dpp", "STAGES", "clarabel_solve", "CLARABEL_SETTINGS",
+           "solver_record"]
 
-# Clarabel settings of every solve (its defaults otherwise)
-CLARABEL_OPTIONS: dict = {}
+# Clarabel settings of every solve (its defaults otherwise); pinned so that no choice depends on
+# the machine (``direct_solve_method="auto"`` and ``max_threads=0`` would)
+CLARABEL_SETTINGS: dict = {"verbose": False, "direct_solve_method": "qdldl", "max_threads": 1}
+# the same settings through cvxpy (its Clarabel interface passes them on)
+CLARABEL_OPTIONS: dict = dict(CLARABEL_SETTINGS)
+
+_STATUS = {"Solved": cp.OPTIMAL, "AlmostSolved": cp.OPTIMAL_INACCURATE, "PrimalInfeasible": cp.INFEASIBLE,
+           "DualInfeasible": cp.UNBOUNDED, "AlmostPrimalInfeasible": cp.INFEASIBLE_INACCURATE,
+           "AlmostDualInfeasible": cp.UNBOUNDED_INACCURATE}
+
+
+def _settings():
+    st = clarabel.DefaultSettings()
+    for k, v in CLARABEL_SETTINGS.items():
+        setattr(st, k, v)
+    return st
+
+
+def clarabel_solve(q: np.ndarray, A, b: np.ndarray, cones: list) -> tuple[str, np.ndarray | None]:
+    """min q^T x  s.t.  A x + s = b, s in ``cones``: (cvxpy-style status, x or None).
+
+    ``x`` is returned for ``optimal`` and ``optimal_inaccurate`` (Clarabel's AlmostSolved: the
+    reduced tolerances met); callers decide whether they accept the latter."""
+    n = len(q)
+    A = sp.csc_matrix(A)
+    try:
+        sol = clarabel.DefaultSolver(sp.csc_matrix((n, n)), np.asarray(q, float), A, np.asarray(b, float),
+                                     cones, _settings()).solve()
+    except BaseException as e:  # a panic inside the solver (numerical breakdown) is a failed solve
+        if isinstance(e, (KeyboardInterrupt, SystemExit)):
+            raise
+        return f"solver_error ({str(e).splitlines()[0][:80] if str(e) else type(e).__name__})", None
+    status = _STATUS.get(str(sol.status), f"solver_error ({sol.status})")
+    return status, (np.array(sol.x) if status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) else None)
+
+
+def solver_record() -> dict:
+    """What the plan's numbers depend on besides the mission: Clarabel settings and library versions."""
+    versions = {}
+    for pkg in ("numpy", "scipy", "cvxpy", "clarabel"):
+        try:
+            versions[pkg] = version(pkg)
+        except PackageNotFoundError:  # pragma: no cover - all are dependencies
+            versions[pkg] = None
+    return {"solver": "Clarabel", "clarabel_settings": dict(CLARABEL_SETTINGS), "fresh_solver_per_solve": True,
+            "random_seeds": None, "versions": versions}
 
 # stage names used in the statistics and in benchmarks/plan_speed.py
 STAGES = ("beamforming", "alice_trajectory", "jack_trajectory", "scs")
@@ -64,6 +125,11 @@ class SolveStats:
         if first:
             problem._a2g_solved = True
             self.compile_time_s += time.perf_counter() - t0
+        self.record(block, status)
+        return status
+
+    def record(self, block: str, status: str) -> str:
+        """Count one conic solve of ``block`` (a direct :func:`clarabel_solve` call)."""
         self.solves[block] += 1
         if status != cp.OPTIMAL:
             self.failures[block] += 1
