@@ -204,10 +204,12 @@ def sca_beamforming(cls, ch: NormalisedSlots, start: SdrIterate, merit, *, rank_
 
     ``merit(it) -> (n,)``: the true per-slot rate (bps/Hz, no [.]^+, from the model) minus
     the rank penalty, which the iterations cannot decrease.  The block's problem is a sum of
-    independent per-slot problems, so each iteration solves the slots one by one
-    (:func:`solve_slots`, the same optimum as the joint problem).  A failed slot solve is
-    retried once from a perturbed start; if that fails too, :class:`SolverError` names the
-    slot.  Returns the last iterate and statistics.
+    independent per-slot problems, so each slot runs its own SCA: it is solved
+    (:func:`solve_slots`, the same optimum as the joint problem) until its merit improves by
+    less than ``sca_tol`` or ``sca_max_iter`` iterations; a converged slot is not solved again.
+    A failed slot solve is retried once from a perturbed start; if that fails too,
+    :class:`SolverError` names the slot.  Returns the last iterate and statistics
+    (``merit_bps_hz``: the block's mean merit after each iteration).
     """
     kappa = rank_penalty * math.log(2.0)  # bps/Hz -> nats per normalised power unit
     it = start.copy()
@@ -217,20 +219,27 @@ def sca_beamforming(cls, ch: NormalisedSlots, start: SdrIterate, merit, *, rank_
     # the start need not satisfy P13's sensing constraint (54b); a slot may only fall back to a
     # point that does (the solver's iterates do), else a better-rate infeasible start would win
     keepable = sensing_feasible(ch, it) if cls.sensing else np.ones(ch.n, dtype=bool)
+    active = np.ones(ch.n, dtype=bool)
     for _ in range(sca_max_iter):
-        new = _solve_all(cls, ch, it, kappa, stats, slot_numbers)
+        idx = np.flatnonzero(active)
+        if idx.size == 0:
+            break
+        sub = _solve_all(cls, _take_slots(ch, idx), _take_iterate(it, idx), kappa, stats, slot_numbers[idx])
+        new = it.copy()
+        new.W_a[idx], new.W_j[idx] = sub.W_a, sub.W_j
+        if new.R is not None:
+            new.R[idx] = sub.R
         n_iter += 1
         m_new = merit(new)
         # MM cannot lower a slot's merit; a solver inexactness that does keeps the slot's old point
-        worse = (m_new < m_it - 1e-9) & keepable
-        keepable = np.ones(ch.n, dtype=bool)
+        worse = (m_new < m_it - 1e-9) & keepable & active
+        keepable[idx] = True
         if np.any(worse):
             new = _merge(new, it, worse)
             m_new = np.where(worse, m_it, m_new)
+        active &= (m_new - m_it) >= sca_tol
         it, m_it = new, m_new
         history.append(float(np.mean(m_it)))
-        if history[-1] - history[-2] < sca_tol:
-            break
     return it, {"iterations": n_iter, "merit_bps_hz": history}
 
 
