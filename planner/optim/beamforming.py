@@ -35,13 +35,12 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import clarabel
-import cvxpy as cp
 import numpy as np
 
 from ..errors import SolverError
 from . import sdr as _sdr
 from .sdr import NormalisedSlots, embed, embed_outer, hermitian_from_embedding
-from .solve import SolveStats, assert_dpp, clarabel_solve
+from .solve import OPTIMAL, OPTIMAL_INACCURATE, SolveStats, assert_dpp, clarabel_solve
 
 __all__ = ["ScBeamforming", "ScsBeamforming", "SENSING_MARGIN", "SdrIterate"]
 
@@ -90,6 +89,8 @@ class _SdrBeamforming:
     sensing = False
 
     def __init__(self, n_slots: int, antennas: int, n_constrained: int = 0):
+        import cvxpy as cp  # the reference formulation only; the SCA loop builds Clarabel data directly
+
         n, m = n_slots, antennas
         self.n_slots, self.antennas, self.n_constrained = n, m, n_constrained
         dim = (2 * m) ** 2
@@ -251,12 +252,12 @@ def _solve_all(cls, ch, it, kappa, stats, slot_numbers) -> SdrIterate:
     full ones) is used: the caller's test on the model's merit keeps the slot's old point if it
     is worse.  Any other status of the retry raises :class:`SolverError` naming the slot."""
     out, status = solve_slots(cls, ch, it, kappa, stats)
-    bad = np.flatnonzero([st != cp.OPTIMAL for st in status])
+    bad = np.flatnonzero([st != OPTIMAL for st in status])
     if bad.size:
         retry, status2 = solve_slots(cls, _take_slots(ch, bad), _take_iterate(it, bad).perturbed(), kappa, stats,
                                      accept_inaccurate=True)
         for k, i in enumerate(bad):
-            if status2[k] not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
+            if status2[k] not in (OPTIMAL, OPTIMAL_INACCURATE):
                 raise SolverError(f"{cls.block} beamforming: Clarabel status {status2[k]!r} in slot "
                                   f"{int(slot_numbers[i])} (first attempt {status[i]!r}, retried from a perturbed start)")
         out.W_a[bad], out.W_j[bad] = retry.W_a, retry.W_j
@@ -389,7 +390,7 @@ def solve_slots(cls, ch: NormalisedSlots, it: SdrIterate, kappa_nats: float, sta
         st, x = clarabel_solve(q[i], A[i], b[i], cones)
         stats.record(cls.block, st)
         status.append(st)
-        if x is None or st != cp.OPTIMAL and not accept_inaccurate:
+        if x is None or st != OPTIMAL and not accept_inaccurate:
             continue
         out.W_a[i] = Qa[i] @ C.herm(x[:na], ra) @ np.conj(Qa[i].T)
         out.W_j[i] = Qj[i] @ C.herm(x[na:na + nj], rj) @ np.conj(Qj[i].T)

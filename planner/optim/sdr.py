@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -141,12 +142,17 @@ def hmat(x: np.ndarray, r: int) -> np.ndarray:
     return Z
 
 
-def _svec(S: np.ndarray) -> np.ndarray:
-    n = S.shape[-1]
+@lru_cache(maxsize=None)
+def _svec_index(n: int):
+    """Rows, columns and scale of Clarabel's svec of an n x n symmetric matrix (upper triangle by columns)."""
     rows, cols = np.triu_indices(n)  # row-major upper triangle ...
-    order = np.lexsort((rows, cols))  # ... re-ordered by columns: Clarabel's PSDTriangleConeT layout
+    order = np.lexsort((rows, cols))  # ... re-ordered by columns
     rows, cols = rows[order], cols[order]
-    scale = np.where(rows == cols, 1.0, math.sqrt(2))
+    return rows, cols, np.where(rows == cols, 1.0, math.sqrt(2))
+
+
+def _svec(S: np.ndarray) -> np.ndarray:
+    rows, cols, scale = _svec_index(S.shape[-1])
     return S[..., rows, cols] * scale
 
 
@@ -164,13 +170,11 @@ def psd_rows(r: int) -> np.ndarray:
 
 def _smat(x: np.ndarray, n: int) -> np.ndarray:
     """Inverse of :func:`_svec`: (..., n (n + 1) / 2) -> (..., n, n) symmetric."""
-    rows, cols = np.triu_indices(n)
-    order = np.lexsort((rows, cols))
-    rows, cols = rows[order], cols[order]
-    scale = np.where(rows == cols, 1.0, 1.0 / math.sqrt(2))
+    rows, cols, scale = _svec_index(n)
+    v = x / scale
     S = np.zeros(x.shape[:-1] + (n, n))
-    S[..., rows, cols] = x * scale
-    S[..., cols, rows] = x * scale
+    S[..., rows, cols] = v
+    S[..., cols, rows] = v
     return S
 
 

@@ -20,20 +20,22 @@ failures that the caller retries from a perturbed start before raising
 
 from __future__ import annotations
 
+import threading
 import time
 import warnings
+import weakref
 from importlib.metadata import PackageNotFoundError, version
 from collections import defaultdict
 from contextlib import contextmanager
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import clarabel
-import cvxpy as cp
 import numpy as np
 import scipy.sparse as sp
 
 __all__ = ["SolveStats", "solve_status", "assert_dpp", "STAGES", "clarabel_solve", "CLARABEL_SETTINGS",
-           "solver_record"]
+           "solver_record", "OPTIMAL", "OPTIMAL_INACCURATE", "record_timing", "plan_timing"]
 
 # Clarabel settings of every solve (its defaults otherwise); pinned so that no choice depends on
 # the machine (``direct_solve_method="auto"`` and ``max_threads=0`` would)
@@ -41,34 +43,60 @@ CLARABEL_SETTINGS: dict = {"verbose": False, "direct_solve_method": "qdldl", "ma
 # the same settings through cvxpy (its Clarabel interface passes them on)
 CLARABEL_OPTIONS: dict = dict(CLARABEL_SETTINGS)
 
-_STATUS = {"Solved": cp.OPTIMAL, "AlmostSolved": cp.OPTIMAL_INACCURATE, "PrimalInfeasible": cp.INFEASIBLE,
-           "DualInfeasible": cp.UNBOUNDED, "AlmostPrimalInfeasible": cp.INFEASIBLE_INACCURATE,
-           "AlmostDualInfeasible": cp.UNBOUNDED_INACCURATE}
+# cvxpy's status strings (cvxpy itself is imported only where a cvxpy problem is solved: it takes
+# seconds to import and the direct path does not need it)
+OPTIMAL, OPTIMAL_INACCURATE = "optimal", "optimal_inaccurate"
+_STATUS = {"Solved": OPTIMAL, "AlmostSolved": OPTIMAL_INACCURATE, "PrimalInfeasible": "infeasible",
+           "DualInfeasible": "unbounded", "AlmostPrimalInfeasible": "infeasible_inaccurate",
+           "AlmostDualInfeasible": "unbounded_inaccurate"}
+
+
+_LOCAL = threading.local()
 
 
 def _settings():
-    st = clarabel.DefaultSettings()
-    for k, v in CLARABEL_SETTINGS.items():
-        setattr(st, k, v)
+    """This thread's Clarabel settings object (Clarabel copies it into each solver it builds)."""
+    st = getattr(_LOCAL, "settings", None)
+    if st is None:
+        st = clarabel.DefaultSettings()
+        for k, v in CLARABEL_SETTINGS.items():
+            setattr(st, k, v)
+        _LOCAL.settings = st
     return st
+
+
+@lru_cache(maxsize=256)
+def _zero_p(n: int):
+    return sp.csc_matrix((n, n))
+
+
+def dense_to_csc(A: np.ndarray):
+    """A dense 2-D array as a canonical CSC matrix (nonzeros by columns), without scipy's slow conversions."""
+    A = np.asarray(A, dtype=float)
+    nz = A.T != 0  # column-major scan
+    cols, rows = np.nonzero(nz)
+    indptr = np.zeros(A.shape[1] + 1, dtype=np.int64)
+    np.cumsum(np.count_nonzero(nz, axis=1), out=indptr[1:])
+    return sp.csc_matrix((A.T[nz], rows.astype(np.int64), indptr), shape=A.shape)
 
 
 def clarabel_solve(q: np.ndarray, A, b: np.ndarray, cones: list) -> tuple[str, np.ndarray | None]:
     """min q^T x  s.t.  A x + s = b, s in ``cones``: (cvxpy-style status, x or None).
 
-    ``x`` is returned for ``optimal`` and ``optimal_inaccurate`` (Clarabel's AlmostSolved: the
-    reduced tolerances met); callers decide whether they accept the latter."""
+    ``A``: dense array or sparse matrix.  ``x`` is returned for ``optimal`` and
+    ``optimal_inaccurate`` (Clarabel's AlmostSolved: the reduced tolerances met); callers
+    decide whether they accept the latter."""
     n = len(q)
-    A = sp.csc_matrix(A)
+    A = dense_to_csc(A) if isinstance(A, np.ndarray) else sp.csc_matrix(A)
     try:
-        sol = clarabel.DefaultSolver(sp.csc_matrix((n, n)), np.asarray(q, float), A, np.asarray(b, float),
-                                     cones, _settings()).solve()
+        sol = clarabel.DefaultSolver(_zero_p(n), np.asarray(q, float), A, np.asarray(b, float), cones,
+                                     _settings()).solve()
     except BaseException as e:  # a panic inside the solver (numerical breakdown) is a failed solve
         if isinstance(e, (KeyboardInterrupt, SystemExit)):
             raise
         return f"solver_error ({str(e).splitlines()[0][:80] if str(e) else type(e).__name__})", None
     status = _STATUS.get(str(sol.status), f"solver_error ({sol.status})")
-    return status, (np.array(sol.x) if status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) else None)
+    return status, (np.array(sol.x) if status in (OPTIMAL, OPTIMAL_INACCURATE) else None)
 
 
 def solver_record() -> dict:
@@ -86,15 +114,17 @@ def solver_record() -> dict:
 STAGES = ("beamforming", "alice_trajectory", "jack_trajectory", "scs")
 
 
-def assert_dpp(problem: cp.Problem, name: str) -> cp.Problem:
+def assert_dpp(problem, name: str):
     """Every subproblem is compiled once and re-solved with new Parameter values (DPP)."""
     if not problem.is_dcp(dpp=True):  # pragma: no cover - a programming error, caught by the tests
         raise AssertionError(f"{name}: the problem is not DPP; it would be recompiled at every solve")
     return problem
 
 
-def solve_status(problem: cp.Problem) -> str:
-    """Solve with Clarabel and return the cvxpy status (solver exceptions become a status)."""
+def solve_status(problem) -> str:
+    """Solve a cvxpy problem with Clarabel and return the cvxpy status (solver exceptions become a status)."""
+    import cvxpy as cp
+
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # "solution may be inaccurate": we read the status instead
         try:
@@ -113,7 +143,7 @@ class SolveStats:
     stage_time_s: dict = field(default_factory=lambda: {s: 0.0 for s in STAGES})
     compile_time_s: float = 0.0
 
-    def solve(self, problem: cp.Problem, block: str) -> str:
+    def solve(self, problem, block: str) -> str:
         """One conic solve of ``block`` (P6, P8, P10, P13); returns the status.
 
         The first solve of a problem object includes cvxpy's one-off DPP compilation;
@@ -131,7 +161,7 @@ class SolveStats:
     def record(self, block: str, status: str) -> str:
         """Count one conic solve of ``block`` (a direct :func:`clarabel_solve` call)."""
         self.solves[block] += 1
-        if status != cp.OPTIMAL:
+        if status != OPTIMAL:
             self.failures[block] += 1
         return status
 
@@ -147,7 +177,37 @@ class SolveStats:
     def n_solves(self) -> int:
         return int(sum(self.solves.values()))
 
+    def merge(self, other: "SolveStats") -> None:
+        """Add another run's counters and times (runs of one plan in threads keep their own stats)."""
+        for k, v in other.solves.items():
+            self.solves[k] += v
+        for k, v in other.failures.items():
+            self.failures[k] += v
+        for k, v in other.stage_time_s.items():
+            self.stage_time_s[k] = self.stage_time_s.get(k, 0.0) + v
+        self.compile_time_s += other.compile_time_s
+
     def to_dict(self) -> dict:
-        return {"conic_solves": dict(self.solves), "conic_solves_total": self.n_solves,
-                "solver_failures_retried": dict(self.failures),
-                "stage_time_s": dict(self.stage_time_s), "first_solve_incl_compile_s": self.compile_time_s}
+        """The counters for the plan's ``solver`` section: a function of the mission only (no times)."""
+        return {"conic_solves": dict(sorted(self.solves.items())), "conic_solves_total": self.n_solves,
+                "solver_failures_retried": dict(sorted(self.failures.items()))}
+
+    def timing(self) -> dict:
+        """Wall times (not in the plan file, which must not depend on the machine's load): see :func:`plan_timing`."""
+        return {"stage_time_s": dict(self.stage_time_s), "first_solve_incl_compile_s": self.compile_time_s}
+
+
+# wall times of the plans made in this process, by plan object (Plan is frozen, and its file holds no times)
+_TIMINGS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+def record_timing(plan, timing: dict):
+    """Attach the wall times of a scheme run to ``plan`` (read back with :func:`plan_timing`)."""
+    _TIMINGS[plan] = dict(timing)
+    return plan
+
+
+def plan_timing(plan) -> dict:
+    """``{"stage_time_s": {...}, "first_solve_incl_compile_s": s, "wall_time_s": s}`` of a plan made in this
+    process by an optimising scheme; {} for other plans (benchmarks, plans read from a file)."""
+    return dict(_TIMINGS.get(plan, {}))

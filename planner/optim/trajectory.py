@@ -28,14 +28,16 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import lru_cache
 
-import cvxpy as cp
+import threading
+
+import clarabel
 import numpy as np
 
 from ..dynamics import limits_for, spline_constraints, track_feasible
 from ..errors import SolverError
 from .rates import asr as _model_asr
 from .gradients import rate_and_gradients
-from .solve import SolveStats, assert_dpp
+from .solve import OPTIMAL, SolveStats, assert_dpp, clarabel_solve
 
 __all__ = ["AliceTrajectory", "JackTrajectory", "TrajectoryStep"]
 
@@ -60,9 +62,17 @@ class _TrustRegionTrajectory:
     who = ""  # "alice" | "jack"
 
     def __init__(self, n_slots: int, use_a: bool = False, use_j: bool = False):
-        k = n_slots - 1
         self.n_slots = n_slots
+        self.use_a, self.use_j = use_a, use_j
         self.limited = use_a or use_j
+        self._lock = threading.Lock()  # the cvxpy problem's Parameters are shared by the threads using this shape
+        self._cvx = None
+
+    def _build(self):
+        """The cvxpy formulation (built on first use: the flyable plans' path and the tests' reference)."""
+        import cvxpy as cp
+
+        n_slots, k = self.n_slots, self.n_slots - 1
         self.U = cp.Variable((k, 2))
         self.p = {
             "rho": cp.Parameter((k, 2)), "u_t": cp.Parameter((k, 2)), "psi": cp.Parameter(nonneg=True),
@@ -75,13 +85,20 @@ class _TrustRegionTrajectory:
         if self.limited:  # flyable plans: the C2 spline's speed/acceleration/jerk cones (planner.dynamics)
             self.V = cp.Variable((n_slots + 1, 2))
             p.update({"v0": cp.Parameter(2), "v1": cp.Parameter(2)})
-            self.a = cp.Parameter(nonneg=True) if use_a else None
-            self.j = cp.Parameter(nonneg=True) if use_j else None
+            self.a = cp.Parameter(nonneg=True) if self.use_a else None
+            self.j = cp.Parameter(nonneg=True) if self.use_j else None
             cons += [self.V[0] == p["v0"], self.V[-1] == p["v1"]]
             cons += spline_constraints(full, self.V, self.a, self.j)
         else:
             cons.append(cp.norm(full[1:] - full[:-1], 2, axis=1) <= 1.0)  # (2) in units of D_max
-        self.problem = assert_dpp(cp.Problem(cp.Maximize(cp.sum(cp.multiply(p["rho"], self.U))), cons), self.block)
+        return assert_dpp(cp.Problem(cp.Maximize(cp.sum(cp.multiply(p["rho"], self.U))), cons), self.block)
+
+    @property
+    def problem(self):
+        with self._lock:
+            if self._cvx is None:
+                self._cvx = self._build()
+        return self._cvx
 
     @classmethod
     def compiled(cls, n_slots: int, use_a: bool = False, use_j: bool = False):
@@ -91,16 +108,18 @@ class _TrustRegionTrajectory:
     def for_scenario(cls, sc):
         return cls.compiled(sc.n_slots, sc.a_max_mps2 is not None, sc.j_max_mps3 is not None)
 
-    def _set_limits(self, sc) -> None:
+    def _limits(self, sc) -> dict:
+        """The dynamics parameters of the flyable formulation (normalised), {} without limits."""
         if not self.limited:
-            return
+            return {}
         lim = limits_for(sc, self.who)
         vm = sc.v_max_mps
-        self.p["v0"].value, self.p["v1"].value = lim.v_start_mps / vm, lim.v_end_mps / vm
-        if self.a is not None:
-            self.a.value = lim.a_max_mps2 * sc.dt_s / vm
-        if self.j is not None:
-            self.j.value = lim.j_max_mps3 * sc.dt_s**2 / vm
+        v = {"v0": lim.v_start_mps / vm, "v1": lim.v_end_mps / vm}
+        if self.use_a:
+            v["a"] = lim.a_max_mps2 * sc.dt_s / vm
+        if self.use_j:
+            v["j"] = lim.j_max_mps3 * sc.dt_s**2 / vm
+        return v
 
     # --- the moving UAV's view of the scenario --------------------------------------------
     def _ends(self, sc):
@@ -123,9 +142,7 @@ class _TrustRegionTrajectory:
         start, end = self._ends(sc)
         if n < 2 or np.linalg.norm(end - start) >= n * D * (1 - 1e-9):
             return TrajectoryStep(mine, asr, 0, 0, 0.0)  # a single feasible track (or none free)
-        p = self.p
-        p["start"].value, p["end"].value = start / D, end / D
-        self._set_limits(sc)
+        v = {"start": start / D, "end": end / D, **self._limits(sc)}  # this call's problem data (thread-local)
         psi = sc.trust_radius_m if radius_m is None else radius_m
         max_iter = sc.sca_max_iter if max_iter is None else max_iter
         dh2 = (sc.h_a_m - sc.h_j_m) ** 2
@@ -139,30 +156,28 @@ class _TrustRegionTrajectory:
                 grad = np.where((rate > 0)[:, None], self._gradient(rate, ga, gj), 0.0)
                 if not np.any(grad):
                     break  # every free slot clipped at 0 or stationary
-                p["rho"].value = grad * D / max(np.max(np.abs(grad * D)), 1e-300)  # scale-free objective
+                v["rho"] = grad * D / max(np.max(np.abs(grad * D)), 1e-300)  # scale-free objective
                 x_t = mine[1:-1] / D
-                p["u_t"].value = x_t
+                v["u_t"] = x_t
                 if sep_binds:  # (42)/(48): ||x_t - y||^2 + 2 (x_t - y)^T (x - x_t) + dh^2 >= d_min^2
                     y = other_full[1:-1] / D
                     g = 2.0 * (x_t - y)
-                    p["sep_g"].value = g
-                    p["sep_c"].value = (sc.d_min_m**2 - dh2) / D**2 - np.sum((x_t - y) ** 2, 1) + np.sum(g * x_t, 1)
+                    v["sep_g"] = g
+                    v["sep_c"] = (sc.d_min_m**2 - dh2) / D**2 - np.sum((x_t - y) ** 2, 1) + np.sum(g * x_t, 1)
                 else:
-                    p["sep_g"].value = np.zeros_like(x_t)
-                    p["sep_c"].value = -np.ones(len(x_t))
-            p["psi"].value = psi / D
-            status = stats.solve(self.problem, self.block)
+                    v["sep_g"] = np.zeros_like(x_t)
+                    v["sep_c"] = -np.ones(len(x_t))
+            status, U = self._solve(v, psi / D, stats)
             iters += 1
-            if status != cp.OPTIMAL:  # retry once with a smaller trust region, then give up
+            if status != OPTIMAL:  # retry once with a smaller trust region, then give up
                 psi *= sc.trust_shrink
-                p["psi"].value = psi / D
-                status = stats.solve(self.problem, self.block)
+                status, U = self._solve(v, psi / D, stats)
                 iters += 1
-                if status != cp.OPTIMAL:
+                if status != OPTIMAL:
                     raise SolverError(f"{self.block} ({self.who}'s trajectory): Clarabel status {status!r} at "
                                       f"SCA iteration {iters} (all slots 1..{n - 1} are coupled), radius {psi:.3g} m")
             cand = mine.copy()
-            cand[1:-1] = self.U.value * D
+            cand[1:-1] = U * D
             cand_asr = self._asr(sc, cand, other_full, W_a, W_j)
             if cand_asr > asr + 1e-12 and self._feasible(sc, cand, other_full):
                 gain = cand_asr - asr
@@ -173,6 +188,57 @@ class _TrustRegionTrajectory:
             else:
                 psi *= sc.trust_shrink
         return TrajectoryStep(mine, asr, iters, accepted, psi)
+
+    def _solve(self, v: dict, psi_n: float, stats: SolveStats):
+        """One conic solve with the data ``v`` at trust radius ``psi_n`` (units of D_max): (status, U or None).
+
+        Without dynamics limits the SOCP is handed to Clarabel directly (:meth:`direct_data`);
+        with them, the compiled cvxpy problem (the C2-spline cones of planner.dynamics) is solved."""
+        if self.limited:
+            problem = self.problem
+            with self._lock:
+                for key, val in {**v, "psi": psi_n}.items():
+                    if key in ("a", "j"):
+                        getattr(self, key).value = val
+                    else:
+                        self.p[key].value = val
+                status = stats.solve(problem, self.block)
+                return status, (np.array(self.U.value) if status == OPTIMAL else None)
+        q, A, b, cones = self.direct_data(v, psi_n)
+        status, x = clarabel_solve(q, A, b, cones)
+        stats.record(self.block, status)
+        return status, (x.reshape(-1, 2) if status == OPTIMAL else None)
+
+    def direct_data(self, v: dict, psi: float):
+        """The SOCP of the module docstring as Clarabel data (x = U row by row):
+        min -rho . U  s.t.  (sep_g . U_n >= sep_c) [rows that can bind], ||U_n - u_t,n|| <= psi,
+        ||u[n] - u[n-1]|| <= 1 (n = 1..N, u[0] = start, u[N] = end)."""
+        k = self.n_slots - 1
+        nv = 2 * k
+        rho, u_t = np.asarray(v["rho"], float), np.asarray(v["u_t"], float)
+        g, c = np.asarray(v["sep_g"], float), np.asarray(v["sep_c"], float)
+        start, end = np.asarray(v["start"], float), np.asarray(v["end"], float)
+        sep = np.flatnonzero(np.any(g != 0, axis=1) | (c > 0))  # g = 0, c = -1 (reading 11) cannot bind
+        n_sep, n_soc = len(sep), k + self.n_slots
+        rows = n_sep + 3 * n_soc
+        A = np.zeros((rows, nv))
+        b = np.zeros(rows)
+        cols = np.arange(k)
+        A[np.arange(n_sep), 2 * sep], A[np.arange(n_sep), 2 * sep + 1] = -g[sep, 0], -g[sep, 1]
+        b[:n_sep] = -c[sep]
+        r0 = n_sep + 3 * cols  # trust region (43)/(49): (psi, U_n - u_t,n) in SOC
+        b[r0] = psi
+        A[r0 + 1, 2 * cols], A[r0 + 2, 2 * cols + 1] = -1.0, -1.0
+        b[r0 + 1], b[r0 + 2] = -u_t[:, 0], -u_t[:, 1]
+        r1 = n_sep + 3 * k + 3 * np.arange(self.n_slots)  # speed (2): (1, u[n] - u[n-1]) in SOC
+        b[r1] = 1.0
+        for d in (0, 1):
+            A[r1[:-1] + 1 + d, 2 * cols + d] = -1.0  # + u[n] (n = 1..N-1 are the variables)
+            A[r1[1:] + 1 + d, 2 * cols + d] = 1.0  # - u[n-1]
+            b[r1[0] + 1 + d] = -start[d]
+            b[r1[-1] + 1 + d] = end[d]
+        cones = ([clarabel.NonnegativeConeT(n_sep)] if n_sep else []) + [clarabel.SecondOrderConeT(3)] * n_soc
+        return -rho.reshape(-1), A, b, cones
 
     def _feasible(self, sc, mine, other) -> bool:
         """(2) and (3) on the candidate, with the model's tolerances; the dynamics limits when set."""

@@ -14,7 +14,9 @@ per subproblem and iteration counts.
 
 from __future__ import annotations
 
+import os
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
@@ -26,7 +28,7 @@ from ..optim.beam_blocks import sc_beams
 from ..optim.bcd import mrt_beams, run_bcd, warm_beams
 from ..optim.scs import choose_sensing_slots, scs_phase
 from ..optim.rates import secrecy_rates
-from ..optim.solve import SolveStats
+from ..optim.solve import SolveStats, record_timing, solver_record
 from .benchmarks import _flyable_info, fhf_paths
 
 __all__ = ["Proposed", "FhfBeamforming", "initial_tracks"]
@@ -48,11 +50,33 @@ def initial_tracks(sc, name: str):
 
 
 def _finish(scheme, sc, alice, jack, scs, stats, t0, extra) -> Plan:
+    """The Plan; its ``solver`` section is a function of the mission only (the wall times are kept
+    beside the plan, :func:`planner.optim.solve.plan_timing`)."""
     solver = {**extra, **stats.to_dict(), **scs.info,
               "rank_one_residual_w_a": scs.residual_a.tolist(), "rank_one_residual_w_j": scs.residual_j.tolist(),
-              "beam_warm_start": sc.beam_warm_start,
-              "wall_time_s": time.perf_counter() - t0}
-    return Plan(scheme, sc, alice, jack, scs.W_a, scs.W_j, scs.R_r, scs.w_a, scs.w_j, scs.targets, solver)
+              "beam_warm_start": sc.beam_warm_start, "numerics": solver_record()}
+    plan = Plan(scheme, sc, alice, jack, scs.W_a, scs.W_j, scs.R_r, scs.w_a, scs.w_j, scs.targets, solver)
+    return record_timing(plan, {**stats.timing(), "wall_time_s": time.perf_counter() - t0})
+
+
+def _bcd_runs(sc, name, log):
+    """Algorithm 1 from every initial trajectory: (runs in the scenario's order, their SolveStats).
+
+    The runs are independent (each its own tracks, beams and statistics; the optimiser keeps no
+    state between solves), so they run in threads, one per core: Clarabel releases the GIL while
+    it solves.  The result is the same as running them one after the other."""
+    inits = list(sc.initial_trajectories)
+
+    def one(init):
+        st = SolveStats()
+        a0, j0 = initial_tracks(sc, init)
+        return run_bcd(sc, init, a0, j0, st, log=log, tag=f"[{name}/{init}] "), st
+
+    workers = min(len(inits), os.cpu_count() or 1)
+    if workers <= 1:
+        return [one(i) for i in inits]
+    with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="a2g-bcd") as pool:
+        return list(pool.map(one, inits))
 
 
 class Proposed:
@@ -63,11 +87,10 @@ class Proposed:
     def plan(self, scenario, log=None) -> Plan:
         sc, t0, stats = scenario, time.perf_counter(), SolveStats()
         runs = []
-        for init in sc.initial_trajectories:
-            a0, j0 = initial_tracks(sc, init)
-            run = run_bcd(sc, init, a0, j0, stats, log=log, tag=f"[{self.name}/{init}] ")
+        for run, st in _bcd_runs(sc, self.name, log):
+            stats.merge(st)
             if log and run.skipped:
-                log(f"[{self.name}/{init}] skipped: {run.skipped}")
+                log(f"[{self.name}/{run.initial}] skipped: {run.skipped}")
             runs.append(run)
         done = [r for r in runs if r.skipped is None]
         if not done:
