@@ -38,8 +38,7 @@ import clarabel
 import numpy as np
 
 from ..errors import SolverError
-from . import sdr as _sdr
-from .sdr import NormalisedSlots, embed, embed_outer, hermitian_from_embedding
+from .sdr import FreeEmbedding, NormalisedSlots, embed, embed_outer, hermitian_from_embedding
 from .solve import OPTIMAL, OPTIMAL_INACCURATE, SolveStats, assert_dpp, clarabel_solve
 
 __all__ = ["ScBeamforming", "ScsBeamforming", "SENSING_MARGIN", "SdrIterate"]
@@ -48,7 +47,11 @@ __all__ = ["ScBeamforming", "ScsBeamforming", "SENSING_MARGIN", "SdrIterate"]
 # Jack's lambda_2 part) cannot push the transmitted beams below Gamma (0.0004 dB).
 SENSING_MARGIN = 1e-4
 
-COORDS = _sdr.FreeEmbedding
+COORDS = FreeEmbedding  # the coordinates of every covariance in the direct formulation
+# per-slot SCA stopping (see sca_beamforming): a slot goes on while it gains _SLOT_TOL * sca_tol, or
+# while the block's mean gains sca_tol and the slot still gains _SLOT_FROZEN * sca_tol
+_SLOT_TOL = 0.2
+_SLOT_FROZEN = 0.01
 
 
 @dataclass
@@ -205,9 +208,13 @@ def sca_beamforming(cls, ch: NormalisedSlots, start: SdrIterate, merit, *, rank_
 
     ``merit(it) -> (n,)``: the true per-slot rate (bps/Hz, no [.]^+, from the model) minus
     the rank penalty, which the iterations cannot decrease.  The block's problem is a sum of
-    independent per-slot problems, so each slot runs its own SCA: it is solved
-    (:func:`solve_slots`, the same optimum as the joint problem) until its merit improves by
-    less than ``sca_tol`` or ``sca_max_iter`` iterations; a converged slot is not solved again.
+    independent per-slot problems (the paper's P6.t_1 is stated per slot n), so each slot runs
+    its own SCA (:func:`solve_slots`, the same optimum as the joint problem).  A slot goes on
+    while the block's mean merit gains ``sca_tol`` (the joint criterion, so no slot stops
+    earlier than in the joint formulation) unless the slot itself gains less than
+    ``_SLOT_FROZEN * sca_tol``, and beyond that while its own merit gains ``_SLOT_TOL * sca_tol``
+    (slots still climbing are converged further: better beams per BCD iteration, at the cost of
+    solves of those slots only); at most ``sca_max_iter`` iterations.
     A failed slot solve is retried once from a perturbed start; if that fails too,
     :class:`SolverError` names the slot.  Returns the last iterate and statistics
     (``merit_bps_hz``: the block's mean merit after each iteration).
@@ -238,9 +245,11 @@ def sca_beamforming(cls, ch: NormalisedSlots, start: SdrIterate, merit, *, rank_
         if np.any(worse):
             new = _merge(new, it, worse)
             m_new = np.where(worse, m_it, m_new)
-        active &= (m_new - m_it) >= sca_tol
+        gain = m_new - m_it
         it, m_it = new, m_new
         history.append(float(np.mean(m_it)))
+        block_going = history[-1] - history[-2] >= sca_tol
+        active &= (gain >= _SLOT_TOL * sca_tol) | (block_going & (gain >= _SLOT_FROZEN * sca_tol))
     return it, {"iterations": n_iter, "merit_bps_hz": history}
 
 
@@ -291,7 +300,8 @@ def slot_problems(cls, ch: NormalisedSlots, it: SdrIterate, kappa_nats: float):
     the quadratic forms and lowers the trace, so (with kappa > 0) every optimum lies in that
     span (likewise W_j: g_jb, g_je, p_j, s_j; R: g_ab, g_ae, s_a).  Each covariance is therefore
     ``Q Z Q^H`` with an orthonormal basis Q (M x r, r = min(M, number of vectors)) and Z an r x r
-    Hermitian PSD variable in the coordinates of :func:`planner.optim.sdr.hvec`.
+    Hermitian PSD variable, read (as in the cvxpy formulation) from a free real PSD 2r x 2r matrix
+    (:class:`planner.optim.sdr.FreeEmbedding`).
 
     Returns ``(q, A, b, cones, bases, sizes)``: q (n, nv), A (n, rows, nv), b (n, rows).
     """

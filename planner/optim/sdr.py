@@ -25,8 +25,8 @@ import numpy as np
 
 from ..model import channel, distance_m, steering_vector
 
-__all__ = ["embed", "embed_outer", "hermitian_from_embedding", "NormalisedSlots", "normalised_slots", "hvec", "hmat",
-           "psd_rows"]
+__all__ = ["embed", "embed_outer", "hermitian_from_embedding", "NormalisedSlots", "normalised_slots",
+           "FreeEmbedding"]
 
 
 def embed(H: np.ndarray) -> np.ndarray:
@@ -111,35 +111,9 @@ def normalised_slots(sc, alice_m, jack_m, targets=None) -> NormalisedSlots:
     return NormalisedSlots(g_ab, g_ae, g_jb, g_je, sc.phi_jb, sc.phi_je, sc.phi_rb, sc.phi_re, s_a, s_j)
 
 
-# --- compact Hermitian coordinates for the direct Clarabel formulation (planner.optim.beamforming) ----------
-# An r x r Hermitian Z has r^2 real coordinates x = [diag Z, sqrt2 Re Z_iu, sqrt2 Im Z_iu] (iu: i < j,
-# numpy.triu_indices order): an orthonormal basis in the Frobenius inner product, so a linear functional
-# Re tr(H Z) of a Hermitian H is hvec(H) . x.  PSD of Z is PSD of its real embedding [[X, -Y], [Y, X]],
-# whose Clarabel svec (upper triangle by columns, off-diagonal entries times sqrt2) is psd_rows(r) @ x.
-
-
-def hvec(H: np.ndarray) -> np.ndarray:
-    """(..., r, r) Hermitian -> (..., r^2) real rows c with ``c . x = Re tr(H Z)`` for Z = hmat(x)."""
-    H = np.asarray(H)
-    r = H.shape[-1]
-    iu = np.triu_indices(r, 1)
-    off = H[..., iu[0], iu[1]]
-    return np.concatenate([np.real(np.diagonal(H, axis1=-2, axis2=-1)), math.sqrt(2) * off.real,
-                           math.sqrt(2) * off.imag], axis=-1)
-
-
-def hmat(x: np.ndarray, r: int) -> np.ndarray:
-    """(..., r^2) coordinates -> (..., r, r) Hermitian Z (the inverse of the coordinates of :func:`hvec`)."""
-    x = np.asarray(x, dtype=float)
-    iu = np.triu_indices(r, 1)
-    p = len(iu[0])
-    Z = np.zeros(x.shape[:-1] + (r, r), dtype=complex)
-    idx = np.arange(r)
-    Z[..., idx, idx] = x[..., :r]
-    vals = (x[..., r:r + p] + 1j * x[..., r + p:]) / math.sqrt(2)
-    Z[..., iu[0], iu[1]] = vals
-    Z[..., iu[1], iu[0]] = np.conj(vals)
-    return Z
+# --- Clarabel's coordinates for the direct formulation (planner.optim.beamforming) -------------------
+# A real symmetric n x n S is the vector svec(S): its upper triangle by columns, off-diagonal entries
+# times sqrt2 (Clarabel's PSDTriangleConeT layout), so <C, S> = svec(C) . svec(S).
 
 
 @lru_cache(maxsize=None)
@@ -154,18 +128,6 @@ def _svec_index(n: int):
 def _svec(S: np.ndarray) -> np.ndarray:
     rows, cols, scale = _svec_index(S.shape[-1])
     return S[..., rows, cols] * scale
-
-
-_PSD_ROWS: dict = {}
-
-
-def psd_rows(r: int) -> np.ndarray:
-    """(r (2r + 1), r^2) matrix T: Clarabel's svec of the real embedding of hmat(x, r) is T @ x."""
-    if r not in _PSD_ROWS:
-        Z = hmat(np.eye(r * r), r)  # (r^2, r, r): Z of each coordinate vector
-        S = np.block([[Z.real, -Z.imag], [Z.imag, Z.real]])
-        _PSD_ROWS[r] = np.ascontiguousarray(_svec(S).T)
-    return _PSD_ROWS[r]
 
 
 def _smat(x: np.ndarray, n: int) -> np.ndarray:
@@ -203,18 +165,3 @@ class FreeEmbedding:
     @staticmethod
     def herm(x: np.ndarray, r: int) -> np.ndarray:
         return hermitian_from_embedding(_smat(np.asarray(x, float), 2 * r))
-
-
-class HermitianCoords:
-    """r^2 real coordinates of Z (:func:`hvec`); the PSD cone sees the structured embedding."""
-
-    @staticmethod
-    def size(r: int) -> int:
-        return r * r
-
-    coef = staticmethod(hvec)
-    psd_rows = staticmethod(psd_rows)
-
-    @staticmethod
-    def herm(x: np.ndarray, r: int) -> np.ndarray:
-        return hmat(x, r)

@@ -38,7 +38,7 @@ __all__ = ["SolveStats", "solve_status", "assert_dpp", "STAGES", "clarabel_solve
            "solver_record", "OPTIMAL", "OPTIMAL_INACCURATE", "record_timing", "plan_timing"]
 
 # Clarabel settings of every solve (its defaults otherwise); pinned so that no choice depends on
-# the machine (``direct_solve_method="auto"`` and ``max_threads=0`` would)
+# the machine (``direct_solve_method="auto"`` and ``max_threads=0`` would).
 CLARABEL_SETTINGS: dict = {"verbose": False, "direct_solve_method": "qdldl", "max_threads": 1}
 # the same settings through cvxpy (its Clarabel interface passes them on)
 CLARABEL_OPTIONS: dict = dict(CLARABEL_SETTINGS)
@@ -65,19 +65,46 @@ def _settings():
     return st
 
 
+class _Csc:
+    """The attributes Clarabel reads from a scipy CSC matrix (scipy's constructor checks cost more
+    than a small solve's set-up); :func:`clarabel_solve` falls back to scipy if Clarabel refuses it."""
+
+    has_canonical_format = True
+    has_sorted_indices = True
+
+    def __init__(self, data, indices, indptr, shape):
+        self.data, self.indices, self.indptr, self.shape = data, indices, indptr, shape
+        self.nnz = len(data)
+
+    def scipy(self):
+        return sp.csc_matrix((self.data, self.indices, self.indptr), shape=self.shape)
+
+
 @lru_cache(maxsize=256)
-def _zero_p(n: int):
-    return sp.csc_matrix((n, n))
+def _zero_p(n: int) -> _Csc:
+    return _Csc(np.zeros(0), np.zeros(0, dtype=np.int64), np.zeros(n + 1, dtype=np.int64), (n, n))
 
 
-def dense_to_csc(A: np.ndarray):
-    """A dense 2-D array as a canonical CSC matrix (nonzeros by columns), without scipy's slow conversions."""
+def dense_to_csc(A: np.ndarray) -> _Csc:
+    """A dense 2-D array as canonical CSC arrays (nonzeros by columns)."""
     A = np.asarray(A, dtype=float)
     nz = A.T != 0  # column-major scan
-    cols, rows = np.nonzero(nz)
+    _, rows = np.nonzero(nz)
     indptr = np.zeros(A.shape[1] + 1, dtype=np.int64)
     np.cumsum(np.count_nonzero(nz, axis=1), out=indptr[1:])
-    return sp.csc_matrix((A.T[nz], rows.astype(np.int64), indptr), shape=A.shape)
+    return _Csc(A.T[nz], rows.astype(np.int64), indptr, A.shape)
+
+
+_LIGHT = [True]  # Clarabel accepts _Csc (checked on the first solve)
+
+
+def _new_solver(P, q, A, b, cones):
+    if _LIGHT[0]:
+        try:
+            return clarabel.DefaultSolver(P, q, A, b, cones, _settings())
+        except (TypeError, AttributeError):  # pragma: no cover - another Clarabel version
+            _LIGHT[0] = False
+    return clarabel.DefaultSolver(P.scipy(), q, A.scipy(), b, cones, _settings())
 
 
 def clarabel_solve(q: np.ndarray, A, b: np.ndarray, cones: list) -> tuple[str, np.ndarray | None]:
@@ -87,10 +114,13 @@ def clarabel_solve(q: np.ndarray, A, b: np.ndarray, cones: list) -> tuple[str, n
     ``optimal_inaccurate`` (Clarabel's AlmostSolved: the reduced tolerances met); callers
     decide whether they accept the latter."""
     n = len(q)
-    A = dense_to_csc(A) if isinstance(A, np.ndarray) else sp.csc_matrix(A)
+    if not isinstance(A, np.ndarray):
+        A = sp.csc_matrix(A)
+        A = _Csc(A.data, A.indices.astype(np.int64), A.indptr.astype(np.int64), A.shape)
+    else:
+        A = dense_to_csc(A)
     try:
-        sol = clarabel.DefaultSolver(_zero_p(n), np.asarray(q, float), A, np.asarray(b, float), cones,
-                                     _settings()).solve()
+        sol = _new_solver(_zero_p(n), np.asarray(q, float), A, np.asarray(b, float), cones).solve()
     except BaseException as e:  # a panic inside the solver (numerical breakdown) is a failed solve
         if isinstance(e, (KeyboardInterrupt, SystemExit)):
             raise
@@ -100,7 +130,9 @@ def clarabel_solve(q: np.ndarray, A, b: np.ndarray, cones: list) -> tuple[str, n
 
 
 def solver_record() -> dict:
-    """What the plan's numbers depend on besides the mission: Clarabel settings and library versions."""
+    """What the plan's numbers depend on besides the mission: Clarabel settings, library versions,
+    the BLAS thread count planning pins (:func:`single_threaded_blas`).  No random numbers are
+    drawn while planning (the targets' seed is part of the mission), hence no seeds."""
     versions = {}
     for pkg in ("numpy", "scipy", "cvxpy", "clarabel"):
         try:
@@ -108,7 +140,7 @@ def solver_record() -> dict:
         except PackageNotFoundError:  # pragma: no cover - all are dependencies
             versions[pkg] = None
     return {"solver": "Clarabel", "clarabel_settings": dict(CLARABEL_SETTINGS), "fresh_solver_per_solve": True,
-            "random_seeds": None, "versions": versions}
+            "blas_threads": 1, "random_seeds": None, "versions": versions}
 
 # stage names used in the statistics and in benchmarks/plan_speed.py
 STAGES = ("beamforming", "alice_trajectory", "jack_trajectory", "scs")
@@ -211,3 +243,68 @@ def plan_timing(plan) -> dict:
     """``{"stage_time_s": {...}, "first_solve_incl_compile_s": s, "wall_time_s": s}`` of a plan made in this
     process by an optimising scheme; {} for other plans (benchmarks, plans read from a file)."""
     return dict(_TIMINGS.get(plan, {}))
+
+
+# --- BLAS threads ----------------------------------------------------------------------------------
+# The optimiser's linear algebra is on matrices of at most 2M x 2M: BLAS threads only cost (spinning
+# threads of two BCD runs compete for the cores) and could make sums depend on the thread count.
+# Planning therefore runs with single-threaded BLAS, whatever OPENBLAS_NUM_THREADS says; threadpoolctl
+# is used if it is installed, else the OpenBLAS libraries loaded in the process are asked directly.
+_SET = ("openblas_set_num_threads", "scipy_openblas_set_num_threads64_", "scipy_openblas_set_num_threads",
+        "openblas_set_num_threads64_")
+_GET = ("openblas_get_num_threads", "scipy_openblas_get_num_threads64_", "scipy_openblas_get_num_threads",
+        "openblas_get_num_threads64_")
+
+
+def _openblas_libs() -> list:
+    """(get, set) functions of every OpenBLAS loaded in this process (Linux: read from /proc/self/maps)."""
+    import ctypes
+
+    paths = []
+    try:
+        with open("/proc/self/maps") as f:
+            for line in f:
+                p = line.split()[-1] if line.strip() else ""
+                if "openblas" in p.lower() and p.endswith(tuple([".so"] + [f".so.{i}" for i in range(10)])) \
+                        and p not in paths:
+                    paths.append(p)
+    except OSError:  # not Linux: threadpoolctl or nothing
+        return []
+    out = []
+    for p in paths:
+        try:
+            lib = ctypes.CDLL(p)
+        except OSError:
+            continue
+        get = next((getattr(lib, n) for n in _GET if hasattr(lib, n)), None)
+        set_ = next((getattr(lib, n) for n in _SET if hasattr(lib, n)), None)
+        if get is not None and set_ is not None:
+            out.append((get, set_))
+    return out
+
+
+@contextmanager
+def single_threaded_blas():
+    """Run the block with one BLAS thread (restored afterwards); a no-op where that cannot be set."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:
+        threadpool_limits = None
+    if threadpool_limits is not None:
+        with threadpool_limits(limits=1, user_api="blas"):
+            yield
+        return
+    libs = _openblas_libs()
+    old = [get() for get, _ in libs]
+    for _, set_ in libs:
+        set_(1)
+    try:
+        yield
+    finally:
+        for (_, set_), n in zip(libs, old):
+            set_(n)
+
+
+def blas_threads() -> dict:
+    """The current BLAS thread counts by library (for the plan's record)."""
+    return {f"openblas_{i}": int(get()) for i, (get, _) in enumerate(_openblas_libs())}

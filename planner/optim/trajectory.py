@@ -42,6 +42,7 @@ from .solve import OPTIMAL, SolveStats, assert_dpp, clarabel_solve
 __all__ = ["AliceTrajectory", "JackTrajectory", "TrajectoryStep"]
 
 _PSI_MIN_M = 1e-3  # stop shrinking below this trust radius
+_STOP = "true"
 
 
 @dataclass
@@ -181,6 +182,8 @@ class _TrustRegionTrajectory:
             cand_asr = self._asr(sc, cand, other_full, W_a, W_j)
             if cand_asr > asr + 1e-12 and self._feasible(sc, cand, other_full):
                 gain = cand_asr - asr
+                if _STOP == "predicted":
+                    gain = float(np.sum(grad * (cand[1:-1] - mine[1:-1]))) / n
                 mine, asr, grad = cand, cand_asr, None
                 accepted += 1
                 if gain < sc.sca_tol:

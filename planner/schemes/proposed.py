@@ -14,7 +14,9 @@ per subproblem and iteration counts.
 
 from __future__ import annotations
 
+import multiprocessing as mp
 import os
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 
@@ -28,7 +30,7 @@ from ..optim.beam_blocks import sc_beams
 from ..optim.bcd import mrt_beams, run_bcd, warm_beams
 from ..optim.scs import choose_sensing_slots, scs_phase
 from ..optim.rates import secrecy_rates
-from ..optim.solve import SolveStats, record_timing, solver_record
+from ..optim.solve import SolveStats, record_timing, single_threaded_blas, solver_record
 from .benchmarks import _flyable_info, fhf_paths
 
 __all__ = ["Proposed", "FhfBeamforming", "initial_tracks"]
@@ -59,24 +61,82 @@ def _finish(scheme, sc, alice, jack, scs, stats, t0, extra) -> Plan:
     return record_timing(plan, {**stats.timing(), "wall_time_s": time.perf_counter() - t0})
 
 
-def _bcd_runs(sc, name, log):
-    """Algorithm 1 from every initial trajectory: (runs in the scenario's order, their SolveStats).
+def _cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
 
-    The runs are independent (each its own tracks, beams and statistics; the optimiser keeps no
-    state between solves), so they run in threads, one per core: Clarabel releases the GIL while
-    it solves.  The result is the same as running them one after the other."""
+
+def _can_fork() -> bool:
+    """A forked child is safe only from a single-threaded process that may have children."""
+    return ("fork" in mp.get_all_start_methods() and threading.current_thread() is threading.main_thread()
+            and threading.active_count() == 1 and not mp.current_process().daemon)
+
+
+def _child(conn, fn, args):  # pragma: no cover - runs in the forked child
+    try:
+        conn.send(fn(*args))
+    except BaseException:  # the parent runs the task itself
+        conn.send(None)
+    finally:
+        conn.close()
+        os._exit(0)
+
+
+def _bcd_runs(sc, name, log):
+    """Algorithm 1 from every initial trajectory: [(BcdResult, SolveStats)] in the scenario's order.
+
+    The runs are independent (each its own tracks, beams and statistics, and no solver state is
+    kept between solves), so on a multi-core machine they run in parallel: in forked child
+    processes where that is safe (their log lines are replayed here afterwards, in the scenario's
+    order), else in threads.  The result is the same as running them one after the other."""
     inits = list(sc.initial_trajectories)
 
-    def one(init):
+    def one(init, log_):
         st = SolveStats()
         a0, j0 = initial_tracks(sc, init)
-        return run_bcd(sc, init, a0, j0, st, log=log, tag=f"[{name}/{init}] "), st
+        return run_bcd(sc, init, a0, j0, st, log=log_, tag=f"[{name}/{init}] "), st
 
-    workers = min(len(inits), os.cpu_count() or 1)
-    if workers <= 1:
-        return [one(i) for i in inits]
-    with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="a2g-bcd") as pool:
-        return list(pool.map(one, inits))
+    def logged(init):
+        lines = []
+        return one(init, lines.append), lines
+
+    if len(inits) <= 1 or _cores() <= 1:
+        return [one(i, log) for i in inits]
+    if not _can_fork():
+        with ThreadPoolExecutor(max_workers=min(len(inits), _cores()), thread_name_prefix="a2g-bcd") as pool:
+            return list(pool.map(lambda i: one(i, log), inits))
+    ctx = mp.get_context("fork")
+    children = []
+    try:
+        for init in inits[1:]:
+            r, w = ctx.Pipe(duplex=False)
+            proc = ctx.Process(target=_child, args=(w, logged, (init,)), name=f"a2g-bcd-{init}")
+            proc.start()
+            w.close()
+            children.append((init, proc, r))
+        out = [one(inits[0], log)]
+        for init, proc, r in children:
+            try:
+                res = r.recv()
+            except (EOFError, OSError):
+                res = None
+            proc.join()
+            if res is None:  # the child failed: the same run here
+                out.append(one(init, log))
+                continue
+            run_st, lines = res
+            for ln in lines if log else ():
+                log(ln)
+            out.append(run_st)
+        return out
+    finally:
+        for _, proc, r in children:
+            r.close()
+            if proc.is_alive():
+                proc.terminate()
+                proc.join()
 
 
 class Proposed:
@@ -85,6 +145,10 @@ class Proposed:
     name = "proposed"
 
     def plan(self, scenario, log=None) -> Plan:
+        with single_threaded_blas():
+            return self._plan(scenario, log)
+
+    def _plan(self, scenario, log=None) -> Plan:
         sc, t0, stats = scenario, time.perf_counter(), SolveStats()
         runs = []
         for run, st in _bcd_runs(sc, self.name, log):
@@ -121,6 +185,10 @@ class FhfBeamforming:
     name = "fhf_bf"
 
     def plan(self, scenario, log=None) -> Plan:
+        with single_threaded_blas():
+            return self._plan(scenario, log)
+
+    def _plan(self, scenario, log=None) -> Plan:
         sc, t0, stats = scenario, time.perf_counter(), SolveStats()
         how: dict = {}
         alice, jack = fhf_paths(sc, how)
