@@ -59,8 +59,8 @@ def test_quick_subset_outputs_infeasible_gaps_and_cache(tmp_path, capsys):
 
 
 def test_dask_local_cluster_matches_process_pool(tmp_path):
-    """Two optimised (fhf_bf) points on one Dask worker with two threads: the same numbers as the pool
-    (the optimiser's compiled problems are per process, so planning is serialised within a worker)."""
+    """Two optimised (fhf_bf) points on one Dask worker with two threads: exactly the numbers of the
+    process pool (a plan is a function of its mission only, whatever the process solved before)."""
     distributed = pytest.importorskip("distributed")
     spec = load_figure(FIGURES_DIR / "asr_vs_pa.yaml")
     pts = [p for p in spec.points(quick=True, schemes=("fhf_bf",)) if p.series == "M = 2"][:2]
@@ -69,12 +69,10 @@ def test_dask_local_cluster_matches_process_pool(tmp_path):
     with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=True, dashboard_address=None) as cl:
         dask, st = run_points(pts, PointCache(tmp_path / "dask"), scheduler=cl.scheduler_address, quiet=True)
     assert st.computed == 2
-    # equal up to the solver's floating-point noise: a worker that re-solves a cached compiled problem
-    # (dask: both points in one process) and a fresh process (pool) differ in the last digits
     for a, b in zip(pool, dask):
         assert a["feasible"] and b["feasible"]
-        assert b["asr_bps_hz"] == pytest.approx(a["asr_bps_hz"], rel=1e-6)
-        assert b["sum_rate_bps_hz"] == pytest.approx(a["sum_rate_bps_hz"], rel=1e-6)
+        assert b["asr_bps_hz"] == a["asr_bps_hz"]
+        assert b["sum_rate_bps_hz"] == a["sum_rate_bps_hz"]
 
 
 @pytest.mark.parametrize("text,msg", [

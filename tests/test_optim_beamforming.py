@@ -156,30 +156,62 @@ def test_block_never_lowers_a_slot_rate_and_warm_start_is_monotone(small):
     assert np.all(r2 >= r_mrt - 1e-12)
 
 
-def test_failed_block_retries_then_names_the_slot(small, monkeypatch):
+def test_failed_slot_retries_then_names_the_slot(small, monkeypatch):
+    """Each slot is its own conic problem: a failed slot is retried from a perturbed start, and a
+    slot that fails twice is named (slot numbers 11..16, the third slot is 13)."""
+    from planner.optim import beamforming as bf_mod
+
     alice, jack = fhf_paths(small)
     ua, uj = alice[1:], jack[1:]
     wa0, wj0 = mrt_beams(small, ua, uj)
-    real = solve_mod.solve_status
+    real = bf_mod.clarabel_solve
 
-    # the whole-block problem always fails; the one-slot fallback works: the block recovers
-    def block_fails(problem):
-        return "infeasible_inaccurate" if len(problem.variables()) > 2 else real(problem)
+    def failing(calls_that_fail):
+        calls = {"n": 0}
 
-    monkeypatch.setattr(solve_mod, "solve_status", block_fails)
+        def solve(*args):
+            calls["n"] += 1
+            return ("infeasible_inaccurate", None) if calls["n"] in calls_that_fail else real(*args)
+        return solve
+
+    # the third slot's first solve fails, its retry (the 7th call) works: the block recovers
+    monkeypatch.setattr(bf_mod, "clarabel_solve", failing({3}))
     stats = SolveStats()
     blk = sc_beams(small, ua, uj, wa0, wj0, stats, slot_numbers=np.arange(11, 17))
-    assert stats.failures["P6"] >= 2 and np.all(np.isfinite(blk.rates_bps_hz))
+    assert stats.failures["P6"] == 1 and np.all(np.isfinite(blk.rates_bps_hz))
 
-    # slot 13 (third of the block) fails alone as well: SolverError names it
-    calls = {"n": 0}
-
-    def slot_fails(problem):
-        if len(problem.variables()) > 2:
-            return "solver_error"
-        calls["n"] += 1
-        return "infeasible" if calls["n"] in (3, 4) else real(problem)
-
-    monkeypatch.setattr(solve_mod, "solve_status", slot_fails)
+    # it fails on the retry as well: SolverError names slot 13
+    monkeypatch.setattr(bf_mod, "clarabel_solve", failing({3, 7}))
     with pytest.raises(SolverError, match=r"P6 beamforming: .* in slot 13"):
         sc_beams(small, ua, uj, wa0, wj0, SolveStats(), slot_numbers=np.arange(11, 17))
+
+
+def test_direct_slot_problems_match_the_cvxpy_formulation(small):
+    """The per-slot Clarabel data (reduced basis, free embedding) solve the same problem as the
+    cvxpy formulation of all slots: the same objective value at both solutions."""
+    from planner.optim.beamforming import solve_slots
+
+    rng = np.random.default_rng(3)
+    alice, jack = fhf_paths(small)
+    ua, uj = alice[1:], jack[1:]
+    n, m = small.n_slots, small.antennas
+    for cls, sensing in ((ScBeamforming, False), (ScsBeamforming, True)):
+        targets = np.arange(n) % small.n_targets if sensing else None
+        ch = normalised_slots(small, ua, uj, targets)
+        it = SdrIterate(_random_cov(rng, n, m, 0.5, rank=1), _random_cov(rng, n, m, 0.9, rank=1),
+                        _random_cov(rng, n, m, 0.1) if sensing else None)
+        prob = cls(n, m, ch.s_a.shape[1] if sensing else 0)
+        prob.set_point(ch, it, math.log(2))
+        assert solve_mod.solve_status(prob.problem) == "optimal"
+        ref = float(prob.problem.value)
+        new, status = solve_slots(cls, ch, it, math.log(2), SolveStats())
+        assert set(status) == {"optimal"}
+        for S, W in zip(prob._S_a, new.W_a):
+            S.value = _S(W)
+        for S, W in zip(prob._S_j, new.W_j):
+            S.value = _S(W)
+        if sensing:
+            for S, W in zip(prob._S_r, new.R):
+                S.value = _S(W)
+            assert np.all(np.real(np.trace(new.W_a + new.R, axis1=1, axis2=2)) <= 1 + 1e-7)
+        assert float(prob.problem.objective.value) == pytest.approx(ref, abs=1e-6)

@@ -58,11 +58,10 @@ def point_key(point: Point, fingerprint: str) -> str:
     return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()
 
 
-# The optimiser keeps one compiled cvxpy problem per shape per process and writes Parameter
-# values into it before each solve: two threads planning at once (a Dask worker runs several
-# tasks in threads by default) would overwrite each other's values mid-solve. Planning is
-# therefore serialised within a process; processes (pool workers, Dask worker processes)
-# give the parallelism.
+# Planning is serialised within a process: it pins the process's BLAS to one thread and may fork
+# its BCD runs onto the cores, and the flyable trajectory problems are cvxpy problems shared per
+# shape (their Parameters are set under a lock).  Processes (pool workers, Dask worker processes)
+# give the parallelism; a plan does not depend on which process made it (tests/test_determinism.py).
 _PLANNING = threading.Lock()
 
 
