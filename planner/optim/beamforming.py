@@ -1,10 +1,14 @@
 """Beamforming subproblems: SC beamforming (P6) and SCS beamforming (P13).
 
-Both are SDR + SCA + rank-one penalty problems over the slots of one block, solved as
-ONE conic problem (the slots are independent, so the sum of their objectives is
-maximised slot by slot), compiled once per shape and re-solved with new Parameter
-values (DPP).  In iteration t (the paper's t_1 / t_4), with the normalised units of
-:mod:`planner.optim.sdr` (noise 1, budgets 1) and rates in nats:
+Both are SDR + SCA + rank-one penalty problems over the slots of one block.  The slots are
+independent (the paper states P6.t_1 per slot n), so the SCA loop (:func:`sca_beamforming`)
+solves each slot's conic problem on its own, handing matrices assembled with numpy for all
+slots at once (:func:`slot_problems`) straight to a fresh Clarabel solver per slot
+(:func:`solve_slots`), in a reduced but exact basis.  :class:`ScBeamforming` and
+:class:`ScsBeamforming` are the same problems over a whole block as cvxpy (DPP) problems: the
+reference formulation the tests check the bound and the direct data against.  In iteration t
+(the paper's t_1 / t_4), with the normalised units of :mod:`planner.optim.sdr` (noise 1,
+budgets 1) and rates in nats:
 
     max  sum_n  log(g_ab^H W_a g_ab + phi_jb g_jb^H W_j g_jb [+ phi_rb g_ab^H R g_ab] + 1)
               + log(phi_je g_je^H W_j g_je [+ phi_re g_ae^H R g_ae] + 1)              (25)/(56)
@@ -25,7 +29,8 @@ eigenvector of W^(t)) folded into C:
 The constant terms (a^(t) and the W^(t) parts) do not change the maximiser and are left
 out of the conic objective.  The bound is a global minorant of the penalised rate that
 is tight at W^(t), so the penalised rate is non-decreasing over the SCA iterations
-(majorise-minimise); the driver stops when it improves by less than ``sca_tol``.
+(majorise-minimise); each slot stops when it improves by less than ``sca_tol`` (details in
+:func:`sca_beamforming`).
 """
 
 from __future__ import annotations
@@ -86,7 +91,8 @@ def _qf(g, W):
 
 
 class _SdrBeamforming:
-    """Shared structure of P6 and P13: one real PSD block per covariance and slot."""
+    """Shared structure of P6 and P13 as a cvxpy problem over n slots (the reference formulation):
+    one real PSD block per covariance and slot."""
 
     block = ""
     sensing = False

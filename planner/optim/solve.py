@@ -242,7 +242,7 @@ def record_timing(plan, timing: dict):
 def plan_timing(plan) -> dict:
     """``{"stage_time_s": {...}, "first_solve_incl_compile_s": s, "wall_time_s": s}`` of a plan made in this
     process by an optimising scheme; {} for other plans (benchmarks, plans read from a file)."""
-    return dict(_TIMINGS.get(plan, {}))
+    return dict(_TIMINGS.get(plan) or getattr(plan, "timing", None) or {})
 
 
 # --- BLAS threads ----------------------------------------------------------------------------------

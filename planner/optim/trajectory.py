@@ -17,6 +17,10 @@ inner approximation of (3) (a convex function lies above its tangent), so every
 iterate keeps the UAVs apart; when |H_a - H_j| >= d_min, (3) cannot bind (reading 11)
 and the linearisation is switched off (g = 0, c = -1) instead of restricting steps.
 
+Without dynamics limits the SOCP is assembled as Clarabel data directly
+(:meth:`_TrustRegionTrajectory.direct_data`); the flyable plans' version (the C2-spline cones of
+:mod:`planner.dynamics`) is a cvxpy problem compiled once per shape.
+
 Beyond the paper's fixed shrink factor (psi <- r psi every iteration): a step is accepted
 only if the true ASR (the model) improves; a rejected step shrinks psi by r and is
 retried, an accepted one keeps psi.  Every accepted step is therefore an ascent step
@@ -42,7 +46,6 @@ from .solve import OPTIMAL, SolveStats, assert_dpp, clarabel_solve
 __all__ = ["AliceTrajectory", "JackTrajectory", "TrajectoryStep"]
 
 _PSI_MIN_M = 1e-3  # stop shrinking below this trust radius
-_STOP = "true"
 
 
 @dataclass
@@ -182,8 +185,6 @@ class _TrustRegionTrajectory:
             cand_asr = self._asr(sc, cand, other_full, W_a, W_j)
             if cand_asr > asr + 1e-12 and self._feasible(sc, cand, other_full):
                 gain = cand_asr - asr
-                if _STOP == "predicted":
-                    gain = float(np.sum(grad * (cand[1:-1] - mine[1:-1]))) / n
                 mine, asr, grad = cand, cand_asr, None
                 accepted += 1
                 if gain < sc.sca_tol:

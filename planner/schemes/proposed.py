@@ -57,8 +57,13 @@ def _finish(scheme, sc, alice, jack, scs, stats, t0, extra) -> Plan:
     solver = {**extra, **stats.to_dict(), **scs.info,
               "rank_one_residual_w_a": scs.residual_a.tolist(), "rank_one_residual_w_j": scs.residual_j.tolist(),
               "beam_warm_start": sc.beam_warm_start, "numerics": solver_record()}
-    plan = Plan(scheme, sc, alice, jack, scs.W_a, scs.W_j, scs.R_r, scs.w_a, scs.w_j, scs.targets, solver)
-    return record_timing(plan, {**stats.timing(), "wall_time_s": time.perf_counter() - t0})
+    timing = {**stats.timing(), "wall_time_s": time.perf_counter() - t0}
+    args = (scheme, sc, alice, jack, scs.W_a, scs.W_j, scs.R_r, scs.w_a, scs.w_j, scs.targets, solver)
+    try:  # a Plan that carries its (unsaved) wall times itself
+        plan = Plan(*args, timing=timing)
+    except TypeError:
+        plan = Plan(*args)
+    return record_timing(plan, timing)
 
 
 def _cores() -> int:
