@@ -400,18 +400,26 @@ def solve_slots(cls, ch: NormalisedSlots, it: SdrIterate, kappa_nats: float, sta
     q, A, b, cones, (Qa, Qj, Qr), (ra, rj, rr) = slot_problems(cls, ch, it, kappa_nats)
     out = it.copy() if cls.sensing else SdrIterate(it.W_a.copy(), it.W_j.copy(), None)
     status = []
-    C = COORDS
-    na, nj = C.size(ra), C.size(rj)
+    X = np.zeros_like(q)
+    use = np.zeros(ch.n, dtype=bool)
     for i in range(ch.n):
         st, x = clarabel_solve(q[i], A[i], b[i], cones)
         stats.record(cls.block, st)
         status.append(st)
-        if x is None or st != OPTIMAL and not accept_inaccurate:
-            continue
-        out.W_a[i] = Qa[i] @ C.herm(x[:na], ra) @ np.conj(Qa[i].T)
-        out.W_j[i] = Qj[i] @ C.herm(x[na:na + nj], rj) @ np.conj(Qj[i].T)
+        if x is not None and (st == OPTIMAL or accept_inaccurate):
+            X[i], use[i] = x, True
+    if np.any(use):
+        C = COORDS
+        na, nj, nr = C.size(ra), C.size(rj), C.size(rr) if rr else 0
+
+        def cov(Q, x, r):  # Q Z Q^H of the solved slots
+            Qu = Q[use]
+            return np.einsum("nmr,nrs,nks->nmk", Qu, C.herm(x[use], r), np.conj(Qu))
+
+        out.W_a[use] = cov(Qa, X[:, :na], ra)
+        out.W_j[use] = cov(Qj, X[:, na:na + nj], rj)
         if cls.sensing:
-            out.R[i] = Qr[i] @ C.herm(x[na + nj:na + nj + C.size(rr)], rr) @ np.conj(Qr[i].T)
+            out.R[use] = cov(Qr, X[:, na + nj:na + nj + nr], rr)
     return out, status
 
 
