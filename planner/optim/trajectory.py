@@ -25,7 +25,7 @@ Beyond the paper's fixed shrink factor (psi <- r psi every iteration): a step is
 only if the true ASR (the model) improves; a rejected step shrinks psi by r and is
 retried, an accepted one keeps psi, or enlarges it to psi / r (at most
 ``solver.trust_radius_m``) when its true gain is at least 3/4 of the linear model's (the
-usual trust-region rule: case 1 ends 0.005 bps/Hz higher within the 20 BCD iterations).
+usual trust-region rule: a radius that only shrank within a block made the BCD crawl).
 Every accepted step is therefore an ascent step and the block is monotone.
 """
 
