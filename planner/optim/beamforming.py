@@ -44,7 +44,7 @@ import numpy as np
 
 from ..errors import SolverError
 from .sdr import FreeEmbedding, NormalisedSlots, embed, embed_outer, hermitian_from_embedding
-from .solve import OPTIMAL, OPTIMAL_INACCURATE, SolveStats, assert_dpp, clarabel_solve
+from .solve import OPTIMAL, OPTIMAL_INACCURATE, SolveStats, assert_dpp, clarabel_solve, dense_to_csc_batch
 
 __all__ = ["ScBeamforming", "ScsBeamforming", "SENSING_MARGIN", "SdrIterate"]
 
@@ -402,8 +402,8 @@ def solve_slots(cls, ch: NormalisedSlots, it: SdrIterate, kappa_nats: float, sta
     status = []
     X = np.zeros_like(q)
     use = np.zeros(ch.n, dtype=bool)
-    for i in range(ch.n):
-        st, x = clarabel_solve(q[i], A[i], b[i], cones)
+    for i, Ai in enumerate(dense_to_csc_batch(A)):
+        st, x = clarabel_solve(q[i], Ai, b[i], cones)
         stats.record(cls.block, st)
         status.append(st)
         if x is not None and (st == OPTIMAL or accept_inaccurate):

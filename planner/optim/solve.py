@@ -95,6 +95,26 @@ def dense_to_csc(A: np.ndarray) -> _Csc:
     return _Csc(A.T[nz], rows.astype(np.int64), indptr, A.shape)
 
 
+def dense_to_csc_batch(A: np.ndarray) -> list:
+    """(n, rows, cols) dense -> n CSC matrices, as :func:`dense_to_csc` of each (one pass over all)."""
+    A = np.asarray(A, dtype=float)
+    n, rows, cols = A.shape
+    At = np.ascontiguousarray(np.swapaxes(A, 1, 2))  # (n, cols, rows): column-major per slot
+    mask = At != 0
+    counts = np.count_nonzero(mask, axis=2)  # (n, cols)
+    _, _, r = np.nonzero(mask)  # ordered by slot, column, row
+    data = At[mask]
+    r = r.astype(np.int64)
+    ends = np.cumsum(counts.sum(axis=1))
+    out = []
+    for i in range(n):
+        lo = 0 if i == 0 else int(ends[i - 1])
+        indptr = np.zeros(cols + 1, dtype=np.int64)
+        np.cumsum(counts[i], out=indptr[1:])
+        out.append(_Csc(data[lo:ends[i]], r[lo:ends[i]], indptr, (rows, cols)))
+    return out
+
+
 _LIGHT = [True]  # Clarabel accepts _Csc (checked on the first solve)
 
 
@@ -110,11 +130,13 @@ def _new_solver(P, q, A, b, cones):
 def clarabel_solve(q: np.ndarray, A, b: np.ndarray, cones: list) -> tuple[str, np.ndarray | None]:
     """min q^T x  s.t.  A x + s = b, s in ``cones``: (cvxpy-style status, x or None).
 
-    ``A``: dense array or sparse matrix.  ``x`` is returned for ``optimal`` and
+    ``A``: dense array, sparse matrix or the result of :func:`dense_to_csc`.  ``x`` is returned for ``optimal`` and
     ``optimal_inaccurate`` (Clarabel's AlmostSolved: the reduced tolerances met); callers
     decide whether they accept the latter."""
     n = len(q)
-    if not isinstance(A, np.ndarray):
+    if isinstance(A, _Csc):
+        pass
+    elif not isinstance(A, np.ndarray):
         A = sp.csc_matrix(A)
         A = _Csc(A.data, A.indices.astype(np.int64), A.indptr.astype(np.int64), A.shape)
     else:
