@@ -1,10 +1,14 @@
 """Beamforming subproblems: SC beamforming (P6) and SCS beamforming (P13).
 
-Both are SDR + SCA + rank-one penalty problems over the slots of one block, solved as
-ONE conic problem (the slots are independent, so the sum of their objectives is
-maximised slot by slot), compiled once per shape and re-solved with new Parameter
-values (DPP).  In iteration t (the paper's t_1 / t_4), with the normalised units of
-:mod:`planner.optim.sdr` (noise 1, budgets 1) and rates in nats:
+Both are SDR + SCA + rank-one penalty problems over the slots of one block.  The slots are
+independent (the paper states P6.t_1 per slot n), so the SCA loop (:func:`sca_beamforming`)
+solves each slot's conic problem on its own, handing matrices assembled with numpy for all
+slots at once (:func:`slot_problems`) straight to a fresh Clarabel solver per slot
+(:func:`solve_slots`), in a reduced but exact basis.  :class:`ScBeamforming` and
+:class:`ScsBeamforming` are the same problems over a whole block as cvxpy (DPP) problems: the
+reference formulation the tests check the bound and the direct data against.  In iteration t
+(the paper's t_1 / t_4), with the normalised units of :mod:`planner.optim.sdr` (noise 1,
+budgets 1) and rates in nats:
 
     max  sum_n  log(g_ab^H W_a g_ab + phi_jb g_jb^H W_j g_jb [+ phi_rb g_ab^H R g_ab] + 1)
               + log(phi_je g_je^H W_j g_je [+ phi_re g_ae^H R g_ae] + 1)              (25)/(56)
@@ -25,7 +29,8 @@ eigenvector of W^(t)) folded into C:
 The constant terms (a^(t) and the W^(t) parts) do not change the maximiser and are left
 out of the conic objective.  The bound is a global minorant of the penalised rate that
 is tight at W^(t), so the penalised rate is non-decreasing over the SCA iterations
-(majorise-minimise); the driver stops when it improves by less than ``sca_tol``.
+(majorise-minimise); each slot stops when it improves by less than ``sca_tol`` (details in
+:func:`sca_beamforming`).
 """
 
 from __future__ import annotations
@@ -34,18 +39,24 @@ import math
 from dataclasses import dataclass
 from functools import lru_cache
 
-import cvxpy as cp
+import clarabel
 import numpy as np
 
 from ..errors import SolverError
-from .sdr import NormalisedSlots, embed, embed_outer, hermitian_from_embedding
-from .solve import SolveStats, assert_dpp
+from .sdr import FreeEmbedding, NormalisedSlots, embed, embed_outer, hermitian_from_embedding
+from .solve import OPTIMAL, OPTIMAL_INACCURATE, SolveStats, assert_dpp, clarabel_solve, dense_to_csc_batch
 
 __all__ = ["ScBeamforming", "ScsBeamforming", "SENSING_MARGIN", "SdrIterate"]
 
 # zeta >= Gamma (1 + SENSING_MARGIN) inside P13, so that the rank-one extraction (which drops
 # Jack's lambda_2 part) cannot push the transmitted beams below Gamma (0.0004 dB).
 SENSING_MARGIN = 1e-4
+
+COORDS = FreeEmbedding  # the coordinates of every covariance in the direct formulation
+# per-slot SCA stopping (see sca_beamforming): a slot goes on while it gains _SLOT_TOL * sca_tol, or
+# while the block's mean gains sca_tol and the slot still gains _SLOT_FROZEN * sca_tol
+_SLOT_TOL = 0.2
+_SLOT_FROZEN = 0.01
 
 
 @dataclass
@@ -80,12 +91,15 @@ def _qf(g, W):
 
 
 class _SdrBeamforming:
-    """Shared structure of P6 and P13: one real PSD block per covariance and slot."""
+    """Shared structure of P6 and P13 as a cvxpy problem over n slots (the reference formulation):
+    one real PSD block per covariance and slot."""
 
     block = ""
     sensing = False
 
     def __init__(self, n_slots: int, antennas: int, n_constrained: int = 0):
+        import cvxpy as cp  # the reference formulation only; the SCA loop builds Clarabel data directly
+
         n, m = n_slots, antennas
         self.n_slots, self.antennas, self.n_constrained = n, m, n_constrained
         dim = (2 * m) ** 2
@@ -199,13 +213,18 @@ def sca_beamforming(cls, ch: NormalisedSlots, start: SdrIterate, merit, *, rank_
     """The SCA loop (t_1 of Algorithm 1, or t_4) on a block of slots.
 
     ``merit(it) -> (n,)``: the true per-slot rate (bps/Hz, no [.]^+, from the model) minus
-    the rank penalty, which the iterations cannot decrease.  A failed solve is retried once
-    from a perturbed start; if that fails too, the slots are solved one by one to name the
-    slot that fails (:class:`SolverError`), and the block continues if none does.
-    Returns the last iterate and statistics.
+    the rank penalty, which the iterations cannot decrease.  The block's problem is a sum of
+    independent per-slot problems (the paper's P6.t_1 is stated per slot n), so each slot runs
+    its own SCA (:func:`solve_slots`, the same optimum as the joint problem).  A slot goes on
+    while the block's mean merit gains ``sca_tol`` (the joint criterion, so no slot stops
+    earlier than in the joint formulation) unless the slot itself gains less than
+    ``_SLOT_FROZEN * sca_tol``, and beyond that while its own merit gains ``_SLOT_TOL * sca_tol``
+    (slots still climbing are converged further: better beams per BCD iteration, at the cost of
+    solves of those slots only); at most ``sca_max_iter`` iterations.
+    A failed slot solve is retried once from a perturbed start; if that fails too,
+    :class:`SolverError` names the slot.  Returns the last iterate and statistics
+    (``merit_bps_hz``: the block's mean merit after each iteration).
     """
-    kc = ch.s_a.shape[1] if cls.sensing else 0
-    prob = cls.compiled(ch.n, ch.g_ab.shape[1], kc)
     kappa = rank_penalty * math.log(2.0)  # bps/Hz -> nats per normalised power unit
     it = start.copy()
     m_it = merit(it)
@@ -214,21 +233,194 @@ def sca_beamforming(cls, ch: NormalisedSlots, start: SdrIterate, merit, *, rank_
     # the start need not satisfy P13's sensing constraint (54b); a slot may only fall back to a
     # point that does (the solver's iterates do), else a better-rate infeasible start would win
     keepable = sensing_feasible(ch, it) if cls.sensing else np.ones(ch.n, dtype=bool)
+    active = np.ones(ch.n, dtype=bool)
     for _ in range(sca_max_iter):
-        new = _solve_block(prob, cls, ch, it, kappa, stats, slot_numbers)
+        idx = np.flatnonzero(active)
+        if idx.size == 0:
+            break
+        sub = _solve_all(cls, _take_slots(ch, idx), _take_iterate(it, idx), kappa, stats, slot_numbers[idx])
+        new = it.copy()
+        new.W_a[idx], new.W_j[idx] = sub.W_a, sub.W_j
+        if new.R is not None:
+            new.R[idx] = sub.R
         n_iter += 1
         m_new = merit(new)
         # MM cannot lower a slot's merit; a solver inexactness that does keeps the slot's old point
-        worse = (m_new < m_it - 1e-9) & keepable
-        keepable = np.ones(ch.n, dtype=bool)
+        worse = (m_new < m_it - 1e-9) & keepable & active
+        keepable[idx] = True
         if np.any(worse):
             new = _merge(new, it, worse)
             m_new = np.where(worse, m_it, m_new)
+        gain = m_new - m_it
         it, m_it = new, m_new
         history.append(float(np.mean(m_it)))
-        if history[-1] - history[-2] < sca_tol:
-            break
+        block_going = history[-1] - history[-2] >= sca_tol
+        active &= (gain >= _SLOT_TOL * sca_tol) | (block_going & (gain >= _SLOT_FROZEN * sca_tol))
     return it, {"iterations": n_iter, "merit_bps_hz": history}
+
+
+def _solve_all(cls, ch, it, kappa, stats, slot_numbers) -> SdrIterate:
+    """One SCA iteration on every slot.
+
+    A slot whose solve is not ``optimal`` is retried once from a perturbed start; on the retry
+    an ``optimal_inaccurate`` solution (Clarabel's reduced tolerances, about 1e-8 away from its
+    full ones) is used: the caller's test on the model's merit keeps the slot's old point if it
+    is worse.  Any other status of the retry raises :class:`SolverError` naming the slot."""
+    out, status = solve_slots(cls, ch, it, kappa, stats)
+    bad = np.flatnonzero([st != OPTIMAL for st in status])
+    if bad.size:
+        retry, status2 = solve_slots(cls, _take_slots(ch, bad), _take_iterate(it, bad).perturbed(), kappa, stats,
+                                     accept_inaccurate=True)
+        for k, i in enumerate(bad):
+            if status2[k] not in (OPTIMAL, OPTIMAL_INACCURATE):
+                raise SolverError(f"{cls.block} beamforming: Clarabel status {status2[k]!r} in slot "
+                                  f"{int(slot_numbers[i])} (first attempt {status[i]!r}, retried from a perturbed start)")
+        out.W_a[bad], out.W_j[bad] = retry.W_a, retry.W_j
+        if out.R is not None:
+            out.R[bad] = retry.R
+    return out
+
+
+def _outer(v):
+    return v[..., :, None] * np.conj(v[..., None, :])
+
+
+def _basis(vectors) -> np.ndarray:
+    """(n, M, r) orthonormal bases whose span contains the given (n, M) vectors (Householder QR, r <= M)."""
+    V = np.stack(vectors, axis=-1)
+    return np.linalg.qr(V, mode="reduced")[0]
+
+
+def _proj(Q, g):
+    """Q^H g per slot: (n, M, r), (n, M) -> (n, r)."""
+    return np.einsum("nmr,nm->nr", np.conj(Q), g)
+
+
+def slot_problems(cls, ch: NormalisedSlots, it: SdrIterate, kappa_nats: float):
+    """The conic data of (P6.t_1)/(P13.t_4) at the point ``it``, one problem per slot.
+
+    The same problem as the cvxpy formulation of :class:`ScBeamforming`/:class:`ScsBeamforming`
+    (whose ``set_point`` defines the coefficients), written for Clarabel directly and in a
+    smaller but exact parameterisation: every term that involves W_a is a quadratic form in
+    g_ab, g_ae, p_a (and s_a), plus tr W_a; projecting W_a onto the span of those vectors keeps
+    the quadratic forms and lowers the trace, so (with kappa > 0) every optimum lies in that
+    span (likewise W_j: g_jb, g_je, p_j, s_j; R: g_ab, g_ae, s_a).  Each covariance is therefore
+    ``Q Z Q^H`` with an orthonormal basis Q (M x r, r = min(M, number of vectors)) and Z an r x r
+    Hermitian PSD variable, read (as in the cvxpy formulation) from a free real PSD 2r x 2r matrix
+    (:class:`planner.optim.sdr.FreeEmbedding`).
+
+    Returns ``(q, A, b, cones, bases, sizes)``: q (n, nv), A (n, rows, nv), b (n, rows).
+    """
+    m = ch.g_ab.shape[1]
+    sensing = cls.sensing
+    kc = ch.s_a.shape[1] if sensing else 0
+    R = it.R if sensing else np.zeros_like(it.W_a)
+    eve_total = _qf(ch.g_ae, it.W_a) + ch.phi_je * _qf(ch.g_je, it.W_j) + ch.phi_re * _qf(ch.g_ae, R) + 1.0
+    bob_in = ch.phi_jb * _qf(ch.g_jb, it.W_j) + ch.phi_rb * _qf(ch.g_ab, R) + 1.0
+    b_ = (1.0 / eve_total)[:, None, None]  # (27)/(58) in nats
+    c_ = (1.0 / bob_in)[:, None, None]  # (28)/(59)
+    bob_t = _qf(ch.g_ab, it.W_a) + bob_in
+    eve_t = ch.phi_je * _qf(ch.g_je, it.W_j) + ch.phi_re * _qf(ch.g_ae, R) + 1.0
+    sb, se = (1.0 / bob_t)[:, None, None], (1.0 / eve_t)[:, None, None]
+    pa, pj = _principal(it.W_a), _principal(it.W_j)
+    sa = [ch.s_a[:, k] for k in range(kc)]
+    sj = [ch.s_j[:, k] for k in range(kc)]
+    Qa = _basis([ch.g_ab, ch.g_ae, pa] + sa)
+    Qj = _basis([ch.g_jb, ch.g_je, pj] + sj)
+    Qr = _basis([ch.g_ab, ch.g_ae] + sa) if sensing else None
+    ra, rj = Qa.shape[-1], Qj.shape[-1]
+    rr = Qr.shape[-1] if sensing else 0
+    n = ch.n
+    C = COORDS
+    na, nj, nr = C.size(ra), C.size(rj), C.size(rr) if rr else 0
+    ia, ij, ir = slice(0, na), slice(na, na + nj), slice(na + nj, na + nj + nr)
+    itb, ite = na + nj + nr, na + nj + nr + 1
+    nv = ite + 1
+
+    def rank1(Q, g, scale=1.0):
+        return C.coef(scale * _outer(_proj(Q, g)))
+
+    def pen(Q, p):
+        r = Q.shape[-1]
+        return C.coef(kappa_nats * (np.eye(r)[None] - _outer(_proj(Q, p))))
+
+    q = np.zeros((n, nv))
+    q[:, ia] = rank1(Qa, ch.g_ae, b_) + pen(Qa, pa)
+    q[:, ij] = rank1(Qj, ch.g_je, b_ * ch.phi_je) + rank1(Qj, ch.g_jb, c_ * ch.phi_jb) + pen(Qj, pj)
+    if sensing:
+        q[:, ir] = rank1(Qr, ch.g_ae, b_ * ch.phi_re) + rank1(Qr, ch.g_ab, c_ * ch.phi_rb)
+    q[:, itb] = q[:, ite] = -1.0
+    dpsd = [r * (2 * r + 1) for r in (ra, rj, rr) if r]
+    n_lin = 2 + kc
+    rows = n_lin + 6 + sum(dpsd)
+    A = np.zeros((n, rows, nv))
+    b = np.zeros((n, rows))
+    A[:, 0, ij] = C.coef(np.eye(rj))  # tr W_j <= 1  (24c)/(54d)
+    b[:, 0] = 1.0
+    A[:, 1, ia] = C.coef(np.eye(ra))  # tr W_a [+ tr R] <= 1  (24b)/(54c)
+    if sensing:
+        A[:, 1, ir] = C.coef(np.eye(rr))
+    b[:, 1] = 1.0
+    for k in range(kc):  # zeta_k / Gamma >= 1 + margin  (54b)
+        A[:, 2 + k, ia] = -rank1(Qa, sa[k])
+        A[:, 2 + k, ij] = -rank1(Qj, sj[k])
+        A[:, 2 + k, ir] = -rank1(Qr, sa[k])
+        b[:, 2 + k] = -(1.0 + SENSING_MARGIN)
+    e = n_lin  # (t_b, 1, bob + one_b) in K_exp: t_b <= log(bob + one_b)
+    A[:, e, itb] = -1.0
+    b[:, e + 1] = 1.0
+    A[:, e + 2, ia] = -rank1(Qa, ch.g_ab, sb)
+    A[:, e + 2, ij] = -rank1(Qj, ch.g_jb, sb * ch.phi_jb)
+    if sensing:
+        A[:, e + 2, ir] = -rank1(Qr, ch.g_ab, sb * ch.phi_rb)
+    b[:, e + 2] = 1.0 / bob_t
+    e += 3  # (t_e, 1, eve + one_e)
+    A[:, e, ite] = -1.0
+    b[:, e + 1] = 1.0
+    A[:, e + 2, ij] = -rank1(Qj, ch.g_je, se * ch.phi_je)
+    if sensing:
+        A[:, e + 2, ir] = -rank1(Qr, ch.g_ae, se * ch.phi_re)
+    b[:, e + 2] = 1.0 / eve_t
+    row = e + 3
+    for r, cols in ((ra, ia), (rj, ij), (rr, ir)):
+        if r:
+            T = C.psd_rows(r)
+            A[:, row:row + len(T), cols] = -T
+            row += len(T)
+    cones = [clarabel.NonnegativeConeT(n_lin), clarabel.ExponentialConeT(), clarabel.ExponentialConeT()]
+    cones += [clarabel.PSDTriangleConeT(2 * r) for r in (ra, rj, rr) if r]
+    return q, A, b, cones, (Qa, Qj, Qr), (ra, rj, rr)
+
+
+def solve_slots(cls, ch: NormalisedSlots, it: SdrIterate, kappa_nats: float, stats: SolveStats,
+                accept_inaccurate: bool = False):
+    """Solve the per-slot problems of :func:`slot_problems`: (new iterate, status per slot).
+
+    A slot whose solve fails keeps its incoming point in the returned iterate."""
+    q, A, b, cones, (Qa, Qj, Qr), (ra, rj, rr) = slot_problems(cls, ch, it, kappa_nats)
+    out = it.copy() if cls.sensing else SdrIterate(it.W_a.copy(), it.W_j.copy(), None)
+    status = []
+    X = np.zeros_like(q)
+    use = np.zeros(ch.n, dtype=bool)
+    for i, Ai in enumerate(dense_to_csc_batch(A)):
+        st, x = clarabel_solve(q[i], Ai, b[i], cones)
+        stats.record(cls.block, st)
+        status.append(st)
+        if x is not None and (st == OPTIMAL or accept_inaccurate):
+            X[i], use[i] = x, True
+    if np.any(use):
+        C = COORDS
+        na, nj, nr = C.size(ra), C.size(rj), C.size(rr) if rr else 0
+
+        def cov(Q, x, r):  # Q Z Q^H of the solved slots
+            Qu = Q[use]
+            return np.einsum("nmr,nrs,nks->nmk", Qu, C.herm(x[use], r), np.conj(Qu))
+
+        out.W_a[use] = cov(Qa, X[:, :na], ra)
+        out.W_j[use] = cov(Qj, X[:, na:na + nj], rj)
+        if cls.sensing:
+            out.R[use] = cov(Qr, X[:, na + nj:na + nj + nr], rr)
+    return out, status
 
 
 def sensing_feasible(ch: NormalisedSlots, it: SdrIterate, rtol: float = 1e-9) -> np.ndarray:
@@ -247,36 +439,10 @@ def _merge(new: SdrIterate, old: SdrIterate, use_old: np.ndarray) -> SdrIterate:
                       None if new.R is None else np.where(k, old.R, new.R))
 
 
-def _solve_block(prob, cls, ch, it, kappa, stats, slot_numbers) -> SdrIterate:
-    status = prob.solve_at(ch, it, kappa, stats)
-    if status == cp.OPTIMAL:
-        return prob.read()
-    status2 = prob.solve_at(ch, it.perturbed(), kappa, stats)
-    if status2 == cp.OPTIMAL:
-        return prob.read()
-    # name the failing slot: solve the slots one at a time (compiled once for shape n = 1)
-    single = cls.compiled(1, prob.antennas, prob.n_constrained)
-    parts = []
-    for i in range(ch.n):
-        ch_i = _slice_slots(ch, i)
-        it_i = _slice_iterate(it, i)
-        st = single.solve_at(ch_i, it_i, kappa, stats)
-        if st != cp.OPTIMAL:
-            st = single.solve_at(ch_i, it_i.perturbed(), kappa, stats)
-        if st != cp.OPTIMAL:
-            raise SolverError(f"{cls.block} beamforming: Clarabel status {st!r} in slot {int(slot_numbers[i])} "
-                              f"(block status {status!r}, retried from a perturbed start)")
-        parts.append(single.read())
-    return SdrIterate(np.concatenate([p.W_a for p in parts]), np.concatenate([p.W_j for p in parts]),
-                      None if parts[0].R is None else np.concatenate([p.R for p in parts]))
+def _take_slots(ch: NormalisedSlots, idx) -> NormalisedSlots:
+    return NormalisedSlots(ch.g_ab[idx], ch.g_ae[idx], ch.g_jb[idx], ch.g_je[idx], ch.phi_jb, ch.phi_je,
+                           ch.phi_rb, ch.phi_re, ch.s_a[idx], ch.s_j[idx])
 
 
-def _slice_slots(ch: NormalisedSlots, i: int) -> NormalisedSlots:
-    sl = slice(i, i + 1)
-    return NormalisedSlots(ch.g_ab[sl], ch.g_ae[sl], ch.g_jb[sl], ch.g_je[sl], ch.phi_jb, ch.phi_je,
-                           ch.phi_rb, ch.phi_re, ch.s_a[sl], ch.s_j[sl])
-
-
-def _slice_iterate(it: SdrIterate, i: int) -> SdrIterate:
-    sl = slice(i, i + 1)
-    return SdrIterate(it.W_a[sl], it.W_j[sl], None if it.R is None else it.R[sl])
+def _take_iterate(it: SdrIterate, idx) -> SdrIterate:
+    return SdrIterate(it.W_a[idx], it.W_j[idx], None if it.R is None else it.R[idx])

@@ -17,13 +17,16 @@ node is scaled by ``sqrt(P / sigma_q^2)`` (so the noise is 1); the sensing vecto
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
 from ..model import channel, distance_m, steering_vector
 
-__all__ = ["embed", "embed_outer", "hermitian_from_embedding", "NormalisedSlots", "normalised_slots"]
+__all__ = ["embed", "embed_outer", "hermitian_from_embedding", "NormalisedSlots", "normalised_slots",
+           "FreeEmbedding"]
 
 
 def embed(H: np.ndarray) -> np.ndarray:
@@ -106,3 +109,59 @@ def normalised_slots(sc, alice_m, jack_m, targets=None) -> NormalisedSlots:
         s_j = steering_vector(uj, sc.h_j_m, g, M, s) * np.sqrt(
             sc.p_j_max_w / (sc.gamma_w * distance_m(uj, sc.h_j_m, g) ** 2))[..., None]
     return NormalisedSlots(g_ab, g_ae, g_jb, g_je, sc.phi_jb, sc.phi_je, sc.phi_rb, sc.phi_re, s_a, s_j)
+
+
+# --- Clarabel's coordinates for the direct formulation (planner.optim.beamforming) -------------------
+# A real symmetric n x n S is the vector svec(S): its upper triangle by columns, off-diagonal entries
+# times sqrt2 (Clarabel's PSDTriangleConeT layout), so <C, S> = svec(C) . svec(S).
+
+
+@lru_cache(maxsize=None)
+def _svec_index(n: int):
+    """Rows, columns and scale of Clarabel's svec of an n x n symmetric matrix (upper triangle by columns)."""
+    rows, cols = np.triu_indices(n)  # row-major upper triangle ...
+    order = np.lexsort((rows, cols))  # ... re-ordered by columns
+    rows, cols = rows[order], cols[order]
+    return rows, cols, np.where(rows == cols, 1.0, math.sqrt(2))
+
+
+def _svec(S: np.ndarray) -> np.ndarray:
+    rows, cols, scale = _svec_index(S.shape[-1])
+    return S[..., rows, cols] * scale
+
+
+def _smat(x: np.ndarray, n: int) -> np.ndarray:
+    """Inverse of :func:`_svec`: (..., n (n + 1) / 2) -> (..., n, n) symmetric."""
+    rows, cols, scale = _svec_index(n)
+    v = x / scale
+    S = np.zeros(x.shape[:-1] + (n, n))
+    S[..., rows, cols] = v
+    S[..., cols, rows] = v
+    return S
+
+
+def _real_block(H: np.ndarray) -> np.ndarray:
+    """0.5 [[Hr, -Hi], [Hi, Hr]] of (..., r, r) Hermitian H: <this, S> = Re tr(H W) for W read from S."""
+    Hr, Hi = H.real, H.imag
+    return 0.5 * np.concatenate([np.concatenate([Hr, -Hi], -1), np.concatenate([Hi, Hr], -1)], -2)
+
+
+class FreeEmbedding:
+    """Coordinates of the cvxpy formulation: a free real PSD S (2r x 2r, Clarabel svec) per
+    covariance, W read from it by :func:`hermitian_from_embedding` (any PSD S gives a PSD W)."""
+
+    @staticmethod
+    def size(r: int) -> int:
+        return r * (2 * r + 1)
+
+    @staticmethod
+    def coef(H: np.ndarray) -> np.ndarray:
+        return _svec(_real_block(np.asarray(H)))
+
+    @staticmethod
+    def psd_rows(r: int) -> np.ndarray:
+        return np.eye(r * (2 * r + 1))
+
+    @staticmethod
+    def herm(x: np.ndarray, r: int) -> np.ndarray:
+        return hermitian_from_embedding(_smat(np.asarray(x, float), 2 * r))
