@@ -193,6 +193,13 @@ def mission_upper_bound(sc) -> float:
 
 def certificate(plan) -> dict:
     """The certificate section of a plan file: both bounds and the plan's gaps to them."""
+    from .optim.solve import single_threaded_blas
+
+    with single_threaded_blas():
+        return _certificate(plan)
+
+
+def _certificate(plan) -> dict:
     targets = np.asarray(plan.targets)
     ub = slot_upper_bounds(plan.scenario, plan.alice_slots_m, plan.jack_slots_m, targets)
     asr = plan.asr_bps_hz

@@ -14,6 +14,7 @@ import tempfile
 from pathlib import Path
 
 from .errors import A2GError
+from .parallel import fork_map
 from .plan import Plan
 from .schemes import get_scheme
 
@@ -32,13 +33,30 @@ def stderr_logger(quiet: bool):
 
 
 def run_schemes(scenario, names, log=None) -> list[Plan]:
-    """Plan ``scenario`` with each named scheme (names validated before any work starts)."""
-    schemes = [get_scheme(n) for n in names]
+    """Plan ``scenario`` with each named scheme (names validated before any work starts).
+
+    The schemes are independent, so they run on all cores (:func:`planner.parallel.fork_map`),
+    each with its certificate; a worker's progress lines are printed when it is done.  The
+    plans are the same as one after the other.
+    """
+    for n in names:
+        get_scheme(n)
+    parent = os.getpid()
+
+    def one(name):
+        lines: list[str] = []
+        here = log if os.getpid() == parent else (lines.append if log else None)
+        if here:
+            here(f"[{name}] planning {scenario.name} ...")
+        plan = get_scheme(name).plan(scenario, log=here)
+        plan.certificate  # noqa: B018 - computed where the plan was (in parallel), kept by the plan
+        return plan, lines
+
     plans = []
-    for s in schemes:
-        if log:
-            log(f"[{s.name}] planning {scenario.name} ...")
-        plans.append(s.plan(scenario, log=log))
+    for plan, lines in fork_map(one, names):
+        for line in lines:
+            log(line)
+        plans.append(plan)
     return plans
 
 
@@ -130,7 +148,8 @@ def write_outputs(plans, out_dir: str | Path) -> list[Path]:
                             s["sensing_slots"]])
 
     atomic_write(out / "summary.csv", summary_csv)
-    atomic_write(out / "trajectories.png", lambda t: plot_trajectories(plans, t))
-    atomic_write(out / "secrecy-rates.png", lambda t: plot_secrecy_rates(plans, t))
-    written += [out / "summary.csv", out / "trajectories.png", out / "secrecy-rates.png"]
+    # the two plots render in parallel (about 1 s each), each into its own temporary file
+    pngs = [(out / "trajectories.png", plot_trajectories), (out / "secrecy-rates.png", plot_secrecy_rates)]
+    fork_map(lambda job: atomic_write(job[0], lambda t: job[1](plans, t)), pngs)
+    written += [out / "summary.csv"] + [p for p, _ in pngs]
     return written

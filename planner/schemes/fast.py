@@ -31,6 +31,7 @@ from ..model import constraint_violations, sensing_gain
 from ..optim.fast_beams import beams_at, sc_optimum, scs_optimum, slot_channels
 from ..optim.fast_search import LATTICE_CELLS, MACRO_STEPS, lattice_paths, refine
 from ..optim.fast_socp import CLARABEL_SETTINGS, TrackProgram
+from ..optim.solve import single_threaded_blas
 from ..sensing_slots import select_sensing_slots, weighted_distance
 from ..plan import Plan
 from ..reference import CUBIC, Reference
@@ -73,6 +74,10 @@ class Fast:
     name = "fast"
 
     def plan(self, scenario, log=None) -> Plan:
+        with single_threaded_blas():  # sums must not depend on the machine's BLAS thread count
+            return self._plan(scenario, log)
+
+    def _plan(self, scenario, log=None) -> Plan:
         sc, t0 = scenario, time.perf_counter()
         solves: dict = {}
         times: dict = {}
