@@ -12,10 +12,11 @@ Two bounds come with every plan (docs/plan-format.md, "certificate"):
 * **Over every feasible trajectory** (``mission_upper_bound_bps_hz``): slot by slot, the
   largest rate over all positions each UAV can occupy at slot n (the lens of
   points within n V_max dt of its start and (N - n) V_max dt of its end; acceleration
-  limits and separation only shrink it), relaxed further: Jack's AN as strong at Eve
-  as from his closest reachable point and absent at Bob; Alice's channel gains and the
-  alignment of her Bob and Eve channels bounded over boxes of her lens (branch and
-  bound).  In the N_s = K delta_ns sensing slots Alice may spend part p of P_a as AN
+  limits and separation only shrink it), relaxed further: Jack's AN bounded over boxes
+  of his lens and intervals of his beam angle (at Eve at most its largest value there,
+  at Bob at least what the least aligned channels of the box force), reduced to a few
+  dominating (Bob, Eve) noise pairs; Alice's channel gains and the alignment of her Bob
+  and Eve channels bounded over boxes of her lens (branch and bound).  In the N_s = K delta_ns sensing slots Alice may spend part p of P_a as AN
   (bounded over intervals of p); the bound adds the N_s largest sensing-slot gains.
 
 Both bounds hold for every scheme and every plan of the scenario; tests/test_certificate.py
@@ -26,16 +27,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from .model import distance_m
 from .optim.fast_beams import BOUND_SLACK, _rate, alice_side, combine, jack_side, sc_upper_bound, scs_upper_bound
-from .trajectory import closest_reachable_points
 
 __all__ = ["slot_upper_bounds", "mission_upper_bound", "certificate", "METHOD"]
 
 METHOD = ("per slot at the plan's positions: interval bound over Jack's full-power Pareto family (SC slots), "
           "branch and bound over the joint AN frontier and Alice's AN fraction (SCS slots, sensing constraint "
-          "dropped); mission: slot-decoupled branch and bound over each slot's reachable lens with Jack's best "
-          "jamming at Eve and none at Bob")
+          "dropped); mission: slot-decoupled branch and bound over boxes of each UAV's reachable lens and "
+          "intervals of Jack's beam angle")
 
 
 _SLOT_CACHE: dict[tuple, np.ndarray] = {}  # (scenario, positions, targets) -> bounds: FHF and FHF+BF share tracks
@@ -100,26 +99,73 @@ def _box_distances(lo, hi, node, h):
     return (np.sqrt(np.sum((near - node) ** 2, -1) + h * h), np.sqrt(np.sum((far - node) ** 2, -1) + h * h))
 
 
-def _alice_box_bound(sc, lo, hi, x_e_jack, p_grid: int = 0):
-    """Bound of the rate over Alice boxes (n, B, 2) with Jack's Eve-side noise factor (n, 1)
-    and none at Bob; ``p_grid`` > 0: also over Alice's AN fraction p in that many intervals."""
+def _alice_box_bound(sc, lo, hi, pairs, p_grid: int = 0):
+    """Bound of the rate over Alice boxes (n, B, 2) and Jack's (x_b, x_e) pairs (n, P, 2) (every
+    Jack design is dominated by a pair: more noise at Bob, less at Eve); ``p_grid`` > 0: also
+    over Alice's AN fraction p in that many intervals (AN at Bob >= 0, at Eve <= p_hi P_a)."""
     M, s, beta = sc.antennas, sc.spacing_wavelengths, sc.beta
     dab_lo, dab_hi = _box_distances(lo, hi, np.asarray(sc.bob_m, float), sc.h_a_m)
     dae_lo, dae_hi = _box_distances(lo, hi, np.asarray(sc.eve_m, float), sc.h_a_m)
-    a0_hi = sc.p_a_max_w * M * beta / (sc.noise_bob_w * dab_lo**2)
-    b0_lo = sc.p_a_max_w * M * beta / (sc.noise_eve_w * dae_hi**2)
-    re_hi = sc.phi_re * sc.p_a_max_w * M * beta / (sc.noise_eve_w * dae_lo**2)
+    a0_hi = (sc.p_a_max_w * M * beta / (sc.noise_bob_w * dab_lo**2))[..., None]
+    b0_lo = (sc.p_a_max_w * M * beta / (sc.noise_eve_w * dae_hi**2))[..., None]
+    re_hi = (sc.phi_re * sc.p_a_max_w * M * beta / (sc.noise_eve_w * dae_lo**2))[..., None]
     H = sc.h_a_m
     delta_lo = H / dae_hi - H / dab_lo  # cos(theta_e) - cos(theta_b)
     delta_hi = H / dae_lo - H / dab_hi
-    c2 = _fejer_min(delta_lo, delta_hi, M, s)
+    c2 = _fejer_min(delta_lo, delta_hi, M, s)[..., None]
+    x_b, x_e = pairs[:, None, :, 0], pairs[:, None, :, 1]  # (n, 1, P)
     if p_grid == 0:
-        return _rate(a0_hi, b0_lo / x_e_jack, c2)
+        return _rate(a0_hi / x_b, b0_lo / x_e, c2).max(axis=-1)
     e = np.linspace(0.0, 1.0, p_grid + 1)
     p_lo, p_hi = e[:-1], e[1:]
-    q = (1.0 - p_lo)[None, None, :]  # signal power; the AN at Bob is >= 0, at Eve <= p_hi P_a (all of it there)
-    x_e = x_e_jack[..., None] + p_hi[None, None, :] * re_hi[..., None]
-    return _rate(q * a0_hi[..., None], q * b0_lo[..., None] / x_e, c2[..., None]).max(axis=-1)
+    q = (1.0 - p_lo)  # signal power
+    xe = x_e[..., None] + p_hi * re_hi[..., None]
+    return _rate(q * a0_hi[..., None] / x_b[..., None], q * b0_lo[..., None] / xe, c2[..., None]).max(axis=(-1, -2))
+
+
+def _jack_pairs(sc, n_pairs: int, grid: int = 24, t_steps: int = 64) -> np.ndarray:
+    """(N, P, 2) pairs (x_b_lo, x_e_hi) dominating every Jack design of slot n: any reachable
+    position (boxes of his lens) and any beam.  On a box, J_e <= its largest value, J_b >= its
+    smallest and the alignment c2_j >= its minimum (so t_zf >= t_lo); a beam with
+    |u_e^H x|^2 = cos^2 t has q_e <= J_e cos^2 t and q_b >= J_b sin^2(t_zf - t) (0 past t_zf).
+    The pairs are binned by x_e (log scale): a bin's pair has its largest x_e and the smallest
+    x_b of every candidate with at least its smallest x_e."""
+    M, s, beta = sc.antennas, sc.spacing_wavelengths, sc.beta
+    start, end = np.asarray(sc.jack_start_m, float), np.asarray(sc.jack_end_m, float)
+    d = sc.v_max_mps * sc.dt_s
+    lo, hi, r1, r2 = _lens_boxes(start, end, sc.n_slots, d, grid)
+    out = _outside(lo, hi, start, r1) | _outside(lo, hi, end, r2)
+    djb_lo, djb_hi = _box_distances(lo, hi, np.asarray(sc.bob_m, float), sc.h_j_m)
+    dje_lo, dje_hi = _box_distances(lo, hi, np.asarray(sc.eve_m, float), sc.h_j_m)
+    je_hi = sc.phi_je * sc.p_j_max_w * M * beta / (sc.noise_eve_w * dje_lo**2)
+    jb_lo = sc.phi_jb * sc.p_j_max_w * M * beta / (sc.noise_bob_w * djb_hi**2)
+    H = sc.h_j_m
+    c2_lo = _fejer_min(H / dje_hi - H / djb_lo, H / dje_lo - H / djb_hi, M, s)
+    tz_lo = np.arcsin(np.sqrt(np.clip(c2_lo, 0.0, 1.0)))
+    t = np.linspace(0.0, np.pi / 2, t_steps + 1)
+    x_e = 1.0 + je_hi[..., None] * np.cos(t[:-1]) ** 2  # (N, B, T)
+    x_b = 1.0 + jb_lo[..., None] * np.sin(np.clip(tz_lo[..., None] - t[1:], 0.0, None)) ** 2
+    x_e = np.where(out[..., None], 1.0, x_e).reshape(sc.n_slots, -1)  # outside the lens: dominated
+    x_b = np.where(out[..., None], np.inf, x_b).reshape(sc.n_slots, -1)
+    pairs = np.empty((sc.n_slots, n_pairs, 2))
+    for i in range(sc.n_slots):  # per slot: sort, running minimum, bins (N rows of a few thousand)
+        order = np.argsort(-x_e[i], kind="stable")
+        xe, xb = x_e[i][order], np.minimum.accumulate(x_b[i][order])  # xb[k]: least x_b with x_e >= xe[k]
+        edges = np.geomspace(xe[-1], xe[0], n_pairs + 1)
+        # bin g = [edges[g], edges[g+1]]: x_e <= edges[g+1]; x_b >= min over candidates with x_e >= edges[g]
+        k = np.searchsorted(-xe, -edges[:-1], side="right") - 1  # last index with xe >= edges[g]
+        pairs[i, :, 0] = xb[np.clip(k, 0, len(xb) - 1)]
+        pairs[i, :, 1] = edges[1:]
+    pairs[:, -1, 1] = x_e.max(axis=1)  # the top edge exactly (geomspace rounding)
+    return pairs
+
+
+def _merge_pairs(pairs: np.ndarray, k: int) -> np.ndarray:
+    """Groups of ``k`` consecutive bins as one pair that dominates them: the group's largest
+    x_e and its smallest x_b (the first bin's; x_b grows with the bins' x_e)."""
+    n, p, _ = pairs.shape
+    g = pairs[:, : p - p % k].reshape(n, -1, k, 2)
+    return np.stack([g[..., 0].min(axis=2), g[..., 1].max(axis=2)], axis=-1)
 
 
 def _lens_boxes(start, end, n_slots, d, grid):
@@ -141,7 +187,7 @@ def _outside(lo, hi, centre, radius):
     return np.linalg.norm(near - centre, axis=-1) > radius[:, None] * (1 + 1e-12) + 1e-9
 
 
-def _lens_bound(sc, x_e_jack, p_grid: int, grid: int = 16, keep: int = 48, rounds: int = 8) -> np.ndarray:
+def _lens_bound(sc, pairs, p_grid: int, grid: int = 16, keep: int = 48, rounds: int = 8) -> np.ndarray:
     """(N,) bound of Alice's rate over her lens per slot (branch and bound on boxes)."""
     start, end = np.asarray(sc.alice_start_m, float), np.asarray(sc.alice_end_m, float)
     d = sc.v_max_mps * sc.dt_s
@@ -149,9 +195,8 @@ def _lens_bound(sc, x_e_jack, p_grid: int, grid: int = 16, keep: int = 48, round
     n = sc.n_slots
     settled = np.full(n, -np.inf)
     corners = np.array([[0, 0], [0, 1], [1, 0], [1, 1]], float) / 2
-    xe = x_e_jack[:, None]
     for r in range(rounds + 1):
-        b = _alice_box_bound(sc, lo, hi, xe, p_grid)
+        b = _alice_box_bound(sc, lo, hi, pairs, p_grid)
         b = np.where(_outside(lo, hi, start, r1) | _outside(lo, hi, end, r2), -np.inf, b)
         if r == rounds:
             break
@@ -169,13 +214,10 @@ _MISSION_CACHE: dict[str, float] = {}  # scenario text -> bound (a pure function
 
 
 def _mission_bound(sc) -> float:
-    d = sc.v_max_mps * sc.dt_s
-    # Jack's strongest AN at Eve: from his closest reachable point to Eve in each slot
-    near = closest_reachable_points(sc.jack_start_m, sc.jack_end_m, sc.eve_m, sc.n_slots, d)[1:]
-    dje = distance_m(near, sc.h_j_m, sc.eve_m)
-    x_e = 1.0 + sc.phi_je * sc.p_j_max_w * sc.antennas * sc.beta / (sc.noise_eve_w * dje**2)
-    sc_b = _lens_bound(sc, x_e, 0)
-    scs_b = np.maximum(_lens_bound(sc, x_e, 32), sc_b) if sc.n_sensing else sc_b
+    pairs = _jack_pairs(sc, 32)
+    sc_b = _lens_bound(sc, pairs, 0)
+    # sensing slots: a coarser (still dominating) set of pairs, times Alice's AN fraction in 12 intervals
+    scs_b = np.maximum(_lens_bound(sc, _merge_pairs(pairs, 4), 12), sc_b) if sc.n_sensing else sc_b
     gain = np.sort(scs_b - sc_b)[::-1][:sc.n_sensing]
     total = (float(np.sum(sc_b)) + float(np.sum(gain))) / sc.n_slots
     return total * (1 + BOUND_SLACK)
