@@ -9,13 +9,16 @@ reference formulations the tests check the direct matrices against).
 Determinism: a plan must be a function of the mission only.  Every solve builds a fresh
 Clarabel solver with the fixed settings :data:`CLARABEL_SETTINGS` (single-threaded QDLDL);
 cvxpy's default ``warm_start=True`` would instead keep the solver of a compiled problem and
-only ``update()`` its data, and Clarabel then reuses the equilibration of the first data it
-saw, so a solve depended on what the process had solved before.  :func:`solver_record`
+only ``update()`` its data, and an updated Clarabel solver does not return what a fresh one
+returns (the equilibration and set-up of the data it was built with are kept: a P6 slot
+problem solved after another one moved by 7e-6), so a solve depended on what the process had
+solved before with that compiled problem.  :func:`solver_record`
 writes these settings and the library versions into the plan.
 
 Only ``optimal`` counts as success: ``optimal_inaccurate`` and every other status are
 failures that the caller retries from a perturbed start before raising
-:class:`planner.errors.SolverError` naming the block and the slot.
+:class:`planner.errors.SolverError` naming the block and the slot (a beamforming slot's
+retry may use an ``optimal_inaccurate`` solution: the model's merit test still guards it).
 """
 
 from __future__ import annotations
