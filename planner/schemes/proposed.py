@@ -28,6 +28,8 @@ from ..plan import Plan
 from ..trajectory import straight_trajectory
 from ..optim.beam_blocks import sc_beams
 from ..optim.bcd import mrt_beams, run_bcd, warm_beams
+from ..optim.beamforming import _SLOT_FROZEN, _SLOT_TOL
+from ..optim.trajectory import _GROW_RATIO
 from ..optim.scs import choose_sensing_slots, scs_phase
 from ..optim.rates import secrecy_rates
 from ..optim.solve import SolveStats, record_timing, single_threaded_blas, solver_record
@@ -56,7 +58,9 @@ def _finish(scheme, sc, alice, jack, scs, stats, t0, extra) -> Plan:
     beside the plan, :func:`planner.optim.solve.plan_timing`)."""
     solver = {**extra, **stats.to_dict(), **scs.info,
               "rank_one_residual_w_a": scs.residual_a.tolist(), "rank_one_residual_w_j": scs.residual_j.tolist(),
-              "beam_warm_start": sc.beam_warm_start, "numerics": solver_record()}
+              "beam_warm_start": sc.beam_warm_start,
+              "numerics": {**solver_record(), "sca_slot_rule": {"own_gain_factor": _SLOT_TOL, "frozen_factor": _SLOT_FROZEN},
+                           "trust_growth_ratio": _GROW_RATIO}}
     timing = {**stats.timing(), "wall_time_s": time.perf_counter() - t0}
     args = (scheme, sc, alice, jack, scs.W_a, scs.W_j, scs.R_r, scs.w_a, scs.w_j, scs.targets, solver)
     try:  # a Plan that carries its (unsaved) wall times itself
