@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import sys
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -78,8 +79,9 @@ def _cores() -> int:
 
 
 def _can_fork() -> bool:
-    """A forked child is safe only from a single-threaded process that may have children."""
-    return ("fork" in mp.get_all_start_methods() and threading.current_thread() is threading.main_thread()
+    """A forked child is safe only from a single-threaded process that may have children (and on
+    Linux: macOS's system libraries do not survive a fork reliably)."""
+    return (sys.platform.startswith("linux") and threading.current_thread() is threading.main_thread()
             and threading.active_count() == 1 and not mp.current_process().daemon)
 
 
