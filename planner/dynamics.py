@@ -185,7 +185,7 @@ class _Reach:
         try:
             with warnings.catch_warnings():  # "inaccurate" near the feasibility edge: the status says it
                 warnings.simplefilter("ignore", UserWarning)
-                self.problem.solve(solver=cp.CLARABEL)
+                self.problem.solve(solver=cp.CLARABEL, warm_start=False)  # a fresh solver: no history
         except cp.SolverError:
             return False
         return self.problem.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)

@@ -89,7 +89,7 @@ class _FlyableTrack:
         p["sep_g"].value, p["sep_c"].value = np.zeros((n - 1, 2)), -np.ones(n - 1)
         track = None
         for rnd in range(_SEP_ROUNDS if sep else 1):
-            self.problem.solve(solver=cp.CLARABEL)
+            self.problem.solve(solver=cp.CLARABEL, warm_start=False)  # a fresh solver: no history (optim.solve)
             if self.problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or self.U.value is None:
                 raise SolverError(f"{what} ({uav}): Clarabel status {self.problem.status!r} on the flyable track "
                                   f"(limits a_max {sc.a_max_mps2}, j_max {sc.j_max_mps3})")

@@ -69,3 +69,17 @@ def test_a_fresh_process_gives_the_same_bytes(mission):
     out = subprocess.run([sys.executable, "-c", SCRIPT, str(MISSIONS / "case1.yaml"), json.dumps(OVERRIDES)],
                          capture_output=True, text=True, cwd=ROOT, env=env, check=True, timeout=300)
     assert json.loads(out.stdout) == here
+
+
+def test_flyable_plans_do_not_depend_on_what_was_solved_before():
+    """The flyable paths (planner.flyable, planner.dynamics) and the flyable trajectory blocks are cvxpy
+    problems compiled once per shape: each solve has a fresh Clarabel solver too."""
+    from planner.scenario import load_scenario
+
+    base = load_scenario(MISSIONS / "case1-flyable.yaml")
+    small = {"timing.t_s": 6, "uav.alice_end_m": [30, 0], "uav.jack_end_m": [30, 0], "radio.antennas": 2,
+             "sensing.delta_ns": 1, "solver.bcd_max_iter": 3}
+    sc = base.with_overrides(small)
+    first = _plans(sc)
+    _plans(base.with_overrides({**small, "ground.eve_m": [30, 45]}))
+    assert _plans(sc) == first
