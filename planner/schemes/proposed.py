@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import sys
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -28,6 +29,8 @@ from ..plan import Plan
 from ..trajectory import straight_trajectory
 from ..optim.beam_blocks import sc_beams
 from ..optim.bcd import mrt_beams, run_bcd, warm_beams
+from ..optim.beamforming import _SLOT_FROZEN, _SLOT_TOL
+from ..optim.trajectory import _GROW_RATIO
 from ..optim.scs import choose_sensing_slots, scs_phase
 from ..optim.rates import secrecy_rates
 from ..optim.solve import SolveStats, record_timing, single_threaded_blas, solver_record
@@ -56,7 +59,9 @@ def _finish(scheme, sc, alice, jack, scs, stats, t0, extra) -> Plan:
     beside the plan, :func:`planner.optim.solve.plan_timing`)."""
     solver = {**extra, **stats.to_dict(), **scs.info,
               "rank_one_residual_w_a": scs.residual_a.tolist(), "rank_one_residual_w_j": scs.residual_j.tolist(),
-              "beam_warm_start": sc.beam_warm_start, "numerics": solver_record()}
+              "beam_warm_start": sc.beam_warm_start,
+              "numerics": {**solver_record(), "sca_slot_rule": {"own_gain_factor": _SLOT_TOL, "frozen_factor": _SLOT_FROZEN},
+                           "trust_growth_ratio": _GROW_RATIO}}
     timing = {**stats.timing(), "wall_time_s": time.perf_counter() - t0}
     args = (scheme, sc, alice, jack, scs.W_a, scs.W_j, scs.R_r, scs.w_a, scs.w_j, scs.targets, solver)
     try:  # a Plan that carries its (unsaved) wall times itself
@@ -74,8 +79,9 @@ def _cores() -> int:
 
 
 def _can_fork() -> bool:
-    """A forked child is safe only from a single-threaded process that may have children."""
-    return ("fork" in mp.get_all_start_methods() and threading.current_thread() is threading.main_thread()
+    """A forked child is safe only from a single-threaded process that may have children (and on
+    Linux: macOS's system libraries do not survive a fork reliably)."""
+    return (sys.platform.startswith("linux") and threading.current_thread() is threading.main_thread()
             and threading.active_count() == 1 and not mp.current_process().daemon)
 
 
