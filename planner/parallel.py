@@ -47,13 +47,21 @@ def _worker(conn, fn, item):  # pragma: no cover - runs in the forked child
         os._exit(0)
 
 
-def fork_map(fn, items, workers: int | None = None) -> list:
+def fork_map(fn, items, workers: int | None = None, threads: bool = False) -> list:
     """[fn(item) for item in items] on up to ``workers`` cores (default: all): this process takes
-    items from the front of the queue while forked children work on the next ones; results in order."""
+    items from the front of the queue while forked children work on the next ones; results in order.
+    Where forking is not safe: threads if ``threads`` (work that releases the GIL), else in turn."""
     items = list(items)
     n = min(len(items), workers or cores())
-    if n <= 1 or not can_fork():
+    if n <= 1:
         return [fn(it) for it in items]
+    if not can_fork():
+        if not threads:
+            return [fn(it) for it in items]
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(max_workers=n, thread_name_prefix="a2g-worker") as pool:
+            return list(pool.map(fn, items))
     ctx = mp.get_context("fork")
     results: list = [None] * len(items)
     done = [False] * len(items)

@@ -13,7 +13,7 @@ import sys
 
 import pytest
 
-import planner.schemes.proposed as proposed_mod
+from planner import parallel
 from planner.schemes import get_scheme
 
 from .conftest import MISSIONS, ROOT
@@ -55,10 +55,10 @@ def test_same_bytes_whatever_was_solved_before(case1, mission, monkeypatch):
     assert solver["numerics"]["clarabel_settings"]["max_threads"] == 1
     assert "wall_time_s" not in solver and "stage_time_s" not in solver
     # the BCD runs of the initial trajectories: serial, in threads, in forked children
-    monkeypatch.setattr(proposed_mod, "_cores", lambda: 1)
+    monkeypatch.setattr(parallel, "cores", lambda: 1)
     serial = get_scheme("proposed").plan(mission).to_json()
-    monkeypatch.setattr(proposed_mod, "_cores", lambda: 2)
-    monkeypatch.setattr(proposed_mod, "_can_fork", lambda: False)
+    monkeypatch.setattr(parallel, "cores", lambda: 2)
+    monkeypatch.setattr(parallel, "can_fork", lambda: False)
     threads = get_scheme("proposed").plan(mission).to_json()
     assert serial == threads == first["proposed"]
 

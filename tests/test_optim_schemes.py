@@ -8,7 +8,6 @@ import pytest
 from planner.beams import covariance
 from planner.errors import InfeasibleSensingError
 from planner.model import distance_m, evaluate_slots
-from planner.optim.solve import plan_timing
 from planner.plan import Plan
 from planner.schemes import DEFAULT_SCHEMES, SCHEMES, get_scheme
 
@@ -62,7 +61,7 @@ def test_solver_statistics(plans):
     assert s["sc_asr_bps_hz"] == max(r["asr_bps_hz"] for r in s["initial_trajectories"])
     # wall times are kept beside the plan, not in its file (the file is a function of the mission only)
     assert "stage_time_s" not in s and "wall_time_s" not in s
-    timing = plan_timing(plans[0]["proposed"])
+    timing = plans[0]["proposed"].timing
     assert set(timing["stage_time_s"]) == {"beamforming", "alice_trajectory", "jack_trajectory", "scs"}
     assert s["numerics"]["clarabel_settings"]["max_threads"] == 1
     assert s["conic_solves"]["P6"] >= 1 and s["conic_solves"]["P13"] >= 1

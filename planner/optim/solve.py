@@ -26,7 +26,6 @@ from __future__ import annotations
 import threading
 import time
 import warnings
-import weakref
 from importlib.metadata import PackageNotFoundError, version
 from collections import defaultdict
 from contextlib import contextmanager
@@ -255,21 +254,6 @@ class SolveStats:
 
 
 # wall times of the plans made in this process, by plan object (Plan is frozen, and its file holds no times)
-_TIMINGS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
-
-
-def record_timing(plan, timing: dict):
-    """Attach the wall times of a scheme run to ``plan`` (read back with :func:`plan_timing`)."""
-    _TIMINGS[plan] = dict(timing)
-    return plan
-
-
-def plan_timing(plan) -> dict:
-    """``{"stage_time_s": {...}, "first_solve_incl_compile_s": s, "wall_time_s": s}`` of a plan made in this
-    process by an optimising scheme; {} for other plans (benchmarks, plans read from a file)."""
-    return dict(_TIMINGS.get(plan) or getattr(plan, "timing", None) or {})
-
-
 # --- BLAS threads ----------------------------------------------------------------------------------
 # The optimiser's linear algebra is on matrices of at most 2M x 2M: BLAS threads only cost (spinning
 # threads of two BCD runs compete for the cores) and could make sums depend on the thread count.

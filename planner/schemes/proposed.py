@@ -14,17 +14,13 @@ per subproblem and iteration counts.
 
 from __future__ import annotations
 
-import multiprocessing as mp
-import os
-import sys
-import threading
 import time
-from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
 from ..beams import covariance
 from ..errors import SolverError
+from ..parallel import fork_map
 from ..plan import Plan
 from ..trajectory import straight_trajectory
 from ..optim.beam_blocks import sc_beams
@@ -33,7 +29,7 @@ from ..optim.beamforming import _SLOT_FROZEN, _SLOT_TOL
 from ..optim.trajectory import _GROW_RATIO
 from ..optim.scs import choose_sensing_slots, scs_phase
 from ..optim.rates import secrecy_rates
-from ..optim.solve import SolveStats, record_timing, single_threaded_blas, solver_record
+from ..optim.solve import SolveStats, single_threaded_blas, solver_record
 from .benchmarks import _flyable_info, fhf_paths
 
 __all__ = ["Proposed", "FhfBeamforming", "initial_tracks"]
@@ -56,7 +52,7 @@ def initial_tracks(sc, name: str):
 
 def _finish(scheme, sc, alice, jack, scs, stats, t0, extra) -> Plan:
     """The Plan; its ``solver`` section is a function of the mission only (the wall times are kept
-    beside the plan, :func:`planner.optim.solve.plan_timing`)."""
+    ``Plan.timing``)."""
     solver = {**extra, **stats.to_dict(), **scs.info,
               "rank_one_residual_w_a": scs.residual_a.tolist(), "rank_one_residual_w_j": scs.residual_j.tolist(),
               "beam_warm_start": sc.beam_warm_start,
@@ -64,90 +60,33 @@ def _finish(scheme, sc, alice, jack, scs, stats, t0, extra) -> Plan:
                            "trust_growth_ratio": _GROW_RATIO}}
     timing = {**stats.timing(), "wall_time_s": time.perf_counter() - t0}
     args = (scheme, sc, alice, jack, scs.W_a, scs.W_j, scs.R_r, scs.w_a, scs.w_j, scs.targets, solver)
-    try:  # a Plan that carries its (unsaved) wall times itself
-        plan = Plan(*args, timing=timing)
-    except TypeError:
-        plan = Plan(*args)
-    return record_timing(plan, timing)
-
-
-def _cores() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):  # pragma: no cover - not Linux
-        return os.cpu_count() or 1
-
-
-def _can_fork() -> bool:
-    """A forked child is safe only from a single-threaded process that may have children (and on
-    Linux: macOS's system libraries do not survive a fork reliably)."""
-    return (sys.platform.startswith("linux") and threading.current_thread() is threading.main_thread()
-            and threading.active_count() == 1 and not mp.current_process().daemon)
-
-
-def _child(conn, fn, args):  # pragma: no cover - runs in the forked child
-    try:
-        conn.send(fn(*args))
-    except BaseException:  # the parent runs the task itself
-        conn.send(None)
-    finally:
-        conn.close()
-        os._exit(0)
+    return Plan(*args, timing=timing)  # wall times travel with the plan, never into its file
 
 
 def _bcd_runs(sc, name, log):
     """Algorithm 1 from every initial trajectory: [(BcdResult, SolveStats)] in the scenario's order.
 
     The runs are independent (each its own tracks, beams and statistics, and no solver state is
-    kept between solves), so on a multi-core machine they run in parallel: in forked child
-    processes where that is safe (their log lines are replayed here afterwards, in the scenario's
-    order), else in threads.  The result is the same as running them one after the other."""
+    kept between solves), so on a multi-core machine they run in parallel
+    (:func:`planner.parallel.fork_map`: forked children where that is safe, else threads); the
+    first run logs as it goes, the others' lines are replayed afterwards in the scenario's order.
+    The result is the same as running them one after the other."""
     inits = list(sc.initial_trajectories)
+    first = inits[0] if inits else None
 
-    def one(init, log_):
+    def one(init):
+        lines: list[str] = []
+        log_ = log if init == first else (lines.append if log else None)
         st = SolveStats()
         a0, j0 = initial_tracks(sc, init)
-        return run_bcd(sc, init, a0, j0, st, log=log_, tag=f"[{name}/{init}] "), st
+        return run_bcd(sc, init, a0, j0, st, log=log_, tag=f"[{name}/{init}] "), st, lines
 
-    def logged(init):
-        lines = []
-        return one(init, lines.append), lines
-
-    if len(inits) <= 1 or _cores() <= 1:
-        return [one(i, log) for i in inits]
-    if not _can_fork():
-        with ThreadPoolExecutor(max_workers=min(len(inits), _cores()), thread_name_prefix="a2g-bcd") as pool:
-            return list(pool.map(lambda i: one(i, log), inits))
-    ctx = mp.get_context("fork")
-    children = []
-    try:
-        for init in inits[1:]:
-            r, w = ctx.Pipe(duplex=False)
-            proc = ctx.Process(target=_child, args=(w, logged, (init,)), name=f"a2g-bcd-{init}")
-            proc.start()
-            w.close()
-            children.append((init, proc, r))
-        out = [one(inits[0], log)]
-        for init, proc, r in children:
-            try:
-                res = r.recv()
-            except (EOFError, OSError):
-                res = None
-            proc.join()
-            if res is None:  # the child failed: the same run here
-                out.append(one(init, log))
-                continue
-            run_st, lines = res
-            for ln in lines if log else ():
-                log(ln)
-            out.append(run_st)
-        return out
-    finally:
-        for _, proc, r in children:
-            r.close()
-            if proc.is_alive():
-                proc.terminate()
-                proc.join()
+    out = []
+    for run, st, lines in fork_map(one, inits, threads=True):
+        for ln in lines:
+            log(ln)
+        out.append((run, st))
+    return out
 
 
 class Proposed:
