@@ -123,7 +123,7 @@ def _alice_box_bound(sc, lo, hi, pairs, p_grid: int = 0):
     return _rate(q * a0_hi[..., None] / x_b[..., None], q * b0_lo[..., None] / xe, c2[..., None]).max(axis=(-1, -2))
 
 
-def _jack_pairs(sc, n_pairs: int, grid: int = 24, t_steps: int = 64) -> np.ndarray:
+def _jack_pairs(sc, n_pairs: int, grid: int = 20, t_steps: int = 48) -> np.ndarray:
     """(N, P, 2) pairs (x_b_lo, x_e_hi) dominating every Jack design of slot n: any reachable
     position (boxes of his lens) and any beam.  On a box, J_e <= its largest value, J_b >= its
     smallest and the alignment c2_j >= its minimum (so t_zf >= t_lo); a beam with

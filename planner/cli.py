@@ -9,8 +9,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from .outputs import (atomic_write, check_out_dir, format_summary, make_out_dir, run_schemes, stderr_logger,  # noqa: F401
-                      write_outputs)  # noqa: F401 (re-exported for callers of the old names)
+from .outputs import (atomic_write, check_out_dir, format_summary, make_out_dir, prepare_outputs,  # noqa: F401
+                      run_schemes, stderr_logger, write_outputs)  # noqa: F401 (re-exported for callers of the old names)
 from .scenario import load_scenario
 from .schemes import DEFAULT_SCHEMES, SCHEMES
 
@@ -37,7 +37,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     out = Path(args.out)
     check_out_dir(out)
     names = args.scheme or list(DEFAULT_SCHEMES)
-    plans = run_schemes(sc, names, stderr_logger(args.quiet))
+    plans = run_schemes(sc, names, stderr_logger(args.quiet), while_waiting=prepare_outputs)
     files = write_outputs(plans, out)
     print(format_summary(plans))
     print(f"wrote {len(files)} files to {out}/")

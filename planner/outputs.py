@@ -16,9 +16,9 @@ from pathlib import Path
 from .errors import A2GError
 from .parallel import fork_map
 from .plan import Plan
-from .schemes import get_scheme
+from .schemes import SCHEMES, get_scheme
 
-__all__ = ["run_schemes", "write_outputs", "format_summary", "stderr_logger", "atomic_write", "check_out_dir",
+__all__ = ["run_schemes", "write_outputs", "prepare_outputs", "format_summary", "stderr_logger", "atomic_write", "check_out_dir",
            "make_out_dir"]
 
 
@@ -32,15 +32,18 @@ def stderr_logger(quiet: bool):
     return log
 
 
-def run_schemes(scenario, names, log=None) -> list[Plan]:
+def run_schemes(scenario, names, log=None, while_waiting=None) -> list[Plan]:
     """Plan ``scenario`` with each named scheme (names validated before any work starts).
 
-    The schemes are independent, so they run on all cores (:func:`planner.parallel.fork_map`),
-    each with its certificate; a worker's progress lines are printed when it is done.  The
-    plans are the same as one after the other.
+    The schemes are independent, so they run on all cores (:func:`planner.parallel.fork_map`);
+    a worker's progress lines are printed when it is done.  This process also computes the
+    certificates of its own plans while the workers plan (the bounds are cached per scenario
+    and per track, so FHF+BF's comes for free after FHF's).  The plans are the same as one
+    after the other.  ``while_waiting()`` runs here if this process is done before the workers.
     """
     for n in names:
-        get_scheme(n)
+        if n not in SCHEMES:
+            get_scheme(n)  # the one-line error
     parent = os.getpid()
 
     def one(name):
@@ -49,11 +52,12 @@ def run_schemes(scenario, names, log=None) -> list[Plan]:
         if here:
             here(f"[{name}] planning {scenario.name} ...")
         plan = get_scheme(name).plan(scenario, log=here)
-        plan.certificate  # noqa: B018 - computed where the plan was (in parallel), kept by the plan
+        if os.getpid() == parent:
+            plan.certificate  # noqa: B018 - while the workers plan
         return plan, lines
 
     plans = []
-    for plan, lines in fork_map(one, names):
+    for plan, lines in fork_map(one, names, while_waiting=while_waiting):
         for line in lines:
             log(line)
         plans.append(plan)
@@ -119,6 +123,11 @@ def make_out_dir(out: Path, flag: str = "-o/--out") -> None:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise A2GError(f"{flag}: got {str(out)!r}; allowed: a directory that can be created ({e.strerror})") from None
+
+
+def prepare_outputs() -> None:
+    """Import what :func:`write_outputs` needs (matplotlib: about 1 s), e.g. while workers still plan."""
+    from . import plots  # noqa: F401
 
 
 def write_outputs(plans, out_dir: str | Path) -> list[Path]:

@@ -47,10 +47,11 @@ def _worker(conn, fn, item):  # pragma: no cover - runs in the forked child
         os._exit(0)
 
 
-def fork_map(fn, items, workers: int | None = None, threads: bool = False) -> list:
+def fork_map(fn, items, workers: int | None = None, threads: bool = False, while_waiting=None) -> list:
     """[fn(item) for item in items] on up to ``workers`` cores (default: all): this process takes
     items from the front of the queue while forked children work on the next ones; results in order.
-    Where forking is not safe: threads if ``threads`` (work that releases the GIL), else in turn."""
+    Where forking is not safe: threads if ``threads`` (work that releases the GIL), else in turn.
+    ``while_waiting()``: run here once this process has no item left but children are still busy."""
     items = list(items)
     n = min(len(items), workers or cores())
     if n <= 1:
@@ -98,6 +99,8 @@ def fork_map(fn, items, workers: int | None = None, threads: bool = False) -> li
             i = queue.pop(0)
             results[i], done[i] = fn(items[i]), True
             reap(block=False)
+        if running and while_waiting is not None:
+            while_waiting()
         reap(block=True)
         for i in range(len(items)):  # failed in a worker: again here, for the real exception
             if not done[i]:

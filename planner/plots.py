@@ -59,9 +59,13 @@ def plot_trajectories(plans, path: str | Path, title: str | None = None, dynamic
     ax.grid(True, alpha=0.3)
     ax.set_title(title or f"{sc.name}: UAV trajectories")
     ax.legend(fontsize=7, loc="best")
-    fig.tight_layout()
+    # fixed margins: tight_layout would render the whole figure once more just to measure it
+    if dynamics:
+        fig.subplots_adjust(left=0.06, right=0.985, bottom=0.08, top=0.95, wspace=0.18, hspace=0.12)
+    else:
+        fig.subplots_adjust(left=0.11, right=0.98, bottom=0.08, top=0.95)
     out = Path(path)
-    fig.savefig(out, dpi=120, format="png")
+    fig.savefig(out, dpi=100, format="png")
     plt.close(fig)
     return out
 
@@ -113,8 +117,8 @@ def plot_secrecy_rates(plans, path: str | Path, title: str | None = None) -> Pat
     ax.grid(True, axis="y", alpha=0.3)
     ax.set_title(title or f"{sc.name}: secrecy rate per slot")
     ax.legend(fontsize=8)
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.08, right=0.985, bottom=0.12, top=0.93)
     out = Path(path)
-    fig.savefig(out, dpi=120, format="png")
+    fig.savefig(out, dpi=100, format="png")
     plt.close(fig)
     return out

@@ -9,8 +9,6 @@ from pathlib import Path
 
 from ..errors import A2GError
 from ..schemes import SCHEMES
-from .render import write_figure
-from .run import PointCache, run_points
 from .spec import figure_files, load_figure
 
 __all__ = ["register", "run_figures", "FIGURES_DIR"]
@@ -70,6 +68,9 @@ def run_figures(names, out, jobs=1, quick=False, scheduler=None, schemes=None, c
             raise A2GError(f"--scheme: none of {', '.join(schemes)} is in figure {s.name} ({', '.join(s.schemes)})")
     all_points = [p for _, pts in per_fig for p in pts]
     out = Path(out)
+    from .render import write_figure  # matplotlib and the point runner: only when figures are made
+    from .run import PointCache, run_points
+
     cache = PointCache(cache_dir or out / ".cache")
     results, stats = run_points(all_points, cache, jobs=jobs, scheduler=scheduler, quiet=quiet)
     written, i = [], 0

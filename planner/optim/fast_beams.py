@@ -174,7 +174,7 @@ def sc_rates(ch: SlotChannels, u):
     return _rate(_e(ch.a0, sh) / x_b, _e(ch.b0, sh) / x_e, _e(ch.c2a, sh))
 
 
-def sc_optimum(ch: SlotChannels, grid: int = 33, golden_iter: int = 40):
+def sc_optimum(ch: SlotChannels, grid: int = 33, golden_iter: int = 24):
     """Best u per slot (n,) and its rate: a grid over [0, 1] refined by golden section."""
     n = len(ch.a0)
     g = np.linspace(0.0, 1.0, grid)
@@ -400,7 +400,7 @@ def scs_upper_bound(ch: SlotChannels, loose_bps_hz: float = 0.05):
     return bound
 
 
-def scs_dual_bound(ch: SlotChannels, start: int = 16, keep: int = 256, rounds: int = 8):
+def scs_dual_bound(ch: SlotChannels, start: int = 16, keep: int = 160, rounds: int = 8):
     """Upper bound (n,) of the best SCS-slot rate, the sensing constraint dropped.
 
     Boxes in (e, p): e the AN power at Eve (per unit noise, as a fraction of its largest

@@ -34,11 +34,11 @@ from .gradients import rate_and_gradients
 __all__ = ["slot_rates_star", "lattice_paths", "refine", "RefineResult", "MACRO_STEPS", "LATTICE_CELLS"]
 
 MACRO_STEPS = 20  # macro steps of the lattice programme (at most N)
-LATTICE_CELLS = 1600  # about this many lattice cells over the reachable area
-DP_ROUNDS = 2  # Alice, Jack, Alice, Jack (each with the other's path fixed)
+LATTICE_CELLS = 1200  # about this many lattice cells over the reachable area
+DP_ROUNDS = 1  # Alice with Jack's FHF path fixed, then Jack with Alice's new path fixed
 
 
-def slot_rates_star(sc, alice_m, jack_m, grid: int = 33, golden_iter: int = 40):
+def slot_rates_star(sc, alice_m, jack_m, grid: int = 33, golden_iter: int = 24):
     """R* per slot (n,) at positions (n, 2), and the optimal Jack parameter u (n,)."""
     ch = slot_channels(sc, alice_m, jack_m)
     u, r = sc_optimum(ch, grid, golden_iter)
@@ -94,13 +94,15 @@ def _disk_offsets(radius_cells: float) -> np.ndarray:
 
 
 def _disk_max(V: np.ndarray, offsets: np.ndarray) -> np.ndarray:
-    """max over offsets o of V[x + o] (-inf outside the grid): the maximum filter with a disk."""
-    from scipy.ndimage import maximum_filter
-
-    r = int(np.max(np.abs(offsets))) if len(offsets) else 0
-    fp = np.zeros((2 * r + 1, 2 * r + 1), bool)
-    fp[offsets[:, 0] + r, offsets[:, 1] + r] = True
-    return maximum_filter(V, footprint=fp, mode="constant", cval=-np.inf)
+    """max over offsets o of V[x + o] (-inf outside the grid): a maximum filter with a disk
+    footprint, one shifted np.maximum per offset (tens of them), vectorised over the lattice."""
+    H, W = V.shape
+    out = np.full(V.shape, -np.inf)
+    for di, dj in offsets:
+        src = V[max(di, 0):H + min(di, 0), max(dj, 0):W + min(dj, 0)]
+        dst = out[max(-di, 0):H + min(-di, 0), max(-dj, 0):W + min(-dj, 0)]
+        np.maximum(dst, src, out=dst)
+    return out
 
 
 def _dp_one(sc, lat: _Lattice, sides: dict, macro: np.ndarray, who: str, other_macro: np.ndarray) -> np.ndarray | None:
