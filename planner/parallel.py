@@ -15,16 +15,32 @@ import multiprocessing as mp
 import os
 import sys
 import threading
+from contextlib import contextmanager
 
-__all__ = ["cores", "can_fork", "fork_map"]
+__all__ = ["cores", "can_fork", "fork_map", "workers_limit"]
+
+_LIMIT: list[int | None] = [None]  # set by workers_limit: the work around this process already uses the cores
 
 
 def cores() -> int:
-    """CPUs this process may run on."""
+    """CPUs this process may use for its own parallel work."""
     try:
-        return len(os.sched_getaffinity(0))
+        n = len(os.sched_getaffinity(0))
     except (AttributeError, OSError):  # pragma: no cover - not Linux
-        return os.cpu_count() or 1
+        n = os.cpu_count() or 1
+    return n if _LIMIT[0] is None else max(1, min(n, _LIMIT[0]))
+
+
+@contextmanager
+def workers_limit(n: int | None):
+    """Within the block, :func:`fork_map` uses at most ``n`` workers (None: no limit); e.g. in a
+    figure worker process, whose siblings already occupy the other cores."""
+    old = _LIMIT[0]
+    _LIMIT[0] = n
+    try:
+        yield
+    finally:
+        _LIMIT[0] = old
 
 
 def can_fork() -> bool:

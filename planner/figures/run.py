@@ -65,15 +65,20 @@ def point_key(point: Point, fingerprint: str) -> str:
 _PLANNING = threading.Lock()
 
 
-def run_point(scenario: dict, scheme: str, keep_plan: bool = False, invalid: str | None = None) -> dict:
-    """Plan ``scheme`` on ``scenario``; infeasibility is a result, not an exception."""
+def run_point(scenario: dict, scheme: str, keep_plan: bool = False, invalid: str | None = None,
+              inner_workers: int | None = None) -> dict:
+    """Plan ``scheme`` on ``scenario``; infeasibility is a result, not an exception.
+
+    ``inner_workers``: cores the planner itself may use (1 when points already run in parallel
+    processes: a scheme's own parallel work would only compete with the sibling workers)."""
+    from ..parallel import workers_limit
     from ..scenario import scenario_from_dict
     from ..schemes import get_scheme
 
     base = {"feasible": False, "reason": "", "asr_bps_hz": None, "sum_rate_bps_hz": None, "plan": None}
     if invalid is not None:
         return {**base, "reason": invalid, "runtime_s": 0.0}
-    with _PLANNING:
+    with _PLANNING, workers_limit(inner_workers):
         return _plan_point(scenario, scheme, keep_plan, base, scenario_from_dict, get_scheme)
 
 
@@ -181,7 +186,7 @@ def run_points(points: list[Point], cache: PointCache, jobs: int = 1, scheduler:
             _run_dask(args, scheduler, finish)
         elif jobs > 1 and len(args) > 1:
             with ProcessPoolExecutor(max_workers=jobs) as pool:
-                futs = {pool.submit(run_point, *a): k for k, a in args.items()}
+                futs = {pool.submit(run_point, *a, inner_workers=1): k for k, a in args.items()}
                 for f in as_completed(futs):
                     finish(futs[f], f.result())
         else:
@@ -207,7 +212,8 @@ def _run_dask(args: dict, scheduler: str, finish) -> None:
     except (OSError, TimeoutError) as e:
         raise A2GError(f"--scheduler: got {scheduler!r}; allowed: the address of a reachable Dask scheduler ({e})") from None
     try:
-        futs = {client.submit(run_point, *a, key=f"a2g-point-{k}", pure=True): k for k, a in args.items()}
+        futs = {client.submit(run_point, *a, inner_workers=1, key=f"a2g-point-{k}", pure=True): k
+                for k, a in args.items()}
         for f in dask_completed(list(futs)):
             finish(futs[f], f.result())
     finally:
