@@ -131,16 +131,14 @@ def prepare_outputs() -> None:
 
 
 def write_outputs(plans, out_dir: str | Path) -> list[Path]:
-    """plan-<scheme>.json, summary.csv and the two PNG plots; each file written atomically."""
-    from .plots import plot_secrecy_rates, plot_trajectories
+    """plan-<scheme>.json, summary.csv and the two PNG plots; each file written atomically.
 
+    Three jobs on the cores (:func:`planner.parallel.fork_map`): this process writes the JSON
+    and CSV files and then draws one plot, while a forked child draws the other (each imports
+    matplotlib, about 0.8 s, itself)."""
     out = Path(out_dir)
     make_out_dir(out)
-    written = []
-    for p in plans:
-        path = out / f"plan-{p.scheme}.json"
-        atomic_write(path, lambda t, p=p: t.write_text(p.to_json() + "\n", encoding="utf-8"))
-        written.append(path)
+    jsons = [out / f"plan-{p.scheme}.json" for p in plans]
 
     def summary_csv(t: Path):
         with t.open("w", newline="") as f:
@@ -156,9 +154,17 @@ def write_outputs(plans, out_dir: str | Path) -> list[Path]:
                             "" if s["min_sensing_margin_db"] is None else f"{s['min_sensing_margin_db']:.4f}",
                             s["sensing_slots"]])
 
-    atomic_write(out / "summary.csv", summary_csv)
-    # the two plots render in parallel (about 1 s each), each into its own temporary file
-    pngs = [(out / "trajectories.png", plot_trajectories), (out / "secrecy-rates.png", plot_secrecy_rates)]
-    fork_map(lambda job: atomic_write(job[0], lambda t: job[1](plans, t)), pngs)
-    written += [out / "summary.csv"] + [p for p, _ in pngs]
-    return written
+    def files(_):
+        for p, path in zip(plans, jsons):
+            atomic_write(path, lambda t, p=p: t.write_text(p.to_json() + "\n", encoding="utf-8"))
+        atomic_write(out / "summary.csv", summary_csv)
+
+    def png(name):
+        from . import plots
+
+        draw = {"trajectories.png": plots.plot_trajectories, "secrecy-rates.png": plots.plot_secrecy_rates}[name]
+        atomic_write(out / name, lambda t: draw(plans, t))
+
+    fork_map(lambda job: job[0](job[1]), [(files, None), (png, "trajectories.png"), (png, "secrecy-rates.png")],
+             workers=2)
+    return jsons + [out / "summary.csv", out / "trajectories.png", out / "secrecy-rates.png"]
