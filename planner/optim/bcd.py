@@ -12,9 +12,9 @@ block's P6 SCA starts from the incoming beams, unless ``solver.beam_warm_start``
 ``always``: then the closed-form best responses of :mod:`planner.optim.closed_form` run
 first (beyond the paper).  Not the default: the closed form places exact nulls (Jack's
 AN at Bob), which makes the rate so sensitive to position that the fixed-beam
-trajectory blocks barely move; on case 1 BCD ends lower with it (9.54 / 9.73 bps/Hz
-from the straight / FHF start after 20 iterations, against 9.73 / 9.82 without), though
-in a third of the time.
+trajectory blocks barely move; on case 1 BCD ended lower with it (9.54 / 9.73 bps/Hz
+from the straight / FHF start after 20 iterations, against 9.73 / 9.82 without, measured
+with the earlier block-wise SDR solver), though in a third of the time.
 """
 
 from __future__ import annotations
