@@ -27,7 +27,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .optim.fast_beams import BOUND_SLACK, _rate, alice_side, combine, jack_side, sc_upper_bound, scs_upper_bound
+from .optim.fast_beams import (_QUARTERS, BOUND_SLACK, _rate, alice_side, combine, jack_side, keep_and_split,
+                               sc_upper_bound, scs_upper_bound)
 
 __all__ = ["slot_upper_bounds", "mission_upper_bound", "certificate", "METHOD"]
 
@@ -192,21 +193,14 @@ def _lens_bound(sc, pairs, p_grid: int, grid: int = 16, keep: int = 48, rounds: 
     start, end = np.asarray(sc.alice_start_m, float), np.asarray(sc.alice_end_m, float)
     d = sc.v_max_mps * sc.dt_s
     lo, hi, r1, r2 = _lens_boxes(start, end, sc.n_slots, d, grid)
-    n = sc.n_slots
-    settled = np.full(n, -np.inf)
-    corners = np.array([[0, 0], [0, 1], [1, 0], [1, 1]], float) / 2
+    settled = np.full(sc.n_slots, -np.inf)
     for r in range(rounds + 1):
         b = _alice_box_bound(sc, lo, hi, pairs, p_grid)
         b = np.where(_outside(lo, hi, start, r1) | _outside(lo, hi, end, r2), -np.inf, b)
         if r == rounds:
             break
-        order = np.argsort(-b, axis=1, kind="stable")
-        settled = np.maximum(settled, np.take_along_axis(b, order[:, keep:], axis=1).max(axis=1, initial=-np.inf))
-        top = order[:, :keep]
-        t_lo = np.take_along_axis(lo, top[..., None], axis=1)
-        t_w = np.take_along_axis(hi - lo, top[..., None], axis=1)
-        lo = (t_lo[:, :, None, :] + t_w[:, :, None, :] * corners[None, None]).reshape(n, -1, 2)
-        hi = lo + np.repeat(t_w / 2, 4, axis=1)
+        lo, width, settled = keep_and_split(b, lo, hi - lo, keep, _QUARTERS, 0.5, settled, floor=-np.inf)
+        hi = lo + width
     return np.maximum(settled, b.max(axis=1))
 
 

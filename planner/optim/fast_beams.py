@@ -45,7 +45,7 @@ import numpy as np
 from ..model import channel
 
 __all__ = ["lambda_max", "SlotChannels", "slot_channels", "alice_side", "jack_side", "combine", "sc_rates", "scs_rates", "sc_optimum",
-           "scs_optimum", "scs_search", "sc_upper_bound", "scs_upper_bound", "scs_dual_bound", "beams_at", "BOUND_SLACK"]
+           "scs_optimum", "scs_search", "keep_and_split", "sc_upper_bound", "scs_upper_bound", "scs_dual_bound", "beams_at", "BOUND_SLACK"]
 
 # relative slack added to every bound (floating-point rounding of the closed forms)
 BOUND_SLACK = 1e-9
@@ -271,31 +271,24 @@ def scs_search(ch: SlotChannels, start: int = 32, keep: int = 1024, rounds: int 
     n = len(ch.a0)
     e = np.arange(start) / start
     lo = np.tile(np.stack(np.meshgrid(e, e, indexing="ij"), -1).reshape(1, -1, 2), (n, 1, 1))
-    width = np.full((n, lo.shape[1]), 1.0 / start)
+    width = np.full(lo.shape, 1.0 / start)
     u_sc, best_r = sc_optimum(ch)  # the incumbent: the SC optimum (no AN from Alice)
     best = np.stack([u_sc * ch.t_zf, np.zeros(n), np.zeros(n)], axis=1)  # (t, tau, p)
     settled = np.zeros(n)
-    corners = np.array([[0, 0], [0, 1], [1, 0], [1, 1]], float) / 2
     rows = np.arange(n)
     for r in range(rounds + 1):
-        mid = lo + width[..., None] / 2
+        mid = lo + width / 2
         rate = _rate_mp(ch, mid[..., 0], mid[..., 1])
         j = np.argmax(rate, axis=1)
         up = rate[rows, j] > best_r
         t_j, tau_j = _support_angles(ch, mid[rows, j, 0], (n,))
         best = np.where(up[:, None], np.stack([t_j, tau_j, mid[rows, j, 1]], axis=1), best)
         best_r = np.where(up, rate[rows, j], best_r)
-        hi = np.minimum(lo + width[..., None], 1.0)
+        hi = np.minimum(lo + width, 1.0)
         ub = _bound_mp(ch, lo[..., 0], hi[..., 0], lo[..., 1], hi[..., 1])
         if r == rounds:
             break
-        order = np.argsort(-ub, axis=1, kind="stable")
-        settled = np.maximum(settled, np.take_along_axis(ub, order[:, keep:], axis=1).max(axis=1, initial=0.0))
-        top = order[:, :keep]
-        t_lo = np.take_along_axis(lo, top[..., None], axis=1)
-        t_w = np.take_along_axis(width, top, axis=1)
-        lo = (t_lo[:, :, None, :] + t_w[:, :, None, None] * corners[None, None]).reshape(n, -1, 2)
-        width = np.repeat(t_w / 2, 4, axis=1)
+        lo, width, settled = keep_and_split(ub, lo, width, keep, _QUARTERS, 0.5, settled)
     bound = np.maximum(np.maximum(settled, ub.max(axis=1)), best_r)
     return best[:, 0], best[:, 1], best[:, 2], best_r, _slack(bound)
 
@@ -323,6 +316,24 @@ def _slack(b):
     return b + BOUND_SLACK * np.maximum(b, 1.0)
 
 
+def keep_and_split(bounds, lo, width, keep: int, offsets, shrink: float, settled, floor: float = 0.0):
+    """One round of the fixed-size branch and bound used by every bound here and in
+    :mod:`planner.certificate`: the ``keep`` boxes with the highest ``bounds`` (n, B) are split
+    into the children at ``offsets`` (k, d, in units of the box width), each ``shrink`` times
+    as wide; the largest bound of the other boxes is settled (kept as a number, ``floor``
+    if none).  ``lo``/``width``: (n, B, d).  Returns the children's (lo, width) and ``settled``."""
+    n, _, d = lo.shape
+    order = np.argsort(-bounds, axis=1, kind="stable")
+    settled = np.maximum(settled, np.take_along_axis(bounds, order[:, keep:], axis=1).max(axis=1, initial=floor))
+    t_lo = np.take_along_axis(lo, order[:, :keep, None], axis=1)
+    t_w = np.take_along_axis(width, order[:, :keep, None], axis=1)
+    lo = (t_lo[:, :, None, :] + t_w[:, :, None, :] * offsets[None, None]).reshape(n, -1, d)
+    return lo, np.repeat(t_w * shrink, len(offsets), axis=1), settled
+
+
+_QUARTERS = np.array([[0, 0], [0, 1], [1, 0], [1, 1]], float) / 2  # the four children of a 2-D box
+
+
 def sc_upper_bound(ch: SlotChannels, start: int = 256, keep: int = 128, split: int = 8, rounds: int = 5):
     """Upper bound (n,) of the best SC-slot rate over every Jack and Alice beam (any power).
 
@@ -331,20 +342,15 @@ def sc_upper_bound(ch: SlotChannels, start: int = 256, keep: int = 128, split: i
     of the others are settled (kept as a number).  The bound is the largest that remains.
     """
     n = len(ch.a0)
-    lo = np.tile(np.arange(start) / start, (n, 1))
-    width = np.full((n, start), 1.0 / start)
+    lo = np.tile(np.arange(start) / start, (n, 1))[..., None]
+    width = np.full((n, start, 1), 1.0 / start)
     settled = np.zeros(n)
-    sub = np.arange(split) / split
+    sub = (np.arange(split) / split)[:, None]
     for r in range(rounds + 1):
-        b = _box_bound(ch, lo, np.minimum(lo + width, 1.0), 0.0, 0.0, 0.0, 0.0)
+        b = _box_bound(ch, lo[..., 0], np.minimum(lo + width, 1.0)[..., 0], 0.0, 0.0, 0.0, 0.0)
         if r == rounds:
             break
-        order = np.argsort(-b, axis=1, kind="stable")
-        settled = np.maximum(settled, np.take_along_axis(b, order[:, keep:], axis=1).max(axis=1, initial=0.0))
-        t_lo = np.take_along_axis(lo, order[:, :keep], axis=1)
-        t_w = np.take_along_axis(width, order[:, :keep], axis=1)
-        lo = (t_lo[:, :, None] + t_w[:, :, None] * sub[None, None]).reshape(n, -1)
-        width = np.repeat(t_w / split, split, axis=1)
+        lo, width, settled = keep_and_split(b, lo, width, keep, sub, 1.0 / split, settled)
     return _slack(np.maximum(settled, b.max(axis=1)))
 
 
@@ -413,11 +419,10 @@ def scs_dual_bound(ch: SlotChannels, start: int = 16, keep: int = 160, rounds: i
     emax = (ch.je + ch.re)[:, None]
     g = np.arange(start) / start
     lo = np.tile(np.stack(np.meshgrid(g, g, indexing="ij"), -1).reshape(1, -1, 2), (n, 1, 1))
-    width = np.full((n, lo.shape[1]), 1.0 / start)
+    width = np.full(lo.shape, 1.0 / start)
     settled = np.zeros(n)
-    corners = np.array([[0, 0], [0, 1], [1, 0], [1, 1]], float) / 2
     for r in range(rounds + 1):
-        hi = np.minimum(lo + width[..., None], 1.0)
+        hi = np.minimum(lo + width, 1.0)
         e_lo, e_hi = lo[..., 0] * emax, hi[..., 0] * emax
         p_lo, p_hi = lo[..., 1], hi[..., 1]
         sh = e_lo.shape
@@ -429,12 +434,7 @@ def scs_dual_bound(ch: SlotChannels, start: int = 16, keep: int = 160, rounds: i
         ub = np.where(reach, ub, 0.0)
         if r == rounds:
             break
-        order = np.argsort(-ub, axis=1, kind="stable")
-        settled = np.maximum(settled, np.take_along_axis(ub, order[:, keep:], axis=1).max(axis=1, initial=0.0))
-        t_lo = np.take_along_axis(lo, order[:, :keep, None], axis=1)
-        t_w = np.take_along_axis(width, order[:, :keep], axis=1)
-        lo = (t_lo[:, :, None, :] + t_w[:, :, None, None] * corners[None, None]).reshape(n, -1, 2)
-        width = np.repeat(t_w / 2, 4, axis=1)
+        lo, width, settled = keep_and_split(ub, lo, width, keep, _QUARTERS, 0.5, settled)
     return _slack(np.maximum(settled, ub.max(axis=1)))
 
 
