@@ -118,10 +118,3 @@ def test_case1_all_schemes_below_the_bounds(case1):
         c = certificate(p)
         assert p.asr_bps_hz <= c["upper_bound_bps_hz"] <= mission
     assert plans[0].asr_bps_hz >= 9.8195  # fast >= the paper's proposed on case 1
-
-
-def test_fast_keeps_p13s_sensing_margin():
-    from planner.optim.beamforming import SENSING_MARGIN
-    from planner.schemes import fast
-
-    assert fast.SENSING_MARGIN == SENSING_MARGIN

@@ -24,7 +24,7 @@ from .rates import raw_secrecy_rate, secrecy_rates
 from .sdr import normalised_slots
 from .solve import SolveStats
 
-__all__ = ["BeamBlock", "sc_beams", "scs_beams", "check_sensing_feasible"]
+__all__ = ["BeamBlock", "sc_beams", "scs_beams", "check_sensing_feasible", "meets_gamma"]
 
 
 @dataclass
@@ -132,12 +132,12 @@ def scs_beams(sc, alice_m, jack_m, targets, w_a0, w_j0, R_r0, stats: SolveStats,
         w_a, res_a = extract_beam(W_a)
         w_j, res_j = extract_beam(W_j)
         R_r = R + (W_a - covariance(w_a))  # PSD remainder of W_a joins the sensing signal
-        ok_new = _meets_gamma(sc, alice_m, jack_m, targets, covariance(w_a), R_r, covariance(w_j))
+        ok_new = meets_gamma(sc, alice_m, jack_m, targets, covariance(w_a), R_r, covariance(w_j))
         if np.all(ok_new | base_ok):
             break
         # the beam extraction dropped the lambda_2 part of W_j that the sensing gain relied on
         w_a, w_j, R_r = _repair_sensing(sc, alice_m, jack_m, targets, ~ok_new, w_a, w_j, R_r, scheme)
-        ok_new = _meets_gamma(sc, alice_m, jack_m, targets, covariance(w_a), R_r, covariance(w_j))
+        ok_new = meets_gamma(sc, alice_m, jack_m, targets, covariance(w_a), R_r, covariance(w_j))
         if np.all(ok_new | base_ok):
             break
     info["penalty_scale"] = scale
@@ -179,7 +179,7 @@ def _repair_sensing(sc, alice_m, jack_m, targets, miss, w_a, w_j, R_r, scheme):
         wj_i = _turn_jack(sc, ua, uj, t, w_a[i:i + 1], R_r[i:i + 1], w_j[i])  # (b)
         if wj_i is not None:
             cands.append((w_a[i], wj_i, R_r[i]))
-        ok = [c for c in cands if _meets_gamma(sc, ua, uj, t, covariance(c[0][None]), c[2][None],
+        ok = [c for c in cands if meets_gamma(sc, ua, uj, t, covariance(c[0][None]), c[2][None],
                                                covariance(c[1][None]))[0]]
         if ok:
             rates = [secrecy_rates(sc, ua, uj, covariance(c[0][None]), covariance(c[1][None]), c[2][None])[0]
@@ -205,22 +205,22 @@ def _turn_jack(sc, ua, uj, t, w_a, R_r, w_j, steps: int = 101):
     c = (1 - th) * w_hat + th * a
     c *= np.sqrt(sc.p_j_max_w) / np.linalg.norm(c, axis=1, keepdims=True)
     rep = lambda x: np.repeat(x, steps, axis=0)  # noqa: E731
-    ok = _meets_gamma(sc, rep(ua), rep(uj), rep(t), rep(covariance(w_a)), rep(R_r), covariance(c))
+    ok = meets_gamma(sc, rep(ua), rep(uj), rep(t), rep(covariance(w_a)), rep(R_r), covariance(c))
     if not np.any(ok):
         return None
     rates = secrecy_rates(sc, rep(ua), rep(uj), rep(covariance(w_a)), covariance(c), rep(R_r))
     return c[int(np.argmax(np.where(ok, rates, -np.inf)))]
 
 
-def _meets_gamma(sc, alice_m, jack_m, targets, W_a, R_r, W_j) -> np.ndarray:
-    """(n,) bool: the constrained gains (18) of each slot reach Gamma (1 - 1e-9)."""
+def meets_gamma(sc, alice_m, jack_m, targets, W_a, R_r, W_j, factor: float = 1 - 1e-9) -> np.ndarray:
+    """(n,) bool: the constrained gains (18) of each slot reach ``factor`` Gamma."""
     zeta = sensing_gain(alice_m, sc.h_a_m, sc.targets_m, W_a, R_r, sc.antennas, sc.spacing_wavelengths,
                         jack_m, sc.h_j_m, W_j)
     if sc.sensing_constraint == "all":
         z = zeta.min(axis=1)
     else:
         z = zeta[np.arange(len(targets)), np.asarray(targets)]
-    return z >= sc.gamma_w * (1 - 1e-9)
+    return z >= sc.gamma_w * factor
 
 
 def _joint_best(sc, ch, targets, slot_numbers, scheme) -> None:

@@ -27,7 +27,9 @@ import numpy as np
 from ..beams import covariance
 from ..dynamics import dynamics_violations, limits_for
 from ..errors import SolverError
-from ..model import constraint_violations, sensing_gain
+from ..model import constraint_violations
+from ..optim.beam_blocks import meets_gamma
+from ..optim.beamforming import SENSING_MARGIN
 from ..optim.fast_beams import beams_at, sc_optimum, scs_optimum, slot_channels
 from ..optim.fast_search import LATTICE_CELLS, MACRO_STEPS, lattice_paths, refine
 from ..optim.fast_socp import CLARABEL_SETTINGS, TrackProgram
@@ -37,22 +39,9 @@ from ..plan import Plan
 from ..reference import CUBIC, Reference
 from .benchmarks import _flyable_info, fhf_paths
 
-__all__ = ["Fast", "SENSING_MARGIN", "SCREEN_STEPS"]
+__all__ = ["Fast", "SCREEN_STEPS"]
 
 SCREEN_STEPS = 10  # SCA steps from every start before the best one is refined to convergence
-
-# P13's margin on Gamma (planner.optim.beamforming.SENSING_MARGIN, which imports cvxpy; a test ties the two)
-SENSING_MARGIN = 1e-4
-
-
-def _meets_gamma(sc, ua, uj, targets, w_a, R_r, w_j) -> np.ndarray:
-    """(n,) bool: zeta >= Gamma (54b) for the slot's target (every target for ``all``)."""
-    zeta = sensing_gain(ua, sc.h_a_m, sc.targets_m, covariance(w_a), R_r, sc.antennas, sc.spacing_wavelengths,
-                        uj, sc.h_j_m, covariance(w_j))
-    need = zeta >= sc.gamma_w * (1 + SENSING_MARGIN / 2)
-    if sc.sensing_constraint == "all":
-        return np.all(need, axis=1)
-    return need[np.arange(len(targets)), targets]
 
 
 def _check_tracks(sc, alice, jack) -> None:
@@ -126,7 +115,9 @@ class Fast:
             ch_s = slot_channels(sc, ua[sens], uj[sens])
             us, ws, ps, _ = scs_optimum(ch_s)
             wa_s, wj_s, R_s = beams_at(sc, ch_s, us, ws, ps)
-            ok = _meets_gamma(sc, ua[sens], uj[sens], targets[sens], wa_s, R_s, wj_s)
+            # half of P13's margin on Gamma, so the kept design also passes the flight check's Gamma
+            ok = meets_gamma(sc, ua[sens], uj[sens], targets[sens], covariance(wa_s), R_s, covariance(wj_s),
+                             factor=1 + SENSING_MARGIN / 2)
             w_a[sens[ok]], w_j[sens[ok]], R_r[sens[ok]] = wa_s[ok], wj_s[ok], R_s[ok]
             bind = sens[~ok]
             sensing.update({"closed_form_slots": (sens[ok] + 1).tolist(), "p13_slots": (bind + 1).tolist(),
