@@ -89,6 +89,8 @@ class Scenario:
     jack_sysid: int
     acceptance_radius_m: float
     home_at_seq0: bool
+    geofence: object  # planner.geofence.Geofence or None
+    max_home_distance_m: float
     raw: dict
     source: str | None = None
 
@@ -267,6 +269,10 @@ def _parse_field(f: Field, sec_dict: dict, path_prefix: str):
         return tuple(value)
     if f.kind == "xy":
         return _parse_xy(path, value)
+    if f.kind == "geofence":
+        from .geofence import parse_geofence
+
+        return parse_geofence(value, path)
     if f.kind == "xy_list":
         if not isinstance(value, list):
             raise ScenarioError(path, value, "a list of [x, y] positions (possibly empty)")
@@ -384,6 +390,8 @@ def _check_cross_fields(sc: Scenario, check_reachability: bool = True) -> None:
         raise ScenarioError(_spelled(sc, "uav", "d_min_m"), sc.raw["uav"]["d_min_m"],
                             f"at most the 3-D separation of the end points at slot N ({end_sep:.2f} m), "
                             "since constraint (3) must hold there")
+    if sc.geofence is not None:
+        _check_geofence(sc)
     if sc.alice_sysid == sc.jack_sysid:
         raise ScenarioError("mavlink.jack_sysid", sc.jack_sysid, f"a system id different from mavlink.alice_sysid = {sc.alice_sysid}")
     if sc.n_sensing > 0:
@@ -404,3 +412,23 @@ def _check_cross_fields(sc: Scenario, check_reachability: bool = True) -> None:
                                 f"at most {float(w_to_dbm(best[worst])):.2f} dBm ({best[worst]:.3e} W): the largest "
                                 f"sum-beampattern gain (18) any reachable positions give target {worst} "
                                 f"at {sc.targets_m[worst].tolist()} m with full power of both UAVs on it")
+
+
+def _check_geofence(sc: Scenario) -> None:
+    """Start and end points inside the fence by its margin; the fixed altitudes within its limits."""
+    fence = sc.geofence
+    raw = sc.raw["mavlink"]["geofence"]
+    for who in ("alice", "jack"):
+        for end in ("start", "end"):
+            p = getattr(sc, f"{who}_{end}_m")
+            out = float(fence.outside_m(p))
+            if out > -fence.margin_m + 1e-9:
+                where = f"{out:.2f} m outside it" if out > 0 else f"only {-out:.2f} m inside it"
+                raise ScenarioError(f"uav.{who}_{end}_m", sc.raw["uav"][f"{who}_{end}_m"],
+                                    f"a point at least mavlink.geofence.margin_m = {fence.margin_m:g} m inside the "
+                                    f"geofence ({where})")
+    for key, h in (("h_a_m", sc.h_a_m), ("h_j_m", sc.h_j_m)):
+        why = fence.altitude_problem(h)
+        if why:
+            raise ScenarioError(f"uav.{key}", sc.raw["uav"][key], f"an altitude inside the geofence limits ({why}; "
+                                f"mavlink.geofence = {raw!r})"[:300])

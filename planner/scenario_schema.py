@@ -42,7 +42,7 @@ class Field:
 
     attr: str
     section: str
-    kind: str  # float | int | bool | str | choice | xy | xy_list | choice_list | int_or_null
+    kind: str  # float | int | bool | str | choice | xy | xy_list | choice_list | int_or_null | geofence
     doc: str
     spellings: tuple[Spelling, ...] = ()
     default: object = None
@@ -196,6 +196,15 @@ FIELDS: tuple[Field, ...] = (
        Spelling("acceptance_radius_m", "m", 0.0, 100.0, lo_open=True), default=0.5),
     Field("home_at_seq0", "mavlink", "bool", "Put home at mission seq 0 (ArduPilot style) instead of the first waypoint (PX4 style).",
           default=False),
+    Field("geofence", "mavlink", "geofence",
+          "Inclusion geofence (beyond the paper): a convex `polygon_m` ([[x, y], ...], >= 3 vertices) and/or a "
+          "`circle` ({center_m: [x, y], radius_m}), optional `min_alt_m`/`max_alt_m` (above home) and `margin_m` "
+          "(default 2 m: how far inside the planners stay). Every scheme keeps its slot points inside; `upload` "
+          "sends it as the fence (mission_type FENCE) and the altitude limits as FENCE_ALT_MIN/MAX; the pre-flight "
+          "gate refuses plans that leave it. Absent: no fence (docs/mavlink.md, 'Geofence').", optional=True),
+    _f("max_home_distance_m", "mavlink", "Pre-flight gate: the largest horizontal distance of any plan point from the "
+       "home each vehicle reports (like PX4's GF_MAX_HOR_DIST); a plan beyond it is refused before anything is sent.",
+       Spelling("max_home_distance_m", "m", 0.0, 1e6, lo_open=True), default=1000.0, optional=True),
 )
 
 
@@ -231,6 +240,8 @@ def _fmt_allowed(f: Field) -> str:
         return "list of [x, y], finite, |x|,|y| <= 100 km"
     if f.kind == "bool":
         return "true or false"
+    if f.kind == "geofence":
+        return "mapping: `polygon_m` and/or `circle`, optional `min_alt_m`, `max_alt_m`, `margin_m`"
     return "string"
 
 
