@@ -37,6 +37,9 @@ def register(sub) -> None:
                    help="timeout of item waits (default 0.25 s, spec)")
     p.add_argument("--retries", type=int, default=5, metavar="N", help="retries per step (default 5, spec)")
     p.add_argument("--tlog", metavar="FILE", help="append the GCS traffic to this .tlog")
+    p.add_argument("--force", action="store_true",
+                   help="send a plan the pre-flight gate refuses (separation, speed, acceleration, jerk, geofence, "
+                        "home distance); never one whose UAVs come closer than 5 m or with non-finite data")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=cmd_upload)
 
@@ -78,7 +81,7 @@ def cmd_upload(args) -> int:
         progress, on_result = _reporters(args.quiet)
         try:
             report = upload_plan(plan, targets, signing=signing, timeouts=timeouts, progress=progress,
-                                 on_result=on_result, tlog=args.tlog)
+                                 on_result=on_result, tlog=args.tlog, force=args.force)
         except UploadError as e:
             _end_progress(args.quiet)
             for line in e.report.lines():

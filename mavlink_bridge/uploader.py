@@ -73,6 +73,7 @@ class VehicleReport:
     elapsed_s: float = 0.0
     downloaded_items: tuple | None = None  # the mission as read back (verify)
     downloaded_table: BeamTable | None = None  # the table as read back (verify)
+    state: str = ""  # what the vehicle holds when that is not simply "this plan, verified"
 
     @property
     def ok(self) -> bool:
@@ -86,6 +87,8 @@ class VehicleReport:
 @dataclass
 class UploadReport:
     vehicles: list
+    forced: list = field(default_factory=list)  # planner.safety.SafetyProblem sent anyway (--force)
+    homes: dict = field(default_factory=dict)  # uav -> home (e, n) in the plan's frame, as reported
 
     @property
     def ok(self) -> bool:
@@ -95,13 +98,15 @@ class UploadReport:
         return next(v for v in self.vehicles if v.target.name == name)
 
     def lines(self) -> list[str]:
-        out = []
+        out = [f"warning: sent despite (--force): {p.line()}" for p in self.forced]
         for v in self.vehicles:
-            status = "verified" if v.ok else "FAILED"
+            status = "verified" if v.ok and not v.state else ("FAILED" if not v.ok else "not sent")
             out.append(f"{v.target.label}: {v.mission_items} mission items, {v.table_entries} table entries "
                        f"(CRC32 {v.table_crc32:08x}) -> {status} in {v.elapsed_s:.2f} s"
                        + (f", {v.attempts - len(v.jobs)} repeated operation(s)" if v.attempts > len(v.jobs) else ""))
             out += [f"  {e}" for e in v.errors]
+            if v.state:
+                out.append(f"  {v.target.label}: {v.state}")
         return out
 
 
@@ -111,6 +116,22 @@ class UploadError(A2GError):
     def __init__(self, report: UploadReport):
         self.report = report
         super().__init__("; ".join(e for v in report.vehicles for e in v.errors))
+
+
+def _unreachable(plan, targets, payloads, silent: dict, raise_on_error: bool) -> "UploadReport":
+    reports = []
+    for t in targets:
+        p = payloads[t.name]
+        rep = VehicleReport(t, len(p.mission), len(p.table.entries), p.table.crc32)
+        if t.name in silent:
+            rep.errors.append(f"{t.label}: {silent[t.name]}; nothing was sent to any vehicle")
+        else:
+            rep.state = "answered; nothing sent (another vehicle is unreachable), it keeps what it held"
+        reports.append(rep)
+    report = UploadReport(reports)
+    if raise_on_error:
+        raise UploadError(report)
+    return report
 
 
 def verify_downloads(target: VehicleTarget, payload: Payload, mission_items, table_entries, table_crc: int) -> list[str]:
@@ -180,7 +201,7 @@ def upload_jobs(payload: Payload, target: VehicleTarget, *, timeouts: Timeouts =
 def upload_plan(plan, targets, *, signing=None, timeouts: Timeouts = Timeouts(), verify: bool = True,
                 progress=None, on_result=None, attempts: int = 3, tlog=None,
                 raise_on_error: bool = True, gs: GroundStation | None = None, upload: bool = True,
-                on_message=None, deadline_s: float | None = None) -> UploadReport:
+                on_message=None, deadline_s: float | None = None, force: bool = False) -> UploadReport:
     """Upload ``plan`` to every target concurrently (and verify).  Raises :class:`UploadError`.
 
     ``targets``: :class:`VehicleTarget` per UAV of the plan.  ``signing``: a
@@ -190,11 +211,22 @@ def upload_plan(plan, targets, *, signing=None, timeouts: Timeouts = Timeouts(),
     ``gs``: run on this ground station instead of opening links (its links are named by
     the UAV name or the target label; ``signing``/``tlog`` are then the station's);
     ``upload=False``: only download and compare; ``on_message``: every message received.
+
+    The pre-flight gate (:mod:`mavlink_bridge.preflight`) runs first: the plan's own checks before
+    any link opens, then the home each vehicle reports; a refusal raises
+    :class:`planner.safety.SafetyRefusal` with nothing of the plan sent.  ``force`` sends a plan
+    with problems anyway (never one below the separation floor); they are in ``report.forced``.
     """
+    from planner.safety import check_plan_safe
+
+    from .geodesy import Origin
+    from .preflight import read_homes
+
     targets = list(targets)
     check_plan_targets(plan, targets)
     if not upload and not verify:
         raise A2GError("upload_plan: nothing to do (upload and verify both off)")
+    check_plan_safe(plan, force=force)  # before any link is opened
     payloads = {t.name: payload_for(plan, t.name, t.home_at_seq0) for t in targets}
     own = gs is None
     if own:
@@ -213,6 +245,11 @@ def upload_plan(plan, targets, *, signing=None, timeouts: Timeouts = Timeouts(),
     jobs = {names[t.name]: upload_jobs(payloads[t.name], t, timeouts=timeouts, upload=upload, verify=verify)
             for t in targets}
     try:
+        homes, no_home, silent = read_homes(gs, names, targets, Origin.from_scenario(plan.scenario),
+                                            timeouts=timeouts, on_message=on_message)
+        if silent:  # nothing goes to any vehicle while one of them cannot be reached: never half a pair
+            return _unreachable(plan, targets, payloads, silent, raise_on_error)
+        forced = check_plan_safe(plan, force=force, homes=homes, extra=no_home)
         results = gs.run(jobs, progress=progress, on_result=on_result, attempts=attempts, on_message=on_message,
                          deadline_s=deadline_s)
     finally:
@@ -238,7 +275,7 @@ def upload_plan(plan, targets, *, signing=None, timeouts: Timeouts = Timeouts(),
             rep.mismatches = verify_downloads(t, p, dl_mission.items, dl_table.items, dl_table.checksum)
             rep.errors += rep.mismatches
         reports.append(rep)
-    report = UploadReport(reports)
+    report = UploadReport(reports, forced=forced, homes=homes)
     if raise_on_error and not report.ok:
         raise UploadError(report)
     return report

@@ -81,6 +81,12 @@ def format_summary(plans) -> str:
                     f"{sep:>16} {mar:>24}")
     rows.append("bound here: no beams beat it at the plan's positions (gap: bound here - ASR); bound any: no "
                 "feasible design of the mission beats it (docs/plan-format.md, certificate)")
+    from .safety import unsafe_note
+
+    for p in plans:
+        note = unsafe_note(p)
+        if note:
+            rows.append(f"{p.scheme}: {note} (the pre-flight gate refuses to send it; docs/mavlink.md, 'Pre-flight gate')")
     if not all(p.scenario.has_dynamics_limits for p in plans):
         rows.append("* ideal kinematics (no uav.a_max_mps2): the largest velocity jump at a slot point divided by dt")
     return "\n".join(rows)

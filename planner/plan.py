@@ -269,8 +269,11 @@ class Plan:
             targets = np.array([-1 if s.get("target") is None else int(s["target"]) for s in slots], dtype=int)
         except (TypeError, ValueError):
             raise PlanFormatError("slots[*].target: expected an integer or null") from None
-        plan = cls(doc["scheme"], sc, alice, jack, stack("W_a"), stack("W_j"), stack("R_r"), stack("w_a"),
-                   stack("w_j"), targets, doc.get("solver", {}))
+        _check_scheme(doc["scheme"], has_jack)
+        arrays = {k: stack(k) for k in ("W_a", "W_j", "R_r", "w_a", "w_j")}
+        plan = cls(doc["scheme"], sc, alice, jack, arrays["W_a"], arrays["W_j"], arrays["R_r"], arrays["w_a"],
+                   arrays["w_j"], targets, doc.get("solver", {}))
+        _check_against_scenario(plan, start, slots)
         if doc["version"] >= 2:
             _check_states(plan, start, slots)
         return plan
@@ -309,6 +312,75 @@ def _check_doc(doc) -> None:
     for i, s in enumerate(doc["slots"]):
         if not isinstance(s, dict) or s.get("n") != i + 1:
             raise PlanFormatError(f"slots[{i}].n: expected {i + 1}")
+
+
+def _check_scheme(scheme, has_jack: bool) -> None:
+    from .schemes import SCHEMES, SINGLE_UAV_SCHEMES  # lazy: the schemes import this module
+
+    base = scheme.split("/")[0] if isinstance(scheme, str) else None
+    if base not in SCHEMES:
+        raise PlanFormatError(f"scheme: got {scheme!r}; allowed: {', '.join(SCHEMES)}")
+    if has_jack == (base in SINGLE_UAV_SCHEMES):
+        raise PlanFormatError(f"start.jack: {'a position' if has_jack else 'null'} in a {base!r} plan; allowed: "
+                              + ("null (single-UAV scheme)" if has_jack else "Jack's start position (a two-UAV scheme)"))
+
+
+_POS_TOL_M = 1e-6
+_POWER_TOL = 1e-6
+
+
+def _check_against_scenario(plan: "Plan", start: dict, slots: list) -> None:
+    """The plan file against its own scenario: finite numbers, start and end points, altitudes, target
+    indices, beams within the power budgets (so within the beam table's float32 encoding)."""
+    sc = plan.scenario
+    tracks = {"alice": plan.alice_m} if plan.jack_m is None else {"alice": plan.alice_m, "jack": plan.jack_m}
+    for u, track in tracks.items():
+        bad = np.flatnonzero(~np.all(np.isfinite(track), axis=1))
+        if bad.size:
+            n = int(bad[0])
+            raise PlanFormatError(f"{'start' if n == 0 else f'slots[{n - 1}]'}.{u}: non-finite position "
+                                  f"{track[n].tolist()}; allowed: finite metres")
+        for end, row in (("start", 0), ("end", -1)):
+            want = getattr(sc, f"{u}_{end}_m")
+            err = float(np.linalg.norm(track[row] - want))
+            if not err <= _POS_TOL_M:
+                where = "start" if row == 0 else f"slots[{len(slots) - 1}]"
+                raise PlanFormatError(f"{where}.{u}: {track[row].tolist()} m is {err:.3f} m from the scenario's "
+                                      f"uav.{u}_{end}_m {want.tolist()}; allowed: the scenario's {end} point")
+        h = sc.h_a_m if u == "alice" else sc.h_j_m
+        key = "h_a_m" if u == "alice" else "h_j_m"
+        for i, row in enumerate([start.get(u)] + [s_.get(u) for s_ in slots]):
+            alt = row.get("alt_m", h) if isinstance(row, dict) else h
+            try:
+                ok = abs(float(alt) - h) <= _POS_TOL_M
+            except (TypeError, ValueError):
+                ok = False
+            if not ok:
+                where = "start" if i == 0 else f"slots[{i - 1}]"
+                raise PlanFormatError(f"{where}.{u}.alt_m: got {alt!r}; allowed: the scenario's fixed altitude "
+                                      f"uav.{key} = {h:g} m")
+    k = sc.n_targets
+    bad = np.flatnonzero((plan.targets < -1) | (plan.targets >= k))
+    if bad.size:
+        n = int(bad[0])
+        raise PlanFormatError(f"slots[{n}].target: got {int(plan.targets[n])}; allowed: null or an index in "
+                              f"[0, {k - 1}] (the scenario has K = {k} targets)" if k else
+                              f"slots[{n}].target: got {int(plan.targets[n])}; allowed: null (no targets)")
+    for key in ("W_a", "W_j", "R_r", "w_a", "w_j"):
+        arr = getattr(plan, key)
+        bad = np.flatnonzero(~np.all(np.isfinite(arr.reshape(len(arr), -1)), axis=1))
+        if bad.size:
+            raise PlanFormatError(f"slots[{int(bad[0])}].{key}: non-finite beam values; allowed: finite numbers")
+    budgets = (("w_a", np.sum(np.abs(plan.w_a) ** 2, axis=1), sc.p_a_max_w, "P_a^max"),
+               ("w_j", np.sum(np.abs(plan.w_j) ** 2, axis=1), sc.p_j_max_w, "P_j^max"),
+               ("R_r", np.real(np.trace(plan.R_r, axis1=1, axis2=2)) + np.sum(np.abs(plan.w_a) ** 2, axis=1),
+                sc.p_a_max_w, "P_a^max (w_a and R_r together)"))
+    for key, power, limit, name in budgets:
+        bad = np.flatnonzero(power > limit * (1 + _POWER_TOL))
+        if bad.size:
+            n = int(bad[np.argmax(power[bad])])
+            raise PlanFormatError(f"slots[{n}].{key}: beam power {power[n]:.6g} W; allowed: at most {name} = "
+                                  f"{limit:.6g} W")
 
 
 _INTERPOLANT = {

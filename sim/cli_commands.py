@@ -102,6 +102,9 @@ def _flight_args(p) -> None:
     p.add_argument("--cut-stream", default=None, metavar="AT[:FOR]",
                    help="fault injection: stop sending setpoints AT s after t0 for FOR s (default: for good); "
                         "longer than COM_OF_LOSS_T makes the vehicle fail safe to hold and the run fail")
+    p.add_argument("--force", action="store_true",
+                   help="fly a plan the pre-flight gate refuses (separation, speed, acceleration, jerk, geofence, home "
+                        "distance); never one whose UAVs come closer than 5 m or with non-finite data")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
 
 

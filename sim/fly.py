@@ -76,6 +76,7 @@ class FlyOptions:
     download_logs: bool = True
     require_logs: bool = False  # `run` (emulated vehicles, which always log): no log is a failed step, not a fallback
     telemetry_hz: float = 10.0
+    force: bool = False  # send a plan the pre-flight gate refuses (planner.safety.check_plan_safe)
 
 
 def _setpoint_lead(autopilot: str, opts) -> float | None:
@@ -161,7 +162,9 @@ def fly_plan(plan, gs, targets, opts: FlyOptions, *, upload: bool, on_message=No
             for u in uavs}, on_message=feed, deadline_s=20.0)
     check_alive()
     report = upload_plan(plan, targets.values(), gs=gs, upload=upload, verify=True, on_message=feed,
-                         raise_on_error=False, deadline_s=120.0)
+                         raise_on_error=False, deadline_s=120.0, force=opts.force)
+    for p in report.forced:
+        log(f"[fly] warning: flying despite (--force): {p.line()}")
     check_alive()
     checks = []
     bad = [e for v in report.vehicles for e in v.errors]

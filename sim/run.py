@@ -148,9 +148,14 @@ def run_mission(args) -> int:
     (plan,) = run_schemes(sc, [args.scheme], stderr_logger(args.quiet))
     write_outputs([plan], out)
     log(f"[run] planned {plan.scheme}: ASR {plan.asr_bps_hz:.4f} bps/Hz; wrote {out}/plan-{plan.scheme}.json")
+    from planner.safety import check_plan_safe
+
+    force = bool(getattr(args, "force", False))
+    for p in check_plan_safe(plan, force=force):  # before any vehicle starts (upload_plan checks again, with homes)
+        log(f"[run] warning: flying despite (--force): {p.line()}")
 
     opts = FlyOptions(control=args.control, clock_rate=speedup, dynamics=args.dynamics, rate_hz=args.setpoint_rate,
-                      require_logs=True,
+                      require_logs=True, force=force,
                       drop_fraction=float(getattr(args, "drop_setpoints", 0.0) or 0.0), cut_at_s=cut_at,
                       cut_for_s=cut_for)
     flight, info = _fly_emulated(plan, out, opts, speedup=speedup, vehicle_params=dyn_param,
@@ -331,6 +336,9 @@ def fly_mission(args) -> int:
     sc = plan.scenario
     targets = plan_targets(plan, args.alice, args.jack, args.home_at_seq0)
     check_plan_targets(plan, targets)
+    from planner.safety import check_plan_safe
+
+    check_plan_safe(plan, force=bool(getattr(args, "force", False)))  # before anything (again with homes in fly_plan)
     out = Path(args.out or Path("out") / f"{sc.name}-fly")
     check_out_dir(out)
     key = resolve_key(args.signing_key, getattr(args, "signing_passphrase", None))
@@ -338,7 +346,7 @@ def fly_mission(args) -> int:
     t_wall = time.monotonic()
     opts = FlyOptions(control=args.control, clock_rate=args.clock_rate, rate_hz=args.setpoint_rate,
                       drop_fraction=float(getattr(args, "drop_setpoints", 0.0) or 0.0), cut_at_s=cut_at,
-                      cut_for_s=cut_for)
+                      cut_for_s=cut_for, force=bool(getattr(args, "force", False)))
     links = open_links(targets, signing=Signing(key) if key is not None else None, name=lambda t: t.name)
     tlog = out / "gcs.tlog"
     tlog.unlink(missing_ok=True)

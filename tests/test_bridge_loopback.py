@@ -215,10 +215,14 @@ def test_vehicle_gone_fails_within_the_retry_budget_naming_vehicle_and_step(plan
     elapsed = time.monotonic() - t0
     assert elapsed < FAST.budget_s() + 1.0  # (5 + 1) x 0.2 s, no repeat: the vehicle never answered
     text = str(e.value)
-    assert "Jack (sysid 2)" in text and "mission upload failed" in text
-    assert "waiting for the first MISSION_REQUEST_INT after MISSION_COUNT" in text and "5 retries" in text
+    # the pre-flight gate asks both vehicles for their home first; a silent one stops everything, so the
+    # two never hold different plans
+    assert "Jack (sysid 2)" in text and "read home position failed" in text and "nothing was sent to any vehicle" in text
+    assert "waiting for HOME_POSITION" in text and "5 retries" in text
     ok = {v.target.name: v.ok for v in e.value.report.vehicles}
     assert ok == {"alice": True, "jack": False}
+    assert alice.vehicle.mission_server.items() == ()  # Alice got nothing
+    assert "nothing sent" in "\n".join(e.value.report.lines())
 
 
 def test_keyed_vehicle_rejects_unsigned_upload_and_accepts_signed(plan, fleet):
@@ -260,7 +264,7 @@ def test_cli_upload_and_failure_exit_codes(plan, fleet, tmp_path, capsys):
     gone = f"udpout:127.0.0.1:{_free_udp_port()}"
     assert main(["upload", str(path), "--alice", alice.conn, "--jack", gone] + fast) == 1
     err = capsys.readouterr().err
-    assert "Jack (sysid 2): mission upload failed at step" in err and "Traceback" not in err
+    assert "Jack (sysid 2): read home position failed at step" in err and "Traceback" not in err
     key = tmp_path / "key"
     key.write_bytes(b"short")
     assert main(["upload", str(path), "--alice", alice.conn, "--jack", jack.conn, "--signing-key", str(key)]) == 2

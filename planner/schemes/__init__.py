@@ -15,7 +15,7 @@ from ..errors import A2GError
 from ..plan import Plan
 from ..scenario import Scenario
 
-__all__ = ["Scheme", "SCHEMES", "DEFAULT_SCHEMES", "get_scheme"]
+__all__ = ["Scheme", "SCHEMES", "DEFAULT_SCHEMES", "SINGLE_UAV_SCHEMES", "get_scheme"]
 
 
 class Scheme(Protocol):
@@ -41,6 +41,9 @@ SCHEMES: dict[str, _SchemeClass] = {
     "fhf": _SchemeClass("fhf", ".benchmarks", "FlyHoverFly"),
     "single_uav": _SchemeClass("single_uav", ".benchmarks", "SingleUav"),
 }
+
+# the schemes whose plans have no Jack (a plan file of any other scheme must carry both UAVs)
+SINGLE_UAV_SCHEMES = frozenset({"single_uav"})
 
 # the schemes `a2g-isac plan` runs when none is named: fast (at least as good as proposed on every
 # shipped mission, in a tenth of the time) and the paper's benchmarks; `--scheme proposed` adds the paper's method
