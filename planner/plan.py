@@ -371,10 +371,11 @@ def _check_against_scenario(plan: "Plan", start: dict, slots: list) -> None:
         bad = np.flatnonzero(~np.all(np.isfinite(arr.reshape(len(arr), -1)), axis=1))
         if bad.size:
             raise PlanFormatError(f"slots[{int(bad[0])}].{key}: non-finite beam values; allowed: finite numbers")
-    budgets = (("w_a", np.sum(np.abs(plan.w_a) ** 2, axis=1), sc.p_a_max_w, "P_a^max"),
-               ("w_j", np.sum(np.abs(plan.w_j) ** 2, axis=1), sc.p_j_max_w, "P_j^max"),
-               ("R_r", np.real(np.trace(plan.R_r, axis1=1, axis2=2)) + np.sum(np.abs(plan.w_a) ** 2, axis=1),
-                sc.p_a_max_w, "P_a^max (w_a and R_r together)"))
+    with np.errstate(over="ignore"):  # 1e300 squared is inf: too much power either way
+        pa, pj = np.sum(np.abs(plan.w_a) ** 2, axis=1), np.sum(np.abs(plan.w_j) ** 2, axis=1)
+        pr = np.real(np.trace(plan.R_r, axis1=1, axis2=2)) + pa
+    budgets = (("w_a", pa, sc.p_a_max_w, "P_a^max"), ("w_j", pj, sc.p_j_max_w, "P_j^max"),
+               ("R_r", pr, sc.p_a_max_w, "P_a^max (w_a and R_r together)"))
     for key, power, limit, name in budgets:
         bad = np.flatnonzero(power > limit * (1 + _POWER_TOL))
         if bad.size:

@@ -1,0 +1,179 @@
+"""The pre-flight gate: planner.safety's checks with hand-checked numbers, plan-file validation, and the
+gate on the GCS path over loopback UDP (a refused plan leaves the vehicles empty)."""
+
+import json
+
+import numpy as np
+import pytest
+
+from planner.errors import PlanFormatError
+from planner.plan import Plan, load_plan
+from planner.safety import HARD_FLOOR_M, SafetyRefusal, check_plan_safe, safety_problems, unsafe_note
+from planner.scenario import scenario_from_dict
+
+M = 4
+
+
+def _scenario(**over):
+    """Equal altitudes, N = 2 slots of 1 s, V_max 50 m/s: straight legs that are easy to check by hand."""
+    d = {"name": "gate", "uav": {"h_a_m": 100, "h_j_m": 100, "alice_start_m": [0, 0], "alice_end_m": [20, 0],
+                                 "jack_start_m": [-16, 12], "jack_end_m": [40, 12], "v_max_mps": 50, "d_min_m": 20},
+         "ground": {"bob_m": [50, 40], "eve_m": [55, 45], "targets_m": []},
+         "timing": {"t_s": 2, "dt_s": 1}, "sensing": {"delta_ns": 0}}
+    for k, v in over.items():
+        sec, _, key = k.partition(".")
+        d.setdefault(sec, {})[key] = v
+    return scenario_from_dict(d)
+
+
+def _plan(sc, alice, jack, scheme="fast"):
+    n = sc.n_slots
+    z2, z1 = np.zeros((n, M, M), complex), np.zeros((n, M), complex)
+    return Plan(scheme, sc, np.array(alice, float), None if jack is None else np.array(jack, float),
+                z2, z2, z2, z1, z1, np.full(n, -1))
+
+
+def test_separation_between_slot_points_is_found_exactly():
+    sc = _scenario()
+    # relative position Jack - Alice: (-16, 12) -> (16, 12) on leg 1 (20 m at both ends), 12 m half-way
+    plan = _plan(sc, [[0, 0], [10, 0], [20, 0]], [[-16, 12], [26, 12], [40, 12]])
+    (p,) = safety_problems(plan)
+    assert p.check == "separation" and p.value == pytest.approx(12.0) and p.t_s == pytest.approx(0.5)
+    assert p.slot == 1 and not p.hard
+    assert p.line() == "Alice-Jack: 3-D separation 12.00 m < d_min 20 m on the leg to slot 1 (t = 0.50 s)"
+    assert unsafe_note(plan) == "unsafe: separation 12.00 m < 20 m on the leg to slot 1 (t = 0.50 s)"
+    with pytest.raises(SafetyRefusal) as e:
+        check_plan_safe(plan)
+    assert "nothing was sent" in str(e.value) and "12.00 m" in str(e.value)
+    assert check_plan_safe(plan, force=True) == [p]  # forced through, reported
+
+
+def test_separation_below_the_hard_floor_cannot_be_forced():
+    sc = _scenario(**{"uav.jack_start_m": [-20, 3]})
+    plan = _plan(sc, [[0, 0], [10, 0], [20, 0]], [[-20, 3], [30, 3], [40, 12]])  # 3 m half-way through leg 1
+    (p,) = safety_problems(plan)
+    assert p.value == pytest.approx(3.0) and p.hard and HARD_FLOOR_M == 5.0
+    with pytest.raises(SafetyRefusal) as e:
+        check_plan_safe(plan, force=True)
+    assert "--force cannot override" in str(e.value)
+
+
+def test_speed_home_distance_and_geofence_name_uav_slot_value_and_limit():
+    fence = {"polygon_m": [[-30, -10], [45, -10], [45, 20], [-30, 20]], "margin_m": 1}
+    sc = _scenario(**{"mavlink.geofence": fence})
+    alice = [[0, 0], [-5, -40], [20, 0]]  # leg 1: 40.31 m in 1 s; slot 1 is 30 m south of the fence
+    plan = _plan(sc, alice, [[-16, 12], [-20, 12], [40, 12]])  # Jack: 60 m on leg 2
+    probs = {p.check: p for p in safety_problems(plan, homes={"alice": (-1000.0, 0.0), "jack": (0.0, 0.0)})}
+    assert set(probs) == {"speed", "geofence", "home"}
+    assert probs["speed"].uav == "Jack" and probs["speed"].value == pytest.approx(60.0) and probs["speed"].slot == 2
+    assert probs["geofence"].uav == "Alice" and probs["geofence"].value == pytest.approx(30.0)
+    assert probs["geofence"].line() == "Alice: outside the geofence by 30.00 m at slot 1 (t = 1.00 s)"
+    assert probs["home"].uav == "Alice" and probs["home"].value == pytest.approx(1020.0) and probs["home"].slot == 2
+    assert "mavlink.max_home_distance_m 1000 m" in probs["home"].line()
+
+
+def test_geofence_altitude_outside_is_a_scenario_error():
+    from planner.errors import ScenarioError
+
+    with pytest.raises(ScenarioError, match="uav.h_a_m"):
+        _scenario(**{"mavlink.geofence": {"circle": {"center_m": [10, 0], "radius_m": 100}, "max_alt_m": 90}})
+
+
+def test_shipped_plans_are_safe(case1):
+    from planner.schemes import get_scheme
+
+    for name in ("fhf", "single_uav"):
+        plan = get_scheme(name).plan(case1)
+        assert safety_problems(plan, homes={"alice": (0.0, 0.0), "jack": (0.0, 0.0)}) == []
+
+
+# --- plan files --------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def fhf_doc(case1):
+    from planner.schemes import get_scheme
+
+    return json.loads(get_scheme("fhf").plan(case1).to_json())
+
+
+def _load(doc, tmp_path):
+    path = tmp_path / "plan.json"
+    path.write_text(json.dumps(doc))
+    return load_plan(path)
+
+
+def _edit(doc, fn):
+    d = json.loads(json.dumps(doc))
+    fn(d)
+    return d
+
+
+def test_a_plan_shifted_1000_km_is_refused_at_load(fhf_doc, tmp_path):
+    def shift(d):
+        for row in [d["start"]] + d["slots"]:
+            row["alice"]["x_m"] += 1.0e6
+
+    with pytest.raises(PlanFormatError, match=r"start\.alice: .* is 1000000\.000 m from the scenario's uav\.alice_start_m"):
+        _load(_edit(fhf_doc, shift), tmp_path)
+
+
+@pytest.mark.parametrize("edit, match", [
+    (lambda d: d["slots"][3]["w_a"][0].__setitem__(0, float("nan")), r"slots\[3\]\.w_a: non-finite"),
+    (lambda d: d["slots"][3]["w_j"][0].__setitem__(0, 1e300), r"slots\[3\]\.w_j: beam power .* at most P_j\^max"),
+    (lambda d: d["start"].__setitem__("jack", None), r"start\.jack: null in a 'fhf' plan"),
+    (lambda d: d.__setitem__("scheme", "warp_drive"), r"scheme: got 'warp_drive'"),
+    (lambda d: d["slots"][5].__setitem__("target", 99), r"slots\[5\]\.target: got 99; allowed: null or an index in \[0, 3\]"),
+    (lambda d: d["slots"][5].__setitem__("target", -5), r"slots\[5\]\.target: got -5"),
+    (lambda d: d["slots"][7]["jack"].__setitem__("alt_m", 30.0), r"slots\[7\]\.jack\.alt_m: got 30\.0; allowed: .* uav\.h_j_m = 100 m"),
+    (lambda d: d["slots"][-1]["alice"].__setitem__("x_m", 90.0), r"slots\[19\]\.alice: .* uav\.alice_end_m"),
+])
+def test_bad_plan_files_name_the_field(fhf_doc, tmp_path, edit, match):
+    with pytest.raises(PlanFormatError, match=match):
+        _load(_edit(fhf_doc, edit), tmp_path)
+
+
+# --- the gate on the GCS path (loopback UDP) -----------------------------------------------------------
+def test_upload_refuses_a_collision_course_and_sends_nothing(tmp_path, capsys):
+    from sim.cli import main
+    from tests.test_bridge_loopback import SimVehicle
+
+    sc = _scenario()
+    plan = _plan(sc, [[0, 0], [10, 0], [20, 0]], [[-16, 12], [26, 12], [40, 12]])
+    path = tmp_path / "plan.json"
+    path.write_text(plan.to_json())
+    alice, jack = SimVehicle(sc.alice_sysid, sc), SimVehicle(sc.jack_sysid, sc)
+    try:
+        fast = ["--timeout", "0.2", "--item-timeout", "0.05", "--quiet"]
+        assert main(["upload", str(path), "--alice", alice.conn, "--jack", jack.conn] + fast) == 2
+        err = capsys.readouterr().err
+        assert "refused: 1 safety problem(s), nothing was sent" in err
+        assert "3-D separation 12.00 m < d_min 20 m on the leg to slot 1" in err and "Traceback" not in err
+        assert alice.vehicle.mission_server.items() == () and jack.vehicle.mission_server.items() == ()
+        assert main(["upload", str(path), "--alice", alice.conn, "--jack", jack.conn, "--force"] + fast) == 0
+        out = capsys.readouterr().out
+        assert "warning: sent despite (--force): Alice-Jack: 3-D separation 12.00 m" in out
+        assert len(alice.vehicle.mission_server.items()) > 0
+    finally:
+        alice.close()
+        jack.close()
+
+
+def test_upload_refuses_a_plan_far_from_the_home_the_vehicle_reports(case1, tmp_path, capsys):
+    from sim.cli import main
+    from tests.test_bridge_loopback import SimVehicle
+
+    from planner.schemes import get_scheme
+
+    plan = get_scheme("fhf").plan(case1)
+    path = tmp_path / "plan.json"
+    path.write_text(plan.to_json())
+    away = case1.with_overrides({"origin.lat_deg": case1.origin_lat_deg + 0.1})  # the vehicles' home: 11 km north
+    alice, jack = SimVehicle(case1.alice_sysid, away), SimVehicle(case1.jack_sysid, away)
+    try:
+        assert main(["upload", str(path), "--alice", alice.conn, "--jack", jack.conn, "--timeout", "0.2",
+                     "--item-timeout", "0.05", "--quiet"]) == 2
+        err = capsys.readouterr().err
+        assert "Alice: home 1" in err and "> mavlink.max_home_distance_m 1000 m" in err and "Jack: home" in err
+        assert alice.vehicle.mission_server.items() == () and jack.vehicle.mission_server.items() == ()
+    finally:
+        alice.close()
+        jack.close()
