@@ -124,6 +124,8 @@ class BeamTable:
     entries: tuple
     n_slots: int = 0
     slot_s: float = 0.0
+    mission_crc32: int = 0  # the mission this table belongs to (0: not paired)
+    plan_id: int = 0  # the plan of the pair, the same on every vehicle (0: none)
 
     @property
     def crc32(self) -> int:
@@ -131,7 +133,12 @@ class BeamTable:
 
     @property
     def meta(self) -> dict:
-        return {"n_slots": int(self.n_slots), "slot_us": int(round(self.slot_s * 1e6))}
+        return {"n_slots": int(self.n_slots), "slot_us": int(round(self.slot_s * 1e6)),
+                "mission_crc32": int(self.mission_crc32), "plan_id": int(self.plan_id)}
+
+    def paired(self, mission_crc32: int, plan_id: int) -> "BeamTable":
+        """This table bound to a mission (its checksum) and a plan id (see :class:`BeamTableServer`)."""
+        return BeamTable(self.entries, self.n_slots, self.slot_s, int(mission_crc32) & 0xFFFFFFFF, int(plan_id) & 0xFFFFFFFF)
 
     def beams(self, slot: int, role: int) -> np.ndarray:
         """(k, M) complex weights of one role in one slot (k = 0 rows if none)."""
@@ -195,7 +202,8 @@ class TableKind(Kind):
     def count(self, m, tgt, n, checksum=0, meta=None, mission_type=None):
         meta = meta or {}
         return m.MAVLink_a2g_beam_table_count_message(tgt[0], tgt[1], n, checksum, int(meta.get("n_slots", 0)),
-                                                      int(meta.get("slot_us", 0)))
+                                                      int(meta.get("slot_us", 0)), int(meta.get("mission_crc32", 0)),
+                                                      int(meta.get("plan_id", 0)))
 
     def request(self, m, tgt, seq, mission_type=None, legacy=False):
         return m.MAVLink_a2g_beam_table_request_message(tgt[0], tgt[1], seq)
@@ -216,7 +224,9 @@ class TableKind(Kind):
         return BeamEntry.from_message(msg)
 
     def count_of(self, msg):
-        return int(msg.count), int(msg.crc32), {"n_slots": int(msg.n_slots), "slot_us": int(msg.slot_us)}
+        return int(msg.count), int(msg.crc32), {"n_slots": int(msg.n_slots), "slot_us": int(msg.slot_us),
+                                                "mission_crc32": int(getattr(msg, "mission_crc32", 0) or 0),
+                                                "plan_id": int(getattr(msg, "plan_id", 0) or 0)}
 
     def ack_code(self, msg) -> int:
         return int(msg.result)
@@ -259,20 +269,59 @@ def validate_entry(entry: BeamEntry) -> int:
 
 
 class BeamTableServer(TransferServer):
-    """Vehicle side of the beamformer-table transfer (see the module docstring)."""
+    """Vehicle side of the beamformer-table transfer (see the module docstring).
+
+    **Pairs** (:meth:`pair_with` a :class:`~mavlink_bridge.mission_server.MissionServer`): a mission
+    and its table become current together or not at all.  A table uploaded with a
+    ``mission_crc32`` other than the current mission's is *staged*; when a mission with that
+    checksum is stored, both become current at once; any other mission (or a clear) drops the
+    staged table, and drops a current table that belonged to another mission -- so the vehicle
+    never flies a new mission with an old table.  A table uploaded without ``mission_crc32``
+    (0, third-party tools) is current at once, as before.  :attr:`plan_id` is the plan of the
+    current pair (0: none), readable with a table download.
+    """
 
     def __init__(self, sysid: int, compid: int = 1, *, max_entries: int = 4096, timeouts: Timeouts = Timeouts(),
                  clear_allowed=None):
         super().__init__(TABLE, sysid, compid, mission_types=(0,), validate=validate_entry, max_items=max_entries,
                          timeouts=timeouts, clear_allowed=clear_allowed)
+        self._mission_crc: int | None = None  # None: not paired with a mission server
+        self.staged: BeamTable | None = None
+
+    def pair_with(self, mission_server) -> "BeamTableServer":
+        self._mission_crc = mission_server.checksum(0)
+        mission_server.on_mission_stored(self.mission_stored)
+        return self
+
+    def _store(self, mission_type, items, meta) -> int:
+        want = int(meta.get("mission_crc32", 0) or 0)
+        if items and want and self._mission_crc is not None and want != self._mission_crc:
+            self.staged = _table(tuple(items), meta)  # waits for its mission
+            return self.kind.checksum(items)
+        self.staged = None
+        return super()._store(mission_type, items, meta)
+
+    def mission_stored(self, checksum: int) -> None:
+        """The paired mission server stored a mission with this checksum (0: cleared)."""
+        self._mission_crc = int(checksum)
+        staged, self.staged = self.staged, None
+        if staged is not None and checksum and staged.mission_crc32 == checksum:
+            super()._store(0, staged.entries, staged.meta)
+        else:
+            current = self.table
+            if current is not None and current.mission_crc32 and current.mission_crc32 != checksum:
+                super()._store(0, (), {})
+
+    @property
+    def plan_id(self) -> int:
+        return int(self.meta(0).get("plan_id", 0) or 0) if self.items(0) else 0
 
     @property
     def table(self) -> BeamTable | None:
         entries = self.items(0)
         if not entries:
             return None
-        meta = self.meta(0)
-        return BeamTable(entries, int(meta.get("n_slots", 0)), int(meta.get("slot_us", 0)) / 1e6)
+        return _table(entries, self.meta(0))
 
     @property
     def crc32(self) -> int:
@@ -280,6 +329,11 @@ class BeamTableServer(TransferServer):
 
 
 TableServer = BeamTableServer  # short alias (sim/vehicle.py imports this name)
+
+
+def _table(entries, meta) -> BeamTable:
+    return BeamTable(tuple(entries), int(meta.get("n_slots", 0)), int(meta.get("slot_us", 0)) / 1e6,
+                     int(meta.get("mission_crc32", 0) or 0), int(meta.get("plan_id", 0) or 0))
 
 
 # --- GCS side, service level ---------------------------------------------------------------------

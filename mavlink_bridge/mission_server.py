@@ -129,6 +129,15 @@ class MissionServer(TransferServer):
         if mission_type == 0:
             n = len(self.items(0))
             self.current = 1 if (self.home_at_seq0 and n > 1) else 0
+            for listener in getattr(self, "_mission_listeners", ()):
+                listener(self.checksum(0))
+
+    def on_mission_stored(self, listener) -> None:
+        """Call ``listener(checksum)`` whenever a mission is stored or cleared (0): a paired beam table
+        (:meth:`mavlink_bridge.beam_table.BeamTableServer.pair_with`) follows its mission this way."""
+        if not hasattr(self, "_mission_listeners"):
+            self._mission_listeners = []
+        self._mission_listeners.append(listener)
 
     # --- set current --------------------------------------------------------------------------
     def set_current(self, seq: int, now: float = 0.0, partner: tuple | None = None) -> Output:

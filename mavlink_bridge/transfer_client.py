@@ -244,7 +244,8 @@ class TransferClient:
         text = step or self.step_text()
         self.step = _Step.DONE
         self.deadline = None
-        self.outcome = Outcome(self.label, result, text, detail, tuple(items), checksum, self.heard, self.target)
+        self.outcome = Outcome(self.label, result, text, detail, tuple(items), checksum, self.heard, self.target,
+                               dict(self.meta))
         return Output(send=tuple(send), done=self.outcome)
 
     # --- upload -----------------------------------------------------------------------------

@@ -20,7 +20,7 @@ The service modules (:mod:`.mission`, :mod:`.beam_table`, :mod:`.command`) map
 from __future__ import annotations
 
 import enum
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 __all__ = ["Timeouts", "Result", "Outcome", "Progress", "Output", "NOTHING", "Stored", "Cleared", "CurrentSet",
            "Aborted", "MAV_MISSION_RESULT_NAMES", "result_from_ack", "GCS_SYSID", "GCS_COMPID", "UINT16_MAX",
@@ -117,6 +117,7 @@ class Outcome:
     checksum: int = 0
     heard: bool = False
     target: tuple = (0, 0)
+    meta: dict = field(default_factory=dict)  # what a download's COUNT said besides the count (beam tables: plan_id ...)
 
     @property
     def ok(self) -> bool:

@@ -17,7 +17,8 @@ links the same way for all three.
 from __future__ import annotations
 
 import os
-
+import struct
+import zlib
 from dataclasses import dataclass, field
 
 from planner.errors import A2GError
@@ -59,6 +60,25 @@ def payload_for(plan, uav: str, home_at_seq0: bool) -> Payload:
     return Payload(encode_mission(plan, uav, home_at_seq0=home_at_seq0), table_from_plan(plan, uav))
 
 
+def paired_payloads(plan, targets) -> dict:
+    """{uav: Payload} with each table bound to its mission and to one plan id shared by the pair.
+
+    The plan id is the CRC32 of every vehicle's mission checksum and table CRC32 (in UAV order), so
+    two vehicles hold the same id exactly when they hold the two halves of the same plan
+    (docs/mavlink.md, "Consistent pairs").  Never 0 (0 means "no pair")."""
+    from .transfer_kinds import MissionKind
+
+    raw = {t.name: payload_for(plan, t.name, t.home_at_seq0) for t in targets}
+    mission_crc = {u: MissionKind().checksum(p.mission) for u, p in raw.items()}
+    blob = b"".join(struct.pack("<II", mission_crc[u], raw[u].table.crc32) for u in sorted(raw))
+    plan_id = zlib.crc32(blob) & 0xFFFFFFFF or 1
+    return {u: Payload(p.mission, p.table.paired(mission_crc[u], plan_id)) for u, p in raw.items()}
+
+
+def plan_id_of(payloads: dict) -> int:
+    return next(iter(payloads.values())).table.plan_id
+
+
 @dataclass
 class VehicleReport:
     """What happened on one vehicle.  ``errors``: one line each; empty means uploaded and verified."""
@@ -74,6 +94,7 @@ class VehicleReport:
     downloaded_items: tuple | None = None  # the mission as read back (verify)
     downloaded_table: BeamTable | None = None  # the table as read back (verify)
     state: str = ""  # what the vehicle holds when that is not simply "this plan, verified"
+    plan_id: int | None = None  # the plan id of the pair the vehicle holds, as read back
 
     @property
     def ok(self) -> bool:
@@ -134,7 +155,22 @@ def _unreachable(plan, targets, payloads, silent: dict, raise_on_error: bool) ->
     return report
 
 
-def verify_downloads(target: VehicleTarget, payload: Payload, mission_items, table_entries, table_crc: int) -> list[str]:
+def _state_after_failure(results, upload: bool, expected: int) -> str:
+    """What a vehicle holds after its queue stopped (the table is staged before the mission commits the pair)."""
+    ran = [j.outcome for j in results]
+    done = {o.operation for o in ran if o.ok}
+    if not upload:
+        return "read-back failed or differs: it does not (verifiably) hold this plan"
+    if not any(o.operation.startswith("beam table upload") for o in ran if o.ok):
+        return "keeps its previous mission and table (nothing of this plan was stored)"
+    if not any(o.operation.startswith("mission upload") for o in ran if o.ok):
+        return ("keeps its previous mission and table: this plan's table is only staged and becomes current "
+                "with this plan's mission, which did not arrive")
+    return f"holds this plan's mission and table, but the read-back failed or differs ({len(done)} of {expected} steps ok)"
+
+
+def verify_downloads(target: VehicleTarget, payload: Payload, mission_items, table_entries, table_crc: int,
+                     plan_id: int | None = None) -> list[str]:
     """Differences between what was uploaded and what came back (empty = verified)."""
     out = []
     diffs = compare_items(payload.mission, mission_items, skip_seq0=target.home_at_seq0)
@@ -145,6 +181,9 @@ def verify_downloads(target: VehicleTarget, payload: Payload, mission_items, tab
         out.append(f"{target.label}: beam table verify: CRC32 {table_crc:08x} != uploaded {payload.table.crc32:08x}")
     elif tuple(table_entries) != tuple(payload.table.entries):
         out.append(f"{target.label}: beam table verify: entries differ although the CRC32 matches")
+    if plan_id is not None and plan_id != payload.table.plan_id:
+        out.append(f"{target.label}: pair verify: the vehicle's mission and table are plan {plan_id:08x}, not this plan "
+                   f"{payload.table.plan_id:08x}" + (" (a mission without its table)" if plan_id == 0 else ""))
     return out
 
 
@@ -189,9 +228,9 @@ def upload_jobs(payload: Payload, target: VehicleTarget, *, timeouts: Timeouts =
     """The operation factories of one vehicle: upload mission, upload table, download both (verify)."""
     tgt = (target.sysid, target.compid)
     ops = []
-    if upload:
-        ops += [lambda: upload_op(payload.mission, tgt, timeouts=timeouts),
-                lambda: table_upload_op(payload.table, tgt, timeouts=timeouts)]
+    if upload:  # the table first: the vehicle stages it, and the mission makes both current at once
+        ops += [lambda: table_upload_op(payload.table, tgt, timeouts=timeouts),
+                lambda: upload_op(payload.mission, tgt, timeouts=timeouts)]
     if verify:
         ops += [lambda: download_op(tgt, timeouts=timeouts),
                 lambda: table_download_op(tgt, timeouts=timeouts)]
@@ -227,7 +266,7 @@ def upload_plan(plan, targets, *, signing=None, timeouts: Timeouts = Timeouts(),
     if not upload and not verify:
         raise A2GError("upload_plan: nothing to do (upload and verify both off)")
     check_plan_safe(plan, force=force)  # before any link is opened
-    payloads = {t.name: payload_for(plan, t.name, t.home_at_seq0) for t in targets}
+    payloads = paired_payloads(plan, targets)
     own = gs is None
     if own:
         if tlog is not None and isinstance(tlog, (str, os.PathLike)):
@@ -271,10 +310,21 @@ def upload_plan(plan, targets, *, signing=None, timeouts: Timeouts = Timeouts(),
         elif verify:
             dl_mission, dl_table = res[-2].outcome, res[-1].outcome
             rep.downloaded_items = tuple(dl_mission.items)
-            rep.downloaded_table = BeamTable(tuple(dl_table.items), p.table.n_slots, p.table.slot_s)
-            rep.mismatches = verify_downloads(t, p, dl_mission.items, dl_table.items, dl_table.checksum)
+            meta = dl_table.meta
+            rep.downloaded_table = BeamTable(tuple(dl_table.items), p.table.n_slots, p.table.slot_s,
+                                             int(meta.get("mission_crc32", 0)), int(meta.get("plan_id", 0)))
+            rep.plan_id = rep.downloaded_table.plan_id
+            rep.mismatches = verify_downloads(t, p, dl_mission.items, dl_table.items, dl_table.checksum,
+                                              rep.plan_id)
             rep.errors += rep.mismatches
+        if rep.errors:
+            rep.state = _state_after_failure(res, upload, len(jobs[names[t.name]]))
         reports.append(rep)
+    if any(r.errors for r in reports):
+        for r in reports:
+            if not r.errors:
+                r.state = (f"holds this plan (id {plan_id_of(payloads):08x}), verified -- but not every vehicle does: "
+                           "do not fly this pair (run and fly refuse)")
     report = UploadReport(reports, forced=forced, homes=homes)
     if raise_on_error and not report.ok:
         raise UploadError(report)

@@ -146,6 +146,8 @@ class Vehicle(OffboardMixin, CommandsMixin, MessagesMixin):
         self.protocols.mission.set_home(self.origin.lat_e7, self.origin.lon_e7, self.origin.alt_m)
         self.mission_server = self.protocols.mission if mission_server is None else mission_server
         self.table_server = self.protocols.table if table_server is None else table_server
+        if hasattr(self.table_server, "pair_with"):  # a mission and its beam table become current together
+            self.table_server.pair_with(self.mission_server)
         self.current_seq = 0
         self.tables: tuple = ()
         self._table_slots = (0, 0.0)  # (n_slots, slot length s) of the stored table
@@ -277,13 +279,14 @@ class Vehicle(OffboardMixin, CommandsMixin, MessagesMixin):
             if isinstance(ev, Stored) and ev.service == "mission" and ev.mission_type == 0:
                 self.store_mission(ev.items)
                 self.mission_id = ev.checksum
+                self._refresh_tables()  # the paired table became current with it, or was dropped
                 extra.append(self._statustext(self.m.MAV_SEVERITY_INFO, f"Mission stored: {len(ev.items)} items"))
             elif isinstance(ev, Cleared) and ev.service == "mission" and ev.mission_type == 0:
                 self.store_mission(())
                 self.mission_id = 0
+                self._refresh_tables()
             elif isinstance(ev, Stored) and ev.service not in ("mission", "fence", "rally"):
-                table = getattr(self.table_server, "table", None)
-                self.store_tables(table if table is not None else ev.items)
+                self._refresh_tables()  # a staged table (waiting for its mission) is not current yet
             elif isinstance(ev, Cleared) and ev.service not in ("mission", "fence", "rally"):
                 self.store_tables(())
             elif isinstance(ev, CurrentSet):
@@ -291,6 +294,10 @@ class Vehicle(OffboardMixin, CommandsMixin, MessagesMixin):
                 if self.started:
                     self._begin_mission([])
         return [self._mission_current() if msg.get_type() == "MISSION_CURRENT" else msg for msg in res.send] + extra
+
+    def _refresh_tables(self) -> None:
+        table = getattr(self.table_server, "table", None)
+        self.store_tables(table if table is not None else ())
 
     def next_server_deadline(self) -> float:
         ds = [srv.deadline for srv in self._servers() if srv.deadline is not None]

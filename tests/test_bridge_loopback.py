@@ -167,8 +167,11 @@ def test_case1_plan_uploads_to_both_vehicles_and_verifies(plan, fleet, tmp_path,
         assert stored == items  # stored exactly as sent (the download compare is within degE7 rounding)
         assert v.vehicle.table_server.crc32 == table_from_plan(plan, uav).crc32
     rep = {r.target.name: r for r in report.vehicles}
-    assert [j.outcome.operation for j in rep["alice"].jobs] == ["mission upload", "beam table upload",
+    # the table first (staged on the vehicle), then the mission, which makes both current at once
+    assert [j.outcome.operation for j in rep["alice"].jobs] == ["beam table upload", "mission upload",
                                                                 "mission download", "beam table download"]
+    ids = {alice.vehicle.table_server.plan_id, jack.vehicle.table_server.plan_id}
+    assert len(ids) == 1 and 0 not in ids and rep["alice"].plan_id == rep["jack"].plan_id == ids.pop()
     assert ("Alice (sysid 1)", "mission upload", rep["alice"].mission_items, rep["alice"].mission_items) in seen
     # the .tlog is pymavlink-readable and holds our dialect's messages
     from pymavlink import mavutil

@@ -177,3 +177,42 @@ def test_upload_refuses_a_plan_far_from_the_home_the_vehicle_reports(case1, tmp_
     finally:
         alice.close()
         jack.close()
+
+
+# --- consistent pairs ----------------------------------------------------------------------------------
+def test_a_failed_upload_leaves_the_old_pair_and_fly_refuses_to_start(case1, tmp_path, capsys):
+    from mavlink_bridge.mission_encoding import encode_mission
+    from mavlink_bridge.uploader import UploadError, upload_plan
+    from sim.cli import main
+    from tests.test_bridge_loopback import FAST, SimVehicle, _targets
+
+    from planner.schemes import get_scheme
+
+    plan_a = get_scheme("fhf").plan(case1)
+    plan_b = get_scheme("fhf").plan(case1.with_overrides({"ground.eve_m": [70.0, 60.0]}))  # Jack hovers elsewhere
+    alice, jack = SimVehicle(case1.alice_sysid, case1), SimVehicle(case1.jack_sysid, case1)
+    try:
+        targets = _targets(case1, alice.conn, jack.conn)
+        rep_a = upload_plan(plan_a, targets, timeouts=FAST)
+        id_a = rep_a.vehicle("jack").plan_id
+        jack_table_a = jack.vehicle.table_server.table
+        jack.vehicle.mission_server.max_speed_mps = 1.0  # Jack now rejects plan B's DO_CHANGE_SPEED items
+        with pytest.raises(UploadError) as e:
+            upload_plan(plan_b, targets, timeouts=FAST)
+        lines = "\n".join(e.value.report.lines())
+        assert "Jack (sysid 2): keeps its previous mission and table: this plan's table is only staged" in lines
+        assert "Alice (sysid 1): holds this plan" in lines and "do not fly this pair" in lines
+        # Jack: the whole old pair, never the new table with the old mission
+        assert jack.vehicle.mission_server.items() == encode_mission(plan_a, "jack")
+        assert jack.vehicle.table_server.table == jack_table_a and jack.vehicle.tables == jack_table_a.entries
+        assert jack.vehicle.table_server.plan_id == id_a != alice.vehicle.table_server.plan_id
+        path = tmp_path / "plan-b.json"
+        path.write_text(plan_b.to_json())
+        assert main(["fly", str(path), "--alice", alice.conn, "--jack", jack.conn, "-o", str(tmp_path / "fly"),
+                     "--quiet"]) == 1
+        err = capsys.readouterr().err
+        assert "Jack (sysid 2): pair verify: the vehicle's mission and table are plan" in err and "Traceback" not in err
+        assert not alice.vehicle.armed and not jack.vehicle.armed
+    finally:
+        alice.close()
+        jack.close()

@@ -41,6 +41,9 @@
       <field type="uint32_t" name="crc32">CRC32 of the whole table (docs/mavlink.md); the sender's value. On upload the vehicle rejects a table whose CRC differs (MAV_MISSION_ERROR); 0 = not checked.</field>
       <field type="uint16_t" name="n_slots">Number of mission slots N the table covers (informational).</field>
       <field type="uint32_t" name="slot_us" units="us">Slot length dt (informational; 0 = unknown).</field>
+      <extensions/>
+      <field type="uint32_t" name="mission_crc32">CRC32 of the mission (MAV_MISSION_TYPE_MISSION, as the mission protocol's checksum) this table belongs to. On upload, a vehicle that holds another mission stages the table and makes mission and table current together when that mission arrives (a mission that does not match drops the staged table, and a current table of another mission is dropped with its mission); 0 = not paired (the table is current at once).</field>
+      <field type="uint32_t" name="plan_id">Identifier of the plan the pair (mission + table) belongs to, the same on every vehicle of the plan (docs/mavlink.md, "Consistent pairs"); 0 = none. On download: the id of the current table.</field>
     </message>
     <message id="10650001" name="A2G_BEAM_TABLE_REQUEST_LIST">
       <description>Request the vehicle's beamformer table (download). The vehicle answers with A2G_BEAM_TABLE_COUNT.</description>
