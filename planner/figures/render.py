@@ -55,11 +55,11 @@ def _sweep_csv(spec, points, results, path):
     with path.open("w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["figure", "series", "x_key", "x", "scheme", "asr_bps_hz", "sum_rate_bps_hz", "feasible",
-                    "reason", "runtime_s", "cached"])
+                    "reason", "runtime_s", "cached", "unsafe"])
         for p, r in zip(points, results):
             w.writerow([spec.name, p.series, "+".join(spec.x_keys), _fmt(p.x), p.scheme, _fmt(r["asr_bps_hz"]),
                         _fmt(r["sum_rate_bps_hz"]), str(r["feasible"]).lower(), r["reason"],
-                        f"{r['runtime_s']:.3f}", str(r.get("cached", False)).lower()])
+                        f"{r['runtime_s']:.3f}", str(r.get("cached", False)).lower(), r.get("unsafe", "")])
 
 
 def _sweep_png(spec, points, results, path):
@@ -68,6 +68,7 @@ def _sweep_png(spec, points, results, path):
     series = list(dict.fromkeys(p.series for p in points))
     schemes = list(dict.fromkeys(p.scheme for p in points))
     infeasible: dict[str, list] = {}  # scheme -> x values where it has no feasible plan
+    unsafe_shown = False
     for si, label in enumerate(series):
         for scheme in schemes:
             rows = [(p.x, r) for p, r in zip(points, results) if p.series == label and p.scheme == scheme]
@@ -79,6 +80,11 @@ def _sweep_png(spec, points, results, path):
             for x, r in rows:
                 if not r["feasible"]:
                     infeasible.setdefault(name, []).append(x)
+            bad = [(x, r[key]) for x, r in rows if r["feasible"] and r.get("unsafe")]
+            if bad:  # kept as benchmark values, ringed: the pre-flight gate would refuse these plans
+                ax.plot(*zip(*bad), "o", mfc="none", mec="red", ms=9, mew=1.2,
+                        label=None if unsafe_shown else "unsafe plan (the gate refuses it)")
+                unsafe_shown = True
     if infeasible:
         # gaps, not zeros: an x per infeasible point along the bottom, listed in a note
         ymin, ymax = ax.get_ylim()

@@ -90,9 +90,13 @@ def _plan_point(scenario, scheme, keep_plan, base, scenario_from_dict, get_schem
         return {**base, "reason": str(e), "runtime_s": time.perf_counter() - t0}
     except SolverError as e:
         return {**base, "reason": f"solver failed: {e}", "runtime_s": time.perf_counter() - t0}
+    from ..safety import unsafe_note
+
     rates = plan.metrics.secrecy_rate_bps_hz
+    # the benchmark value is kept, but a plan the pre-flight gate would refuse is flagged
     return {"feasible": True, "reason": "", "asr_bps_hz": plan.asr_bps_hz, "sum_rate_bps_hz": float(rates.sum()),
-            "runtime_s": time.perf_counter() - t0, "plan": plan.to_dict() if keep_plan else None}
+            "runtime_s": time.perf_counter() - t0, "plan": plan.to_dict() if keep_plan else None,
+            "unsafe": unsafe_note(plan) or ""}
 
 
 class PointCache:
