@@ -57,6 +57,29 @@ def slot_upper_bounds(sc, alice_m, jack_m, targets) -> np.ndarray:
     return _SLOT_CACHE[key].copy()
 
 
+def slot_bounds_entry(plan) -> tuple:
+    """(cache key, bounds) of a plan's slot bounds, computed here if needed: a worker process hands them to
+    the process that prints the certificate (:func:`seed`), instead of that process computing them again."""
+    slot_upper_bounds(plan.scenario, plan.alice_slots_m, plan.jack_slots_m, np.asarray(plan.targets))
+    key = (_scenario_key(plan.scenario), np.asarray(plan.alice_slots_m, float).tobytes(),
+           None if plan.jack_slots_m is None else np.asarray(plan.jack_slots_m, float).tobytes(),
+           np.asarray(plan.targets).astype(int).tobytes())
+    return key, _SLOT_CACHE[key].copy()
+
+
+def mission_bound_entry(sc) -> tuple:
+    """(cache key, value) of the scenario's mission bound (see :func:`slot_bounds_entry`)."""
+    return _scenario_key(sc), mission_upper_bound(sc)
+
+
+def seed(slot_entries=(), mission_entries=()) -> None:
+    """Install bounds computed by another process (pure functions of their keys, so the same values)."""
+    for key, value in slot_entries:
+        _SLOT_CACHE.setdefault(key, np.asarray(value, float))
+    for key, value in mission_entries:
+        _MISSION_CACHE.setdefault(key, float(value))
+
+
 def _scenario_key(sc) -> str:
     import json
 

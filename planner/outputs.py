@@ -41,26 +41,36 @@ def run_schemes(scenario, names, log=None, while_waiting=None) -> list[Plan]:
     and per track, so FHF+BF's comes for free after FHF's).  The plans are the same as one
     after the other.  ``while_waiting()`` runs here if this process is done before the workers.
     """
+    from . import certificate
+
     for n in names:
         if n not in SCHEMES:
             get_scheme(n)  # the one-line error
     parent = os.getpid()
+    bound = object()  # the mission bound: one more task, so a free core computes it
 
     def one(name):
+        if name is bound:
+            return None, [], certificate.mission_bound_entry(scenario)
         lines: list[str] = []
         here = log if os.getpid() == parent else (lines.append if log else None)
         if here:
             here(f"[{name}] planning {scenario.name} ...")
         plan = get_scheme(name).plan(scenario, log=here)
-        if os.getpid() == parent:
-            plan.certificate  # noqa: B018 - while the workers plan
-        return plan, lines
+        return plan, lines, certificate.slot_bounds_entry(plan)
 
-    plans = []
-    for plan, lines in fork_map(one, names, while_waiting=while_waiting):
+    # fast first and the SDR benchmark next: the two long tasks start at once, the short ones fill in
+    items = list(names[:2]) + [bound] + list(names[2:]) if len(names) > 1 else list(names) + [bound]
+    plans, slots, missions = [], [], []
+    for plan, lines, entry in fork_map(one, items, while_waiting=while_waiting):
         for line in lines:
             log(line)
-        plans.append(plan)
+        if plan is None:
+            missions.append(entry)
+        else:
+            plans.append(plan)
+            slots.append(entry)
+    certificate.seed(slots, missions)
     return plans
 
 
