@@ -54,10 +54,17 @@ class VehicleTarget:
 class Payload:
     mission: tuple
     table: BeamTable
+    fence: tuple = ()  # fence items (mission_type FENCE) of the scenario's mavlink.geofence; () = leave the vehicle's
+    fence_params: tuple = ()  # (name, value) of the fence's altitude limits (ArduPilot FENCE_* names)
 
 
 def payload_for(plan, uav: str, home_at_seq0: bool) -> Payload:
-    return Payload(encode_mission(plan, uav, home_at_seq0=home_at_seq0), table_from_plan(plan, uav))
+    from .fence import fence_items, fence_params
+    from .geodesy import Origin
+
+    fence = plan.scenario.geofence
+    return Payload(encode_mission(plan, uav, home_at_seq0=home_at_seq0), table_from_plan(plan, uav),
+                   fence_items(fence, Origin.from_scenario(plan.scenario)), tuple(fence_params(fence).items()))
 
 
 def paired_payloads(plan, targets) -> dict:
@@ -72,7 +79,8 @@ def paired_payloads(plan, targets) -> dict:
     mission_crc = {u: MissionKind().checksum(p.mission) for u, p in raw.items()}
     blob = b"".join(struct.pack("<II", mission_crc[u], raw[u].table.crc32) for u in sorted(raw))
     plan_id = zlib.crc32(blob) & 0xFFFFFFFF or 1
-    return {u: Payload(p.mission, p.table.paired(mission_crc[u], plan_id)) for u, p in raw.items()}
+    return {u: Payload(p.mission, p.table.paired(mission_crc[u], plan_id), p.fence, p.fence_params)
+            for u, p in raw.items()}
 
 
 def plan_id_of(payloads: dict) -> int:
@@ -95,6 +103,8 @@ class VehicleReport:
     downloaded_table: BeamTable | None = None  # the table as read back (verify)
     state: str = ""  # what the vehicle holds when that is not simply "this plan, verified"
     plan_id: int | None = None  # the plan id of the pair the vehicle holds, as read back
+    downloaded_fence: tuple | None = None  # the fence items as read back (plans with mavlink.geofence)
+    fence_items: int = 0
 
     @property
     def ok(self) -> bool:
@@ -122,8 +132,9 @@ class UploadReport:
         out = [f"warning: sent despite (--force): {p.line()}" for p in self.forced]
         for v in self.vehicles:
             status = "verified" if v.ok and not v.state else ("FAILED" if not v.ok else "not sent")
+            fence = f", {v.fence_items} fence items" if v.fence_items else ""
             out.append(f"{v.target.label}: {v.mission_items} mission items, {v.table_entries} table entries "
-                       f"(CRC32 {v.table_crc32:08x}) -> {status} in {v.elapsed_s:.2f} s"
+                       f"(CRC32 {v.table_crc32:08x}){fence} -> {status} in {v.elapsed_s:.2f} s"
                        + (f", {v.attempts - len(v.jobs)} repeated operation(s)" if v.attempts > len(v.jobs) else ""))
             out += [f"  {e}" for e in v.errors]
             if v.state:
@@ -225,13 +236,24 @@ def open_links(targets, *, signing=None, name=lambda t: t.label) -> list[Vehicle
 
 def upload_jobs(payload: Payload, target: VehicleTarget, *, timeouts: Timeouts = Timeouts(), upload: bool = True,
                 verify: bool = True) -> list:
-    """The operation factories of one vehicle: upload mission, upload table, download both (verify)."""
+    """The operation factories of one vehicle: the fence (its altitude parameters and items, if the plan has
+    one), the table, the mission; then download fence, mission and table (verify; mission and table last)."""
+    from .command import ParamSetOp
+    from .items import MAV_MISSION_TYPE_FENCE
+
     tgt = (target.sysid, target.compid)
     ops = []
-    if upload:  # the table first: the vehicle stages it, and the mission makes both current at once
+    if upload:
+        ops += [lambda name=name, value=value: ParamSetOp(name, value, tgt, timeouts=timeouts)
+                for name, value in payload.fence_params]
+        if payload.fence:
+            ops.append(lambda: upload_op(payload.fence, tgt, mission_type=MAV_MISSION_TYPE_FENCE, timeouts=timeouts))
+        # the table before the mission: the vehicle stages it, and the mission makes both current at once
         ops += [lambda: table_upload_op(payload.table, tgt, timeouts=timeouts),
                 lambda: upload_op(payload.mission, tgt, timeouts=timeouts)]
     if verify:
+        if payload.fence:
+            ops.append(lambda: download_op(tgt, mission_type=MAV_MISSION_TYPE_FENCE, timeouts=timeouts))
         ops += [lambda: download_op(tgt, timeouts=timeouts),
                 lambda: table_download_op(tgt, timeouts=timeouts)]
     return ops
@@ -298,7 +320,7 @@ def upload_plan(plan, targets, *, signing=None, timeouts: Timeouts = Timeouts(),
     for t in targets:
         p = payloads[t.name]
         res: list[JobResult] = results[names[t.name]]
-        rep = VehicleReport(t, len(p.mission), len(p.table.entries), p.table.crc32, res,
+        rep = VehicleReport(t, len(p.mission), len(p.table.entries), p.table.crc32, res, fence_items=len(p.fence),
                             elapsed_s=sum(j.elapsed_s for j in res))
         expected = len(jobs[names[t.name]])
         if res and not res[-1].outcome.ok:
@@ -316,6 +338,12 @@ def upload_plan(plan, targets, *, signing=None, timeouts: Timeouts = Timeouts(),
             rep.plan_id = rep.downloaded_table.plan_id
             rep.mismatches = verify_downloads(t, p, dl_mission.items, dl_table.items, dl_table.checksum,
                                               rep.plan_id)
+            if p.fence:
+                dl_fence = next(j.outcome for j in res if j.outcome.operation == "fence download")
+                rep.downloaded_fence = tuple(dl_fence.items)
+                diffs = compare_items(p.fence, dl_fence.items)
+                if diffs:
+                    rep.mismatches.append(f"{t.label}: fence verify: downloaded fence differs: " + "; ".join(diffs[:5]))
             rep.errors += rep.mismatches
         if rep.errors:
             rep.state = _state_after_failure(res, upload, len(jobs[names[t.name]]))
