@@ -18,6 +18,17 @@ point lies outside (<= 0 inside) -- the one test the planners, the pre-flight ga
 emulated vehicle's mission check agree on; :meth:`Geofence.project` moves points onto the
 region (used by the fixed benchmark paths; a projection onto a convex set never lengthens a
 leg, so the speed limit keeps holding).
+
+What the planners guarantee (every scheme, both UAVs): every slot point u[n], n = 0..N, lies
+at least ``margin_m`` inside the region (``outside_m(u[n]) <= -margin_m``, checked with
+:data:`CHECK_TOL_M` by :meth:`Geofence.slot_violations` and ``Plan.violations()``).  The
+optimisers add the region shrunk by ``margin_m`` plus a little more
+(:func:`planning_margin_m`: ``2e-5`` of D = V_max dt, so that conic-solver tolerances stay
+inside the margin) as constraints on the interior slot points (:meth:`Geofence.inner`).
+Between slot points, the straight legs of an ideal (``linear``) plan stay inside by
+convexity; the C2 spline of a flyable (``cubic``) plan can bulge out between two slot points
+by a little (centimetres on the shipped missions, well within the default 2 m margin) -- that
+continuous reference is not constrained here and is what the pre-flight gate checks.
 """
 
 from __future__ import annotations
@@ -29,9 +40,12 @@ import numpy as np
 
 from .errors import ScenarioError
 
-__all__ = ["Geofence", "parse_geofence", "DEFAULT_MARGIN_M", "MAX_VERTICES"]
+__all__ = ["Geofence", "InnerRegion", "parse_geofence", "planning_margin_m", "DEFAULT_MARGIN_M", "MAX_VERTICES",
+           "CHECK_TOL_M", "SOLVE_MARGIN_REL"]
 
 DEFAULT_MARGIN_M = 2.0
+CHECK_TOL_M = 1e-6  # slot points may be this much less than margin_m inside (rounding), as in (1)-(3)'s checks
+SOLVE_MARGIN_REL = 2e-5  # the planners stay this share of D = V_max dt further inside than margin_m
 MAX_VERTICES = 64
 _XY_LIMIT_M = 1.0e5
 _KEYS = ("polygon_m", "circle", "min_alt_m", "max_alt_m", "margin_m")
@@ -80,27 +94,96 @@ class Geofence:
             return f"altitude {alt_m:g} m < geofence min_alt_m {self.min_alt_m:g} m"
         return None
 
-    def project(self, xy, margin_m: float | None = None, iterations: int = 60) -> np.ndarray:
-        """Points moved onto the region shrunk by ``margin_m`` (default: the fence's margin); points
-        inside stay put.  Dykstra's alternating projections onto the half-planes and the circle
-        (exact in one pass for a single set), vectorised over points."""
+    def project(self, xy, margin_m: float | None = None) -> np.ndarray:
+        """Points (..., 2) moved onto the region shrunk by ``margin_m`` (default: the fence's margin),
+        exactly: the Euclidean projection; points inside stay exactly where they are.
+
+        In the plane the projection of an outside point lies on one edge line (the foot of the
+        perpendicular), on the circle (radially), or at a corner where two of these meet; so it
+        is the nearest *feasible* point among those candidates, vectorised over points.  (Alternating
+        projections converge slowly into acute corners: metres off after 60 passes at 10 degrees.)
+        """
         m = self.margin_m if margin_m is None else margin_m
         x = np.array(xy, dtype=float)
+        P = x.reshape(-1, 2)
         A, b = self.halfplanes()
         b = b - m
-        sets = [("h", A[i], b[i]) for i in range(len(b))]
-        if self.circle_center_m is not None:
-            sets.append(("c", self.circle_center_m, max(self.circle_radius_m - m, 0.0)))
-        if not sets:
+        circle = self.circle_center_m is not None
+        c = self.circle_center_m if circle else None
+        r = max(self.circle_radius_m - m, 0.0) if circle else None
+        if not len(b) and not circle:
             return x
-        corr = [np.zeros_like(x) for _ in sets]
-        for _ in range(iterations if len(sets) > 1 else 1):
-            for k, s in enumerate(sets):
-                y = x + corr[k]
-                p = _project_one(y, s)
-                corr[k] = y - p
-                x = p
-        return x
+        scale = max(1.0, float(np.max(np.abs(P), initial=0.0)), float(np.max(np.abs(b), initial=0.0)),
+                    float(np.max(np.abs(c))) + r if circle else 0.0)
+        tol = 1e-9 * scale
+
+        def feasible(q, t):  # (..., 2) -> (...,)
+            ok = np.all(q @ A.T - b <= t, axis=-1)
+            if circle:
+                ok &= np.linalg.norm(q - c, axis=-1) <= r + t
+            return ok
+
+        out = P.copy()
+        outside = ~feasible(P, 0.0)
+        if not outside.any():
+            return x
+        p = P[outside]
+        cand = [p[:, None, :] - (p @ A.T - b)[:, :, None] * A[None]]  # feet on the edge lines (p, H, 2)
+        corners = []
+        H = len(b)
+        if H >= 2:  # edge-line intersections
+            i, j = np.triu_indices(H, 1)
+            det = A[i, 0] * A[j, 1] - A[i, 1] * A[j, 0]
+            keep = np.abs(det) > 1e-12
+            i, j, det = i[keep], j[keep], det[keep]
+            corners.append(np.stack([(b[i] * A[j, 1] - b[j] * A[i, 1]) / det,
+                                     (A[i, 0] * b[j] - A[j, 0] * b[i]) / det], axis=1))
+        if circle:
+            d = p - c
+            rd = np.linalg.norm(d, axis=1, keepdims=True)
+            radial = c + r * np.divide(d, rd, out=np.zeros_like(d), where=rd > 0)
+            cand.append(radial[:, None, :])
+            if H:  # edge lines meet the circle
+                delta = b - A @ c
+                h = np.sqrt(np.maximum(r * r - delta**2, 0.0))
+                meet = np.abs(delta) <= r
+                foot = c + delta[:, None] * A
+                tang = np.stack([-A[:, 1], A[:, 0]], axis=1)
+                corners.append(np.vstack([(foot + h[:, None] * tang)[meet], (foot - h[:, None] * tang)[meet]]))
+        fixed = np.vstack(corners) if corners else np.zeros((0, 2))
+        fixed = fixed[feasible(fixed, tol)]
+        moving = np.concatenate(cand, axis=1)  # (p, C, 2)
+        moving_ok = feasible(moving, tol)
+        allc = np.concatenate([moving, np.broadcast_to(fixed, (len(p),) + fixed.shape)], axis=1)
+        ok = np.concatenate([moving_ok, np.ones((len(p), len(fixed)), bool)], axis=1)
+        dist = np.where(ok, np.linalg.norm(allc - p[:, None, :], axis=-1), np.inf)
+        best = np.argmin(dist, axis=1)
+        if not np.all(np.isfinite(dist[np.arange(len(p)), best])):
+            raise ValueError(f"geofence shrunk by {m:g} m is empty")  # the scenario loader rules this out
+        out[outside] = allc[np.arange(len(p)), best]
+        return out.reshape(x.shape)
+
+    def inner(self, margin_m: float, scale_m: float = 1.0) -> "InnerRegion":
+        """The region shrunk by ``margin_m`` as constraint data in units of ``scale_m`` (x = u / scale_m):
+        ``A x <= b`` (unit outward normals, one row per polygon edge) and ``|x - center| <= radius``."""
+        A, b = self.halfplanes()
+        circle = self.circle_center_m is not None
+        return InnerRegion(A, (b - margin_m) / scale_m,
+                           self.circle_center_m / scale_m if circle else None,
+                           (self.circle_radius_m - margin_m) / scale_m if circle else None)
+
+    def slot_violations(self, track_m, who: str, tol_m: float = CHECK_TOL_M) -> list[str]:
+        """One line if any slot point of ``track_m`` (N+1, 2; row n = slot n) lies less than ``margin_m``
+        inside the region: how many, and the worst slot with how far outside (or how little inside) it is."""
+        out = self.outside_m(np.asarray(track_m, float))
+        bad = np.flatnonzero(out > -self.margin_m + tol_m)
+        if not bad.size:
+            return []
+        n = int(bad[np.argmax(out[bad])])
+        d = float(out[n])
+        where = f"{d:.3f} m outside the fence" if d > 0 else f"only {-d:.3f} m inside the fence"
+        return [f"{who} leaves the geofence shrunk by its margin ({self.margin_m:g} m) at {bad.size} slot point(s), "
+                f"worst slot {n}: {where}"]
 
     def to_items(self) -> dict:
         """The region in a plain form for encoders: ``{"polygon_m": [[x, y], ...] | None, "circle": (c, r) | None}``."""
@@ -108,15 +191,27 @@ class Geofence:
                 "circle": None if self.circle_center_m is None else (self.circle_center_m.tolist(), self.circle_radius_m)}
 
 
-def _project_one(y, s):
-    kind, a, b = s
-    if kind == "h":
-        over = y @ a - b
-        return y - np.maximum(over, 0.0)[..., None] * a
-    d = y - a
-    r = np.linalg.norm(d, axis=-1, keepdims=True)
-    scale = np.where(r > b, b / np.maximum(r, 1e-300), 1.0)
-    return a + d * scale
+@dataclass(frozen=True, eq=False)
+class InnerRegion:
+    """A shrunk fence as constraint data (see :meth:`Geofence.inner`); ``center``/``radius`` None without a circle."""
+
+    A: np.ndarray  # (H, 2) unit outward normals (H = 0 without a polygon)
+    b: np.ndarray  # (H,)
+    center: np.ndarray | None  # (2,)
+    radius: float | None
+
+    @property
+    def n_halfplanes(self) -> int:
+        return len(self.b)
+
+    @property
+    def has_circle(self) -> bool:
+        return self.center is not None
+
+
+def planning_margin_m(fence: Geofence, d_max_m: float) -> float:
+    """How far inside the planners aim: the fence's ``margin_m`` plus ``SOLVE_MARGIN_REL`` D (D = V_max dt)."""
+    return fence.margin_m + SOLVE_MARGIN_REL * d_max_m
 
 
 def _distance_to_edges(xy, poly):

@@ -133,13 +133,18 @@ class Plan:
         return {u: dynamics_report(self.reference(u)) for u in self.uavs}
 
     def violations(self) -> list[str]:
-        """Violations of (1)-(3), the power budgets and the dynamics limits (empty for a feasible plan)."""
+        """Violations of (1)-(3), the power budgets, the dynamics limits and the geofence (slot points at
+        least its margin inside; :meth:`planner.geofence.Geofence.slot_violations`), empty for a feasible plan."""
         jack = self.jack_m
         out = constraint_violations(self.scenario, self.alice_m, covariance(self.w_a), self.R_r,
                                     jack, None if jack is None else covariance(self.w_j))
         if self.scenario.has_dynamics_limits:
             for u in self.uavs:
                 out += dynamics_violations(self.reference(u), limits_for(self.scenario, u), u.capitalize())
+        if self.scenario.geofence is not None:
+            for u, track in (("Alice", self.alice_m), ("Jack", jack)):
+                if track is not None:
+                    out += self.scenario.geofence.slot_violations(track, u)
         return out
 
     def sensing_margins_db(self) -> np.ndarray:

@@ -2,13 +2,20 @@
 
 All functions return horizontal positions of shape (N+1, 2) for n = 0..N, row 0 being
 the start u[0] and row N the end u[N] (DESIGN reading 1).
+
+Under a geofence (:func:`fhf_in_fence`) the FHF node is the point of the fence shrunk by
+its margin closest to the node, and every slot point is projected onto that shrunk fence
+(a convex set: the straight legs between inside points stay inside, and a projection never
+lengthens a leg, so (2) keeps holding).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["straight_trajectory", "fhf_trajectory", "closest_reachable_points"]
+from .geofence import planning_margin_m
+
+__all__ = ["straight_trajectory", "fhf_trajectory", "closest_reachable_points", "fence_node", "fhf_in_fence", "path_margin_m"]
 
 
 def straight_trajectory(start_m, end_m, n_slots: int) -> np.ndarray:
@@ -82,3 +89,34 @@ def fhf_trajectory(start_m, end_m, node_m, n_slots: int, d_max_m: float) -> np.n
     # fly through the best of them (reachable by construction, so the second call is plain FHF)
     apex = lens[np.argmin(np.linalg.norm(lens - np.asarray(node_m, dtype=float), axis=1))]
     return closest_reachable_points(start_m, end_m, apex, n_slots, d_max_m)
+
+
+
+def path_margin_m(sc) -> float:
+    """How far inside the geofence the fixed paths are put: the optimisers' margin
+    (:func:`planner.geofence.planning_margin_m`, so a fixed path is a feasible start for their
+    SOCPs), but not further in than the start and end points lie (validated to be at least
+    ``margin_m`` inside), so that those project onto themselves and no leg gets longer."""
+    fence = sc.geofence
+    ends = np.array([sc.alice_start_m, sc.alice_end_m, sc.jack_start_m, sc.jack_end_m], dtype=float)
+    return min(planning_margin_m(fence, sc.d_max_m), float(-np.max(fence.outside_m(ends))))
+
+
+def fence_node(sc, node_m) -> np.ndarray:
+    """The FHF node a UAV may hover over: ``node_m`` itself, or under a geofence the closest point of
+    the fence shrunk by :func:`path_margin_m` (:meth:`planner.geofence.Geofence.project`)."""
+    node = np.asarray(node_m, dtype=float)
+    return node if sc.geofence is None else sc.geofence.project(node, path_margin_m(sc))
+
+
+def fhf_in_fence(sc, start_m, end_m, node_m, n_slots: int, d_max_m: float) -> np.ndarray:
+    """:func:`fhf_trajectory` towards :func:`fence_node`, every slot point then projected onto the
+    fence shrunk by :func:`path_margin_m`: a no-op on the straight legs (inside by convexity); it
+    moves the lens points of a node that cannot be reached in time.  Without a fence:
+    :func:`fhf_trajectory`."""
+    track = fhf_trajectory(start_m, end_m, fence_node(sc, node_m), n_slots, d_max_m)
+    if sc.geofence is None:
+        return track
+    out = sc.geofence.project(track, path_margin_m(sc))
+    out[0], out[-1] = np.asarray(start_m, dtype=float), np.asarray(end_m, dtype=float)  # they project onto themselves
+    return out

@@ -10,8 +10,11 @@ gives: the positions move without stale beams.
    step is a lattice cell, and a move is feasible when the cells are at most the distance
    V_max dt x (slots in the step) apart.  With the other UAV's macro path fixed, the best
    path of one UAV is exact on the lattice: backward values with a disk maximum filter,
-   then a forward argmax.  Cells closer than d_min to the other UAV are excluded.  Alice
-   and Jack alternate (``DP_ROUNDS``).
+   then a forward argmax.  Cells closer than d_min to the other UAV are excluded, and so are,
+   under a geofence, the cells outside the fence shrunk by its margin
+   (:func:`planner.geofence.planning_margin_m`): every macro path then stays inside, and so
+   does its interpolation between macro steps (the shrunk region is convex).  Alice and Jack
+   alternate (``DP_ROUNDS``).
 2. **Continuous refinement** under the real constraints (speed, separation and the
    acceleration/jerk limits when set, :mod:`planner.optim.fast_socp`): the lattice path,
    interpolated to all slots, is projected onto the feasible set, then a trust-region SCA
@@ -28,6 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..beams import covariance
+from ..geofence import planning_margin_m
 from .fast_beams import alice_side, beams_at, combine, jack_side, sc_optimum, slot_channels
 from .gradients import rate_and_gradients
 
@@ -110,7 +114,7 @@ def _dp_one(sc, lat: _Lattice, sides: dict, macro: np.ndarray, who: str, other_m
 
     ``macro``: slot numbers of the macro steps (0 and N included); ``other_macro`` (K+1, 2);
     ``sides``: both UAVs' channel summaries on the lattice (computed once).
-    Returns None when no lattice path keeps d_min.
+    Returns None when no lattice path keeps d_min (and stays inside the shrunk geofence).
     """
     pts = lat.points
     L, K = len(pts), len(macro) - 1
@@ -130,6 +134,8 @@ def _dp_one(sc, lat: _Lattice, sides: dict, macro: np.ndarray, who: str, other_m
     weight = (macro[2:] - macro[:-2]) / 2.0  # slots each macro step stands for
     sep2 = np.sum((mine - theirs) ** 2, axis=1) + (sc.h_a_m - sc.h_j_m) ** 2
     ok = (sep2 >= sc.d_min_m**2 * (1 + 1e-9)).reshape(K - 1, L)
+    if sc.geofence is not None:  # only cells inside the shrunk fence (the same mask at every macro step)
+        ok &= (sc.geofence.outside_m(pts) <= -planning_margin_m(sc.geofence, sc.d_max_m))[None, :]
     val = np.where(ok, weight[:, None] * R, -np.inf)
     steps = np.diff(macro) * d  # reach of each macro step
     V = np.empty((K - 1, L))

@@ -11,6 +11,10 @@ once per scenario from the one source of truth of the kinematics:
   velocities are linear in the slot points; their matrix is
   :func:`planner.reference.spline_velocities` applied to unit vectors, so the SOCP and the
   checks use the same formulas;
+* geofence (``mavlink.geofence``, when set): every interior slot point inside the fence shrunk
+  by its margin (:func:`planner.geofence.planning_margin_m`): one linear row per polygon edge
+  and slot, ``a_h^T u[n] <= b_h - margin``, and one second-order cone per slot for a circle,
+  ``|u[n] - c| <= r - margin`` (fixed rows; without a fence the programme has none of them);
 * separation (3), linearised at the current point: e_n^T (u_a[n] - u_j[n]) >= sqrt(d_min^2
   - (H_a - H_j)^2) with e_n the unit vector between the UAVs (an inner approximation);
 * a box trust region around the current point.
@@ -29,6 +33,7 @@ import scipy.sparse as sp
 
 from ..dynamics import _SOLVE_MARGIN, limits_for
 from ..errors import SolverError
+from ..geofence import planning_margin_m
 from ..reference import bezier_mid_velocity, interval_jerk, knot_accelerations, spline_velocities
 
 __all__ = ["TrackProgram", "CLARABEL_SETTINGS"]
@@ -115,11 +120,42 @@ class TrackProgram:
             perm = np.arange(3 * m).reshape(3, m).T.ravel()  # interleave (t_r, x_r, y_r)
             soc_A.append(blocks[perm])
             soc_b.append(np.stack([rows.lim, const["soc"][:, 0], const["soc"][:, 1]], axis=1).ravel())
+        self.A_fence = self.b_fence = None  # the fence's linear rows (s = b - A z >= 0), None without a polygon
+        if sc.geofence is not None:
+            inner = sc.geofence.inner(planning_margin_m(sc.geofence, sc.d_max_m), self.D)
+            lin, cones = self._fence_rows(inner)
+            if lin is not None:
+                self.A_fence, self.b_fence = lin
+            if cones is not None:  # after the kinematic cones, so the fence-free data keep their order
+                soc_A.append(cones[0])
+                soc_b.append(cones[1])
         self.A_eq = sp.vstack(eq_A).tocsc() if eq_A else sp.csc_matrix((0, self.nv))
         self.b_eq = np.concatenate(eq_b) if eq_b else np.zeros(0)
         self.A_soc = sp.vstack(soc_A).tocsc()
         self.b_soc = np.concatenate(soc_b)
         self.n_soc = len(self.b_soc) // 3
+
+    def _fence_rows(self, inner):
+        """The shrunk fence on both UAVs' interior points: ((A, b) of ``A z <= b`` or None, (A, b) of the
+        circle's cones (r, u - c) in SOC or None), vectorised over slots and edges."""
+        k, H = self.k, inner.n_halfplanes
+        slot = np.arange(k)
+        lin = cones = None
+        if H:
+            h, i = np.divmod(np.arange(H * k), k)  # row h k + i: edge h at interior slot i
+            r = np.arange(H * k)
+            blocks = [sp.coo_matrix((np.concatenate([inner.A[h, 0], inner.A[h, 1]]),
+                                     (np.concatenate([r, r]), np.concatenate([self._pcol(w, 0) + i, self._pcol(w, 1) + i]))),
+                                    shape=(H * k, self.nv)).tocsr() for w in range(2)]
+            lin = (sp.vstack(blocks).tocsr(), np.tile(inner.b[h], 2))
+        if inner.has_circle:
+            r3 = 3 * slot  # cone i: (radius, x_i - cx, y_i - cy) = b - A z
+            blocks = [sp.coo_matrix((-np.ones(2 * k), (np.concatenate([r3 + 1, r3 + 2]),
+                                                       np.concatenate([self._pcol(w, 0) + slot, self._pcol(w, 1) + slot]))),
+                                    shape=(3 * k, self.nv)).tocsr() for w in range(2)]
+            cone_b = np.tile([inner.radius, -inner.center[0], -inner.center[1]], 2 * k)
+            cones = (sp.vstack(blocks).tocsr(), cone_b)
+        return lin, cones
 
     def _pcol(self, w: int, coord: int) -> int:
         return (2 * w + coord) * self.k
@@ -206,6 +242,8 @@ class TrackProgram:
             I = sp.hstack([sp.identity(npos), sp.csr_matrix((npos, nv - npos))]).tocsr()
             rows.append((I, z0[:npos] + radius))
             rows.append((-I, -(z0[:npos] - radius)))
+        if self.A_fence is not None:
+            rows.append((self.A_fence, self.b_fence))
         A_blocks = [widen(self.A_eq)] + [widen(r) for r, _ in rows] + [widen(self.A_soc)] + soc_extra_A
         b_blocks = [self.b_eq] + [b for _, b in rows] + [self.b_soc] + soc_extra_b
         A = sp.vstack(A_blocks).tocsc()

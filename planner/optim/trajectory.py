@@ -9,6 +9,7 @@ the end point, DESIGN reading 1):
     s.t. ||u[n] - u[n-1]|| <= D_max,  n = 1..N                (2), second-order cones
          g_n^T u[n] >= c_n                                    (41)-(42) / (48), linearised (3)
          ||u[n] - u^(t)[n]|| <= psi                           (43) / (49), trust region
+         a_h^T u[n] <= b_h - m,  ||u[n] - c|| <= r - m        geofence (when set), n = 1..N-1
 
 rho_n is the gradient of the true per-slot secrecy rate (:mod:`planner.optim.gradients`)
 for slots whose rate is positive and 0 where [.]^+ clips it (there the true objective
@@ -16,6 +17,11 @@ does not depend on the position to first order).  The linearised separation is a
 inner approximation of (3) (a convex function lies above its tangent), so every
 iterate keeps the UAVs apart; when |H_a - H_j| >= d_min, (3) cannot bind (reading 11)
 and the linearisation is switched off (g = 0, c = -1) instead of restricting steps.
+Under ``mavlink.geofence`` every interior slot point stays inside the fence shrunk by its
+margin m (:func:`planner.geofence.planning_margin_m`): one linear row per polygon edge and
+slot, one second-order cone per slot for a circle; these are exact (convex), so an iterate
+inside the fence keeps the SOCP feasible.  Without a fence the programme has none of these
+rows (the data are the same as before the fence existed).
 
 Without dynamics limits the SOCP is assembled as Clarabel data directly
 (:meth:`_TrustRegionTrajectory.direct_data`); the flyable plans' version (the C2-spline cones of
@@ -41,6 +47,7 @@ import numpy as np
 
 from ..dynamics import limits_for, spline_constraints, track_feasible
 from ..errors import SolverError
+from ..geofence import CHECK_TOL_M, planning_margin_m
 from .rates import asr as _model_asr
 from .gradients import rate_and_gradients
 from .solve import OPTIMAL, SolveStats, assert_dpp, clarabel_solve
@@ -68,9 +75,11 @@ class _TrustRegionTrajectory:
     block = ""
     who = ""  # "alice" | "jack"
 
-    def __init__(self, n_slots: int, use_a: bool = False, use_j: bool = False):
+    def __init__(self, n_slots: int, use_a: bool = False, use_j: bool = False, fence_edges: int = 0,
+                 fence_circle: bool = False):
         self.n_slots = n_slots
         self.use_a, self.use_j = use_a, use_j
+        self.fence_edges, self.fence_circle = fence_edges, fence_circle  # the geofence's shape (0, False: none)
         self.limited = use_a or use_j
         self._lock = threading.Lock()  # the cvxpy problem's Parameters are shared by the threads using this shape
         self._cvx = None
@@ -98,6 +107,13 @@ class _TrustRegionTrajectory:
             cons += spline_constraints(full, self.V, self.a, self.j)
         else:
             cons.append(cp.norm(full[1:] - full[:-1], 2, axis=1) <= 1.0)  # (2) in units of D_max
+        if self.fence_edges:  # geofence polygon: A u[n] <= b - margin (units of D_max)
+            p.update({"fence_A": cp.Parameter((self.fence_edges, 2)), "fence_b": cp.Parameter(self.fence_edges)})
+            cons.append(p["fence_A"] @ self.U.T <= cp.reshape(p["fence_b"], (self.fence_edges, 1), order="C") @ np.ones((1, self.U.shape[0])))
+        if self.fence_circle:  # geofence circle: |u[n] - c| <= r - margin
+            p.update({"fence_c": cp.Parameter(2), "fence_r": cp.Parameter(nonneg=True)})
+            cons.append(cp.norm(self.U - np.ones((self.U.shape[0], 1)) @ cp.reshape(p["fence_c"], (1, 2), order="C"), 2, axis=1)
+                        <= p["fence_r"])
         return assert_dpp(cp.Problem(cp.Maximize(cp.sum(cp.multiply(p["rho"], self.U))), cons), self.block)
 
     @property
@@ -108,12 +124,31 @@ class _TrustRegionTrajectory:
         return self._cvx
 
     @classmethod
-    def compiled(cls, n_slots: int, use_a: bool = False, use_j: bool = False):
-        return _compiled(cls, n_slots, use_a, use_j)
+    def compiled(cls, n_slots: int, use_a: bool = False, use_j: bool = False, fence_edges: int = 0,
+                 fence_circle: bool = False):
+        return _compiled(cls, n_slots, use_a, use_j, fence_edges, fence_circle)
 
     @classmethod
     def for_scenario(cls, sc):
-        return cls.compiled(sc.n_slots, sc.a_max_mps2 is not None, sc.j_max_mps3 is not None)
+        f = sc.geofence
+        edges = 0 if f is None or f.polygon_m is None else len(f.polygon_m)
+        return cls.compiled(sc.n_slots, sc.a_max_mps2 is not None, sc.j_max_mps3 is not None, edges,
+                            f is not None and f.circle_center_m is not None)
+
+    def _fence(self, sc) -> dict:
+        """The shrunk geofence in units of D_max ({} without one)."""
+        if sc.geofence is None:
+            return {}
+        inner = sc.geofence.inner(planning_margin_m(sc.geofence, sc.d_max_m), sc.d_max_m)
+        if (inner.n_halfplanes, inner.has_circle) != (self.fence_edges, self.fence_circle):
+            raise ValueError(f"{self.block}: compiled for a fence of {self.fence_edges} edges/circle "
+                             f"{self.fence_circle}, not this scenario's")  # for_scenario picks the right shape
+        v = {}
+        if inner.n_halfplanes:
+            v.update({"fence_A": inner.A, "fence_b": inner.b})
+        if inner.has_circle:
+            v.update({"fence_c": inner.center, "fence_r": inner.radius})
+        return v
 
     def _limits(self, sc) -> dict:
         """The dynamics parameters of the flyable formulation (normalised), {} without limits."""
@@ -149,7 +184,7 @@ class _TrustRegionTrajectory:
         start, end = self._ends(sc)
         if n < 2 or np.linalg.norm(end - start) >= n * D * (1 - 1e-9):
             return TrajectoryStep(mine, asr, 0, 0, 0.0)  # a single feasible track (or none free)
-        v = {"start": start / D, "end": end / D, **self._limits(sc)}  # this call's problem data (thread-local)
+        v = {"start": start / D, "end": end / D, **self._limits(sc), **self._fence(sc)}  # this call's data (thread-local)
         psi = sc.trust_radius_m if radius_m is None else radius_m
         max_iter = sc.sca_max_iter if max_iter is None else max_iter
         dh2 = (sc.h_a_m - sc.h_j_m) ** 2
@@ -222,7 +257,9 @@ class _TrustRegionTrajectory:
     def direct_data(self, v: dict, psi: float):
         """The SOCP of the module docstring as Clarabel data (x = U row by row):
         min -rho . U  s.t.  (sep_g . U_n >= sep_c) [rows that can bind], ||U_n - u_t,n|| <= psi,
-        ||u[n] - u[n-1]|| <= 1 (n = 1..N, u[0] = start, u[N] = end)."""
+        ||u[n] - u[n-1]|| <= 1 (n = 1..N, u[0] = start, u[N] = end); under a geofence also
+        fence_A U_n <= fence_b (after the separation rows) and ||U_n - fence_c|| <= fence_r (after the
+        speed cones), so the fence-free data are unchanged."""
         k = self.n_slots - 1
         nv = 2 * k
         rho, u_t = np.asarray(v["rho"], float), np.asarray(v["u_t"], float)
@@ -248,6 +285,21 @@ class _TrustRegionTrajectory:
             b[r1[0] + 1 + d] = -start[d]
             b[r1[-1] + 1 + d] = end[d]
         cones = ([clarabel.NonnegativeConeT(n_sep)] if n_sep else []) + [clarabel.SecondOrderConeT(3)] * n_soc
+        if "fence_b" in v:  # polygon: row (n, h) is A_h U_n <= b_h, inserted after the separation rows
+            fA, fb = np.asarray(v["fence_A"], float), np.asarray(v["fence_b"], float)
+            H = len(fb)
+            slot, h = np.divmod(np.arange(k * H), H)
+            L = np.zeros((k * H, nv))
+            L[np.arange(k * H), 2 * slot], L[np.arange(k * H), 2 * slot + 1] = fA[h, 0], fA[h, 1]
+            A, b = np.vstack([A[:n_sep], L, A[n_sep:]]), np.concatenate([b[:n_sep], fb[h], b[n_sep:]])
+            cones = [clarabel.NonnegativeConeT(n_sep + k * H)] + cones[1 if n_sep else 0:]
+        if "fence_c" in v:  # circle: (r, U_n - c) in SOC per slot, after the speed cones
+            c = np.asarray(v["fence_c"], float)
+            C = np.zeros((3 * k, nv))
+            C[3 * cols + 1, 2 * cols], C[3 * cols + 2, 2 * cols + 1] = -1.0, -1.0
+            cb = np.tile([float(v["fence_r"]), -c[0], -c[1]], k)
+            A, b = np.vstack([A, C]), np.concatenate([b, cb])
+            cones = cones + [clarabel.SecondOrderConeT(3)] * k
         return -rho.reshape(-1), A, b, cones
 
     def _feasible(self, sc, mine, other) -> bool:
@@ -257,13 +309,15 @@ class _TrustRegionTrajectory:
             return False
         if self.limited and not track_feasible(mine, sc.dt_s, limits_for(sc, self.who)):
             return False
+        if sc.geofence is not None and np.any(sc.geofence.outside_m(mine) > -sc.geofence.margin_m + CHECK_TOL_M):
+            return False
         sep2 = np.sum((mine[1:] - other[1:]) ** 2, axis=1) + (sc.h_a_m - sc.h_j_m) ** 2
         return bool(np.all(sep2 >= (sc.d_min_m * (1 - 1e-7)) ** 2))
 
 
-@lru_cache(maxsize=64)  # one compiled problem per (UAV, N, limits) shape
-def _compiled(cls, n_slots, use_a=False, use_j=False):
-    return cls(n_slots, use_a, use_j)
+@lru_cache(maxsize=64)  # one compiled problem per (UAV, N, limits, fence) shape
+def _compiled(cls, n_slots, use_a=False, use_j=False, fence_edges=0, fence_circle=False):
+    return cls(n_slots, use_a, use_j, fence_edges, fence_circle)
 
 
 class AliceTrajectory(_TrustRegionTrajectory):

@@ -8,6 +8,12 @@
 Both pick the sensing slots with Algorithm 2 on their own paths and, in those slots,
 keep the MRT direction while moving the least power into a sensing beam that meets
 Gamma (DESIGN reading 10).
+
+Under a geofence the paths head for the fence point closest to Bob/Eve and every slot point
+is projected onto the fence shrunk by its margin (:func:`planner.trajectory.fhf_in_fence`);
+if that brings the UAVs closer than d_min (3) where the fence-free paths kept it, Jack's path
+is replaced by the closest one that keeps d_min, V_max and the fence
+(:func:`planner.flyable.separated_track`).  What happened is in ``solver["fhf_geofence"]``.
 """
 
 from __future__ import annotations
@@ -15,10 +21,11 @@ from __future__ import annotations
 import numpy as np
 
 from ..beams import add_least_sensing_power, covariance, mrt_beam
-from ..model import channel
+from ..errors import SolverError
+from ..model import channel, constraint_violations, trajectory_report
 from ..plan import Plan
 from ..sensing_slots import select_sensing_slots, weighted_distance
-from ..trajectory import fhf_trajectory
+from ..trajectory import fence_node, fhf_in_fence, fhf_trajectory
 
 __all__ = ["FlyHoverFly", "SingleUav", "fhf_paths"]
 
@@ -39,6 +46,43 @@ def fhf_paths(sc, info: dict | None = None):
     n, d = sc.n_slots, sc.d_max_m
     alice = fhf_trajectory(sc.alice_start_m, sc.alice_end_m, sc.bob_m, n, d)
     jack = fhf_trajectory(sc.jack_start_m, sc.jack_end_m, sc.eve_m, n, d)
+    if sc.geofence is None:
+        return alice, jack
+    return _fhf_in_fence(sc, alice, jack, info)
+
+
+def _separation_ok(sc, alice, jack) -> bool:
+    return trajectory_report(sc, alice, jack).min_separation_m >= sc.d_min_m * (1 - 1e-9)
+
+
+def _fhf_in_fence(sc, free_a, free_j, info: dict | None):
+    """The FHF paths inside the shrunk geofence (ideal kinematics); ``free_*`` the fence-free ones."""
+    n, d = sc.n_slots, sc.d_max_m
+    alice = fhf_in_fence(sc, sc.alice_start_m, sc.alice_end_m, sc.bob_m, n, d)
+    jack = fhf_in_fence(sc, sc.jack_start_m, sc.jack_end_m, sc.eve_m, n, d)
+    how = {who: {"node_m": fence_node(sc, node).tolist(),
+                 "node_moved_m": float(np.linalg.norm(fence_node(sc, node) - node)),
+                 "slots_moved": int(np.sum(np.any(track != free, axis=1)))}
+           for who, node, track, free in (("alice", sc.bob_m, alice, free_a), ("jack", sc.eve_m, jack, free_j))}
+    how["separation"] = "kept"
+    if not _separation_ok(sc, alice, jack):
+        if not _separation_ok(sc, free_a, free_j):
+            how["separation"] = "broken with or without the geofence (the FHF benchmark does not plan (3))"
+        else:  # the fence brought them together: Jack's closest path that keeps d_min, V_max and the fence
+            from ..flyable import separated_track  # cvxpy: only in this case
+
+            try:
+                jack = separated_track(sc, "jack", jack, alice)
+                how["separation"] = "restored: the projection broke d_min; Jack's path re-solved"
+            except SolverError as e:  # Plan.violations() reports the separation; say why here
+                how["separation"] = f"broken by the geofence projection and not restored ({e})"
+    bad = [v for v in constraint_violations(sc, alice, np.zeros((n, 1, 1)), None, jack, np.zeros((n, 1, 1)))
+           if "separation" not in v]  # separation: recorded above (as the fence-free benchmark, it may break)
+    bad += sc.geofence.slot_violations(alice, "Alice") + sc.geofence.slot_violations(jack, "Jack")
+    if bad:
+        raise SolverError("FHF paths inside the geofence: " + "; ".join(bad))
+    if info is not None:
+        info["geofence"] = how
     return alice, jack
 
 
@@ -64,17 +108,29 @@ def _mrt_plan(sc, scheme: str, with_jack: bool, log=None) -> Plan:
 
 
 def _flyable_info(how: dict, with_jack: bool, scheme: str, log) -> dict:
-    """Under dynamics limits: how the FHF paths degraded (solver statistics and one log line)."""
-    if not how:
-        return {}
-    from ..flyable import degradation_note
+    """Under dynamics limits: how the FHF paths degraded; under a geofence (ideal kinematics): how the
+    fence moved them (solver statistics and one log line each)."""
+    fence = how.get("geofence")
+    how = {k: v for k, v in how.items() if k != "geofence"}
+    out = {}
+    if how:
+        from ..flyable import degradation_note
 
-    if not with_jack:
-        how = {"fhf_alice": how["fhf_alice"]}
-    note = degradation_note(how)
-    if log:
-        log(f"[{scheme}] flyable FHF: {note}")
-    return {**how, "fhf_note": note}
+        if not with_jack:
+            how = {"fhf_alice": how["fhf_alice"]}
+        note = degradation_note(how)
+        if log:
+            log(f"[{scheme}] flyable FHF: {note}")
+        out = {**how, "fhf_note": note}
+    if fence is not None:
+        if not with_jack:
+            fence = {"alice": fence["alice"]}
+        out["fhf_geofence"] = fence
+        if log:
+            log(f"[{scheme}] FHF inside the geofence: " + "; ".join(
+                f"{who}'s node moved {fence[who]['node_moved_m']:.2f} m, {fence[who]['slots_moved']} slot points moved"
+                for who in ("alice", "jack") if who in fence) + (f"; separation {fence['separation']}" if "separation" in fence else ""))
+    return out
 
 
 class FlyHoverFly:

@@ -5,8 +5,10 @@ Algorithm 2 for the sensing slots.
    is a closed form plus a one-dimensional search (:mod:`planner.optim.fast_beams`).  Two
    starts: the FHF paths (flyable ones under dynamics limits) and the lattice programme's
    paths projected onto the feasible set (:mod:`planner.optim.fast_search`); both are
-   refined by trust-region SCA on R* under speed, separation and the acceleration/jerk
-   limits (:mod:`planner.optim.fast_socp`).  The higher mean R* is kept.
+   refined by trust-region SCA on R* under speed, separation, the acceleration/jerk
+   limits and the geofence (:mod:`planner.optim.fast_socp`).  The higher mean R* is kept.
+   Under ``mavlink.geofence`` the lattice only has cells inside the fence shrunk by its
+   margin and the FHF start is projected into it, so both starts are inside.
 2. **Sensing slots** by Algorithm 2 on those tracks (as ``proposed``).
 3. **Beams.**  SC slots: the closed form (Jack on the full-power family from "towards Eve"
    to "null at Bob", Alice the principal generalised eigenvector), which is the exact
@@ -48,6 +50,8 @@ def _check_tracks(sc, alice, jack) -> None:
     """The kept tracks must satisfy (1)-(3) and the limits: fail loudly instead of a wrong plan."""
     zeros = np.zeros((sc.n_slots, sc.antennas, sc.antennas))
     bad = constraint_violations(sc, alice, zeros, None, jack, zeros)
+    if sc.geofence is not None:
+        bad += sc.geofence.slot_violations(alice, "Alice") + sc.geofence.slot_violations(jack, "Jack")
     if sc.has_dynamics_limits:
         for uav, track in (("alice", alice), ("jack", jack)):
             lim = limits_for(sc, uav)
@@ -78,7 +82,8 @@ class Fast:
         lat = lattice_paths(sc, a0, j0)
         lattice_info: dict = {"lattice_cells_target": LATTICE_CELLS, "macro_steps_max": MACRO_STEPS}
         if lat is None:
-            lattice_info["lattice"] = "no lattice path keeps d_min; FHF start only"
+            lattice_info["lattice"] = ("no lattice path keeps d_min; FHF start only" if sc.geofence is None else
+                                       "no lattice path keeps d_min inside the geofence; FHF start only")
         else:
             a_l, j_l, info = lat
             lattice_info.update(info)

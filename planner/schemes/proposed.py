@@ -7,6 +7,10 @@
 * ``fhf_bf``: the FHF paths; Algorithm 2 on them; P6 in the SC slots and P13 in the
   sensing slots.
 
+Under ``mavlink.geofence`` both initial trajectories start inside the fence shrunk by its
+margin (the straight line by convexity, FHF projected: :func:`planner.schemes.benchmarks.fhf_paths`)
+and P8/P10 keep every slot point there.
+
 Statistics go to ``Plan.solver``: the ASR after every BCD block, the result of every
 initial trajectory, per-slot rank-one residuals, wall time per stage, conic solves
 per subproblem and iteration counts.
@@ -110,6 +114,10 @@ class Proposed:
         if not done:
             raise SolverError(f"{self.name}: no feasible initial trajectory ({'; '.join(r.skipped for r in runs)})")
         best = max(done, key=lambda r: r.asr_bps_hz)
+        if sc.geofence is not None:  # P8/P10 keep the fence; a track outside it is a bug, never a plan
+            bad = sc.geofence.slot_violations(best.alice_m, "Alice") + sc.geofence.slot_violations(best.jack_m, "Jack")
+            if bad:
+                raise SolverError(f"{self.name} ({best.initial} start): " + "; ".join(bad))
         if log:
             log(f"[{self.name}] SC design: " + ", ".join(f"{r.initial} {r.asr_bps_hz:.4f}" for r in done)
                 + f" bps/Hz; keeping {best.initial}")
