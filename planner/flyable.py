@@ -38,7 +38,7 @@ import numpy as np
 
 from .dynamics import _SOLVE_MARGIN, limits_for, spline_constraints, track_feasible
 from .errors import SolverError
-from .geofence import CHECK_TOL_M, planning_margin_m
+from .geofence import CHECK_TOL_M, cvxpy_constraints, fence_shape, planning_margin_m
 from .trajectory import fence_node, straight_trajectory
 
 __all__ = ["flyable_straight", "flyable_fhf", "flyable_paths", "degradation_note", "separated_track"]
@@ -86,20 +86,22 @@ class _FlyableTrack:
             self.V = None
             cons = [cp.sum(cp.multiply(p["sep_g"], self.U), axis=1) >= p["sep_c"],
                     cp.norm(P[1:] - P[:-1], 2, axis=1) <= _SOLVE_MARGIN]
-        if fence_edges:
-            p.update({"fence_A": cp.Parameter((fence_edges, 2)), "fence_b": cp.Parameter(fence_edges)})
-            cons.append(p["fence_A"] @ self.U.T <= cp.reshape(p["fence_b"], (fence_edges, 1), order="C") @ np.ones((1, self.U.shape[0])))
-        if fence_circle:
-            p.update({"fence_c": cp.Parameter(2), "fence_r": cp.Parameter(nonneg=True)})
-            cons.append(cp.norm(self.U - np.ones((self.U.shape[0], 1)) @ cp.reshape(p["fence_c"], (1, 2), order="C"), 2, axis=1)
-                        <= p["fence_r"])
+        fence_p, fence_cons = cvxpy_constraints(self.U, fence_edges, fence_circle)  # none without a fence
+        p.update(fence_p)
+        cons += fence_cons
         if objective == "project":
             obj = cp.sum_squares(self.U - p["goal"])
         else:  # "hover": distance to the node per slot (goal rows all equal the node)
             obj = cp.sum(cp.norm(self.U - p["goal"], 2, axis=1)) + _EPS_SMOOTH * cp.sum_squares(self.V)
         self.problem = cp.Problem(cp.Minimize(obj), cons)
 
-    def solve(self, sc, uav: str, goal_m: np.ndarray, other_m: np.ndarray | None, what: str) -> np.ndarray:
+    def solve(self, sc, uav: str, goal_m: np.ndarray, other_m: np.ndarray | None, what: str,
+              sep_dirs: np.ndarray | None = None) -> np.ndarray:
+        """The track (N+1, 2); separation from ``other_m`` by re-linearising (3) at the solution while it
+        breaks d_min (tangent planes of |x - y|^2).  With ``sep_dirs`` (N-1, 2): from the first solve on, the
+        half-planes e_n^T (u[n] - other[n]) >= sqrt(d_min^2 - dh^2), e_n the unit vector from ``other_m``
+        to the goal (``sep_dirs`` where the two coincide): an inner approximation that, unlike a tangent
+        plane at nearly coinciding points, asks for no more than d_min."""
         lim = limits_for(sc, uav)
         D, vm, n = sc.d_max_m, sc.v_max_mps, sc.n_slots
         start, end = getattr(sc, f"{uav}_start_m"), getattr(sc, f"{uav}_end_m")
@@ -110,11 +112,8 @@ class _FlyableTrack:
         p["goal"].value = goal_m / D
         fence = sc.geofence
         if fence is not None:
-            inner = fence.inner(planning_margin_m(fence, D), D)
-            if inner.n_halfplanes:
-                p["fence_A"].value, p["fence_b"].value = inner.A, inner.b
-            if inner.has_circle:
-                p["fence_c"].value, p["fence_r"].value = inner.center, inner.radius
+            for key, val in fence.inner(planning_margin_m(fence, D), D).values().items():
+                p[key].value = val
         if self.a is not None:
             self.a.value = lim.a_max_mps2 * sc.dt_s / vm
         if self.j is not None:
@@ -122,6 +121,9 @@ class _FlyableTrack:
         dh2 = (sc.h_a_m - sc.h_j_m) ** 2
         sep = other_m is not None and dh2 < sc.d_min_m**2
         p["sep_g"].value, p["sep_c"].value = np.zeros((n - 1, 2)), -np.ones(n - 1)
+        half = sep and sep_dirs is not None
+        if half:
+            self._halfplanes(sc, goal_m / D, other_m[1:-1] / D, sep_dirs)
         track = None
         for rnd in range(_SEP_ROUNDS if sep else 1):
             self.problem.solve(solver=cp.CLARABEL, warm_start=False)  # a fresh solver: the data alone decide
@@ -148,6 +150,9 @@ class _FlyableTrack:
                 n_bad = int(np.argmin(gap2)) + 1
                 raise SolverError(f"{what} ({uav}): separation {np.sqrt(gap2[n_bad - 1]):.2f} m < d_min = "
                                   f"{sc.d_min_m:g} m at slot {n_bad} after {_SEP_ROUNDS} linearisations of (3)")
+            if half:
+                self._halfplanes(sc, x, y, sep_dirs)
+                continue
             off = x - y
             tiny = np.linalg.norm(off, axis=1) < 1e-6  # on top of each other: push sideways of the leg
             off[tiny] = np.array([0.0, 1e-3])
@@ -155,6 +160,16 @@ class _FlyableTrack:
             p["sep_g"].value = g
             p["sep_c"].value = (sc.d_min_m**2 - dh2) / D**2 - np.sum(off**2, 1) + np.sum(g * x, 1)
         return track
+
+    def _halfplanes(self, sc, x, y, dirs):
+        """e_n^T (x_n - y_n) >= d_h (normalised), e_n = unit(x_n - y_n), or unit(dirs_n) where x_n ~ y_n."""
+        d_h = np.sqrt(sc.d_min_m**2 - (sc.h_a_m - sc.h_j_m) ** 2) / sc.d_max_m * (1 + 1e-6)
+        off = np.array(x - y, dtype=float)
+        tiny = np.linalg.norm(off, axis=1) < 1e-6
+        off[tiny] = np.asarray(dirs, dtype=float)[tiny]
+        e = off / np.maximum(np.linalg.norm(off, axis=1, keepdims=True), 1e-300)
+        self.p["sep_g"].value = e
+        self.p["sep_c"].value = d_h + np.sum(e * y, axis=1)
 
 
 @lru_cache(maxsize=32)
@@ -164,16 +179,17 @@ def _problem(n_slots: int, use_a: bool, use_j: bool, objective: str, fence_edges
 
 
 def _get(sc, objective):
-    f = sc.geofence
-    edges = 0 if f is None or f.polygon_m is None else len(f.polygon_m)
-    return _problem(sc.n_slots, sc.a_max_mps2 is not None, sc.j_max_mps3 is not None, objective, edges,
-                    f is not None and f.circle_center_m is not None)
+    return _problem(sc.n_slots, sc.a_max_mps2 is not None, sc.j_max_mps3 is not None, objective,
+                    *fence_shape(sc.geofence))
 
 
-def separated_track(sc, uav: str, goal_m: np.ndarray, other_m: np.ndarray) -> np.ndarray:
+def separated_track(sc, uav: str, goal_m: np.ndarray, other_m: np.ndarray, side_m: np.ndarray) -> np.ndarray:
     """The track (N+1, 2) of ``uav`` closest (least squares over the slots) to ``goal_m`` (N+1, 2) that
-    keeps the kinematics (the limits, or (2) without them), the geofence and d_min (3) from ``other_m``."""
-    return _get(sc, "project").solve(sc, uav, np.asarray(goal_m, float)[1:-1], other_m, "separation")
+    keeps the kinematics (the limits, or (2) without them), the geofence and d_min (3) from ``other_m``,
+    passing on the side of ``other_m`` given by ``side_m`` (N+1, 2; per slot a vector from the other UAV
+    towards this one) where the goal and the other track coincide."""
+    goal = np.asarray(goal_m, float)[1:-1]
+    return _get(sc, "project").solve(sc, uav, goal, other_m, "separation", sep_dirs=np.asarray(side_m, float)[1:-1])
 
 
 def flyable_straight(sc, uav: str, other_m: np.ndarray | None = None) -> np.ndarray:

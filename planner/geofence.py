@@ -27,8 +27,10 @@ optimisers add the region shrunk by ``margin_m`` plus a little more
 inside the margin) as constraints on the interior slot points (:meth:`Geofence.inner`).
 Between slot points, the straight legs of an ideal (``linear``) plan stay inside by
 convexity; the C2 spline of a flyable (``cubic``) plan can bulge out between two slot points
-by a little (centimetres on the shipped missions, well within the default 2 m margin) -- that
+by a little (at most 4.7 cm beyond the shrunk fence on case 1 flyable with a fence at y = 10 m,
+sampled 64 times per slot: inside the default 2 m margin, measured, not guaranteed) -- that
 continuous reference is not constrained here and is what the pre-flight gate checks.
+The fixed paths use :func:`planner.trajectory.fhf_in_fence` (the projection below).
 """
 
 from __future__ import annotations
@@ -40,8 +42,8 @@ import numpy as np
 
 from .errors import ScenarioError
 
-__all__ = ["Geofence", "InnerRegion", "parse_geofence", "planning_margin_m", "DEFAULT_MARGIN_M", "MAX_VERTICES",
-           "CHECK_TOL_M", "SOLVE_MARGIN_REL"]
+__all__ = ["Geofence", "InnerRegion", "parse_geofence", "planning_margin_m", "fence_shape", "cvxpy_constraints",
+           "DEFAULT_MARGIN_M", "MAX_VERTICES", "CHECK_TOL_M", "SOLVE_MARGIN_REL"]
 
 DEFAULT_MARGIN_M = 2.0
 CHECK_TOL_M = 1e-6  # slot points may be this much less than margin_m inside (rounding), as in (1)-(3)'s checks
@@ -207,6 +209,44 @@ class InnerRegion:
     @property
     def has_circle(self) -> bool:
         return self.center is not None
+
+    @property
+    def shape(self) -> tuple[int, bool]:
+        """(edges, circle): what a compiled problem must be built for (:func:`cvxpy_constraints`)."""
+        return self.n_halfplanes, self.has_circle
+
+    def values(self) -> dict:
+        """The Parameter values of :func:`cvxpy_constraints` (also the keys of P8/P10's direct data)."""
+        v = {"fence_A": self.A, "fence_b": self.b} if self.n_halfplanes else {}
+        if self.has_circle:
+            v.update({"fence_c": self.center, "fence_r": self.radius})
+        return v
+
+
+def fence_shape(fence: Geofence | None) -> tuple[int, bool]:
+    """(edges, circle) of a fence ((0, False) without one): the cache key of compiled problems."""
+    if fence is None:
+        return 0, False
+    return (0 if fence.polygon_m is None else len(fence.polygon_m)), fence.circle_center_m is not None
+
+
+def cvxpy_constraints(U, edges: int, circle: bool) -> tuple[dict, list]:
+    """Parameters and constraints (DPP) keeping the rows of ``U`` (a (k, 2) cvxpy expression) inside an
+    :class:`InnerRegion` of shape (``edges``, ``circle``): ``fence_A U_n <= fence_b`` and
+    ``|U_n - fence_c| <= fence_r``; set the Parameters from :meth:`InnerRegion.values`."""
+    import cvxpy as cp  # lazy: vehicles and plan files use this module without a solver
+
+    k = U.shape[0]
+    params, cons = {}, []
+    if edges:
+        params.update({"fence_A": cp.Parameter((edges, 2)), "fence_b": cp.Parameter(edges)})
+        # explicit outer products rather than broadcasting: cvxpy's C++ canonicaliser supports only these
+        cons.append(params["fence_A"] @ U.T <= cp.reshape(params["fence_b"], (edges, 1), order="C") @ np.ones((1, k)))
+    if circle:
+        params.update({"fence_c": cp.Parameter(2), "fence_r": cp.Parameter(nonneg=True)})
+        centre = np.ones((k, 1)) @ cp.reshape(params["fence_c"], (1, 2), order="C")
+        cons.append(cp.norm(U - centre, 2, axis=1) <= params["fence_r"])
+    return params, cons
 
 
 def planning_margin_m(fence: Geofence, d_max_m: float) -> float:

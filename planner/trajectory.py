@@ -15,7 +15,8 @@ import numpy as np
 
 from .geofence import planning_margin_m
 
-__all__ = ["straight_trajectory", "fhf_trajectory", "closest_reachable_points", "fence_node", "fhf_in_fence", "path_margin_m"]
+__all__ = ["straight_trajectory", "fhf_trajectory", "closest_reachable_points", "fence_node", "fhf_in_fence",
+           "path_margin_m"]
 
 
 def straight_trajectory(start_m, end_m, n_slots: int) -> np.ndarray:

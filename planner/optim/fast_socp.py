@@ -144,14 +144,14 @@ class TrackProgram:
         if H:
             h, i = np.divmod(np.arange(H * k), k)  # row h k + i: edge h at interior slot i
             r = np.arange(H * k)
-            blocks = [sp.coo_matrix((np.concatenate([inner.A[h, 0], inner.A[h, 1]]),
-                                     (np.concatenate([r, r]), np.concatenate([self._pcol(w, 0) + i, self._pcol(w, 1) + i]))),
-                                    shape=(H * k, self.nv)).tocsr() for w in range(2)]
+            vals, rows = np.concatenate([inner.A[h, 0], inner.A[h, 1]]), np.concatenate([r, r])
+            cols = [np.concatenate([self._pcol(w, 0) + i, self._pcol(w, 1) + i]) for w in range(2)]
+            blocks = [sp.coo_matrix((vals, (rows, cols[w])), shape=(H * k, self.nv)).tocsr() for w in range(2)]
             lin = (sp.vstack(blocks).tocsr(), np.tile(inner.b[h], 2))
         if inner.has_circle:
             r3 = 3 * slot  # cone i: (radius, x_i - cx, y_i - cy) = b - A z
-            blocks = [sp.coo_matrix((-np.ones(2 * k), (np.concatenate([r3 + 1, r3 + 2]),
-                                                       np.concatenate([self._pcol(w, 0) + slot, self._pcol(w, 1) + slot]))),
+            cols = [np.concatenate([self._pcol(w, 0) + slot, self._pcol(w, 1) + slot]) for w in range(2)]
+            blocks = [sp.coo_matrix((-np.ones(2 * k), (np.concatenate([r3 + 1, r3 + 2]), cols[w])),
                                     shape=(3 * k, self.nv)).tocsr() for w in range(2)]
             cone_b = np.tile([inner.radius, -inner.center[0], -inner.center[1]], 2 * k)
             cones = (sp.vstack(blocks).tocsr(), cone_b)

@@ -47,7 +47,7 @@ import numpy as np
 
 from ..dynamics import limits_for, spline_constraints, track_feasible
 from ..errors import SolverError
-from ..geofence import CHECK_TOL_M, planning_margin_m
+from ..geofence import CHECK_TOL_M, cvxpy_constraints, fence_shape, planning_margin_m
 from .rates import asr as _model_asr
 from .gradients import rate_and_gradients
 from .solve import OPTIMAL, SolveStats, assert_dpp, clarabel_solve
@@ -107,13 +107,9 @@ class _TrustRegionTrajectory:
             cons += spline_constraints(full, self.V, self.a, self.j)
         else:
             cons.append(cp.norm(full[1:] - full[:-1], 2, axis=1) <= 1.0)  # (2) in units of D_max
-        if self.fence_edges:  # geofence polygon: A u[n] <= b - margin (units of D_max)
-            p.update({"fence_A": cp.Parameter((self.fence_edges, 2)), "fence_b": cp.Parameter(self.fence_edges)})
-            cons.append(p["fence_A"] @ self.U.T <= cp.reshape(p["fence_b"], (self.fence_edges, 1), order="C") @ np.ones((1, self.U.shape[0])))
-        if self.fence_circle:  # geofence circle: |u[n] - c| <= r - margin
-            p.update({"fence_c": cp.Parameter(2), "fence_r": cp.Parameter(nonneg=True)})
-            cons.append(cp.norm(self.U - np.ones((self.U.shape[0], 1)) @ cp.reshape(p["fence_c"], (1, 2), order="C"), 2, axis=1)
-                        <= p["fence_r"])
+        fence_p, fence_cons = cvxpy_constraints(self.U, self.fence_edges, self.fence_circle)  # none without a fence
+        p.update(fence_p)
+        cons += fence_cons
         return assert_dpp(cp.Problem(cp.Maximize(cp.sum(cp.multiply(p["rho"], self.U))), cons), self.block)
 
     @property
@@ -130,25 +126,17 @@ class _TrustRegionTrajectory:
 
     @classmethod
     def for_scenario(cls, sc):
-        f = sc.geofence
-        edges = 0 if f is None or f.polygon_m is None else len(f.polygon_m)
-        return cls.compiled(sc.n_slots, sc.a_max_mps2 is not None, sc.j_max_mps3 is not None, edges,
-                            f is not None and f.circle_center_m is not None)
+        return cls.compiled(sc.n_slots, sc.a_max_mps2 is not None, sc.j_max_mps3 is not None, *fence_shape(sc.geofence))
 
     def _fence(self, sc) -> dict:
-        """The shrunk geofence in units of D_max ({} without one)."""
+        """The shrunk geofence's data in units of D_max ({} without one)."""
         if sc.geofence is None:
             return {}
         inner = sc.geofence.inner(planning_margin_m(sc.geofence, sc.d_max_m), sc.d_max_m)
-        if (inner.n_halfplanes, inner.has_circle) != (self.fence_edges, self.fence_circle):
-            raise ValueError(f"{self.block}: compiled for a fence of {self.fence_edges} edges/circle "
-                             f"{self.fence_circle}, not this scenario's")  # for_scenario picks the right shape
-        v = {}
-        if inner.n_halfplanes:
-            v.update({"fence_A": inner.A, "fence_b": inner.b})
-        if inner.has_circle:
-            v.update({"fence_c": inner.center, "fence_r": inner.radius})
-        return v
+        if inner.shape != (self.fence_edges, self.fence_circle):  # for_scenario picks the right shape
+            raise ValueError(f"{self.block}: compiled for a fence of shape {(self.fence_edges, self.fence_circle)}, "
+                             f"not this scenario's {inner.shape}")
+        return inner.values()
 
     def _limits(self, sc) -> dict:
         """The dynamics parameters of the flyable formulation (normalised), {} without limits."""
@@ -184,7 +172,7 @@ class _TrustRegionTrajectory:
         start, end = self._ends(sc)
         if n < 2 or np.linalg.norm(end - start) >= n * D * (1 - 1e-9):
             return TrajectoryStep(mine, asr, 0, 0, 0.0)  # a single feasible track (or none free)
-        v = {"start": start / D, "end": end / D, **self._limits(sc), **self._fence(sc)}  # this call's data (thread-local)
+        v = {"start": start / D, "end": end / D, **self._limits(sc), **self._fence(sc)}  # this call's data
         psi = sc.trust_radius_m if radius_m is None else radius_m
         max_iter = sc.sca_max_iter if max_iter is None else max_iter
         dh2 = (sc.h_a_m - sc.h_j_m) ** 2

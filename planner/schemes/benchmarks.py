@@ -72,7 +72,7 @@ def _fhf_in_fence(sc, free_a, free_j, info: dict | None):
             from ..flyable import separated_track  # cvxpy: only in this case
 
             try:
-                jack = separated_track(sc, "jack", jack, alice)
+                jack = separated_track(sc, "jack", jack, alice, side_m=free_j - free_a)
                 how["separation"] = "restored: the projection broke d_min; Jack's path re-solved"
             except SolverError as e:  # Plan.violations() reports the separation; say why here
                 how["separation"] = f"broken by the geofence projection and not restored ({e})"
@@ -127,9 +127,11 @@ def _flyable_info(how: dict, with_jack: bool, scheme: str, log) -> dict:
             fence = {"alice": fence["alice"]}
         out["fhf_geofence"] = fence
         if log:
-            log(f"[{scheme}] FHF inside the geofence: " + "; ".join(
-                f"{who}'s node moved {fence[who]['node_moved_m']:.2f} m, {fence[who]['slots_moved']} slot points moved"
-                for who in ("alice", "jack") if who in fence) + (f"; separation {fence['separation']}" if "separation" in fence else ""))
+            parts = [f"{who}'s node moved {f['node_moved_m']:.2f} m, {f['slots_moved']} slot points moved"
+                     for who, f in fence.items() if who in ("alice", "jack")]
+            if "separation" in fence:
+                parts.append(f"separation {fence['separation']}")
+            log(f"[{scheme}] FHF inside the geofence: " + "; ".join(parts))
     return out
 
 
