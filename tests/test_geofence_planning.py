@@ -223,3 +223,12 @@ def test_fhf_that_breaks_separation_without_the_fence_too_says_so(case1):
     plan = get_scheme("fhf").plan(sc)
     assert plan.solver["fhf_geofence"]["separation"].startswith("broken with or without the geofence")
     assert any("separation" in v for v in plan.violations())
+
+
+def test_a_fenced_plan_file_reads_back_with_its_fence(fences):
+    from planner.plan import Plan
+
+    plan = _plan(fences, "fhf", "north40")
+    back = Plan.from_json(plan.to_json())
+    assert back.scenario.geofence is not None and back.violations() == []
+    assert back.to_json() == plan.to_json()
