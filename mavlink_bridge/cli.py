@@ -43,8 +43,10 @@ def register(sub) -> None:
     e = sub.add_parser(
         "export", help="write each UAV's mission as a QGroundControl .plan or QGC WPL 110 file",
         description="Encode PLAN.json's missions (the items `upload` sends) and write one file per UAV: "
-                    "<scenario>-<scheme>-<uav>.plan (QGroundControl) or .waypoints (QGC WPL 110, Mission "
-                    "Planner / MAVProxy `wp load`).")
+                    "<scenario>-<scheme>-<uav>.plan (QGroundControl, with the scenario's geofence) or .waypoints "
+                    "(QGC WPL 110, Mission Planner / MAVProxy `wp load`). Scenario and scheme names are made safe "
+                    "for file names ([A-Za-z0-9._-], no '..', no leading dot). All files are written or none; "
+                    "exit 2 on a user error, 1 when writing fails at run time.")
     e.add_argument("plan", metavar="PLAN.json", help="plan file written by `a2g-isac plan`")
     e.add_argument("--format", required=True, choices=("qgc-plan", "wpl"), help="file format")
     e.add_argument("-o", "--out", required=True, metavar="DIR", help="output directory (created if missing)")
@@ -132,7 +134,9 @@ def cmd_export(args) -> int:
         plan = load_plan(args.plan)
         paths = export_plan_files(plan, args.out, args.format, home_at_seq0=args.home_at_seq0)
     except A2GError as e:
-        return _err("export", e)
+        # all files or none: nothing is left behind; 2 a user error, 1 a failure at run time (disk full)
+        _err("export", e)
+        return int(getattr(e, "exit_code", 2))
     for p in paths:
         print(p)
     return 0

@@ -1,25 +1,34 @@
 """What planning writes and prints: run the schemes, the summary table, plan files and plots.
 
-Library code (used by `a2g-isac plan`, `a2g-isac run` and the figures runner): every file
-is written atomically (:func:`atomic_write`), output directories are checked before any
-work starts (:func:`check_out_dir`).
+Library code (used by `a2g-isac plan`, `a2g-isac run`, `a2g-isac export` and the figures
+runner).  Output directories are checked before any work starts (:func:`check_out_dir`).
+A set of files is written all or none (:class:`FileSet`): into a temporary directory on the
+target's filesystem first, then moved into place; a failure removes what this call wrote
+(an overwritten file gets its old content back) and a directory this call created.  Single
+files are written atomically (:func:`atomic_write`).  :func:`safe_basename` turns text from
+a mission file (its ``name``) into a file name that cannot leave the output directory.
 """
 
 from __future__ import annotations
 
 import csv
+import errno
 import os
+import re
+import shutil
 import sys
 import tempfile
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from .errors import A2GError
 from .parallel import fork_map
-from .plan import Plan
-from .schemes import SCHEMES, get_scheme
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .plan import Plan
 
 __all__ = ["run_schemes", "write_outputs", "prepare_outputs", "format_summary", "stderr_logger", "atomic_write", "check_out_dir",
-           "make_out_dir"]
+           "make_out_dir", "FileSet", "OutputError", "safe_basename", "MAX_NAME_CHARS"]
 
 
 def stderr_logger(quiet: bool):
@@ -41,6 +50,8 @@ def run_schemes(scenario, names, log=None, while_waiting=None) -> list[Plan]:
     and per track, so FHF+BF's comes for free after FHF's).  The plans are the same as one
     after the other.  ``while_waiting()`` runs here if this process is done before the workers.
     """
+    from .schemes import SCHEMES, get_scheme
+
     for n in names:
         if n not in SCHEMES:
             get_scheme(n)  # the one-line error
@@ -90,6 +101,50 @@ _UMASK = os.umask(0)
 os.umask(_UMASK)
 
 
+class OutputError(A2GError):
+    """An output file could not be written; the message names the file.
+
+    ``exit_code`` 2: the user's mistake (a directory that is not writable, a name in the way,
+    a symlink out of the output directory); 1: a failure at run time (disk full, I/O error, a
+    plot that fails)."""
+
+    def __init__(self, message: str, exit_code: int = 2):
+        super().__init__(message)
+        self.exit_code = exit_code
+
+
+# errors a user fixes by choosing another directory or removing what is in the way
+_USER_ERRNOS = frozenset({errno.EACCES, errno.EPERM, errno.EROFS, errno.ENOTDIR, errno.EISDIR, errno.EEXIST,
+                          errno.ENAMETOOLONG, errno.ELOOP})
+
+
+def _os_error(path, what: str, e: OSError) -> OutputError:
+    return OutputError(f"{path}: cannot {what} ({e.strerror or e})", 2 if e.errno in _USER_ERRNOS else 1)
+
+
+MAX_NAME_CHARS = 64
+_UNSAFE = re.compile(r"[^A-Za-z0-9._-]+")
+_DOTS = re.compile(r"\.{2,}")
+
+
+def safe_basename(text, fallback: str = "mission") -> str:
+    """``text`` (e.g. a mission's ``name``) as one safe part of a file name.
+
+    The rule: every run of characters outside ``[A-Za-z0-9._-]`` becomes one ``_``; every run
+    of two or more dots becomes ``_`` (no ``..``); leading ``.``, ``-`` and ``_`` are dropped
+    (no hidden files, nothing that reads as a command-line option); at most
+    :data:`MAX_NAME_CHARS` characters; an empty result is ``fallback``.  A safe name is kept
+    as it is (``case1``, ``single_uav``, ``case2-flyable``); ``../../x`` becomes ``x``.
+    """
+    s = _DOTS.sub("_", _UNSAFE.sub("_", str(text)))
+    s = s.lstrip("._-")[:MAX_NAME_CHARS]
+    return s or fallback
+
+
+def _plain_name(name: str) -> bool:
+    return bool(name) and name == os.path.basename(name) and not name.startswith(".") and "\0" not in name
+
+
 def atomic_write(path: Path, write) -> None:
     """Call ``write(tmp)`` on a temporary file beside ``path``, then rename it into place:
     a reader (or an interrupted run) never sees a half-written file."""
@@ -106,6 +161,9 @@ def atomic_write(path: Path, write) -> None:
 
 def check_out_dir(out: Path, flag: str = "-o/--out") -> None:
     """Fail early (before any work) if ``out`` cannot become a writable directory."""
+    out = Path(out)
+    if out.is_symlink() and not out.exists():
+        raise A2GError(f"{flag}: got {str(out)!r}; allowed: a directory path ({str(out)!r} is a dangling symlink)")
     probe = out
     while not probe.exists():
         if probe.parent == probe:
@@ -117,12 +175,191 @@ def check_out_dir(out: Path, flag: str = "-o/--out") -> None:
         raise A2GError(f"{flag}: got {str(out)!r}; allowed: a directory you can write to ({str(probe)!r} is not writable)")
 
 
-def make_out_dir(out: Path, flag: str = "-o/--out") -> None:
+def make_out_dir(out: Path, flag: str = "-o/--out") -> list[Path]:
+    """Create ``out`` and its missing parents; returns the directories created, outermost first
+    (what to remove, innermost first, to leave nothing behind)."""
+    out = Path(out)
     check_out_dir(out, flag)
+    missing = []
+    d = out
+    while not d.exists() and d.parent != d:
+        missing.append(d)
+        d = d.parent
+    created: list[Path] = []
     try:
-        out.mkdir(parents=True, exist_ok=True)
+        for d in reversed(missing):
+            try:
+                d.mkdir()
+            except FileExistsError:
+                if d.is_dir():  # created meanwhile (or reached through "..")
+                    continue
+                raise
+            created.append(d)
     except OSError as e:
+        _remove_dirs(created)
         raise A2GError(f"{flag}: got {str(out)!r}; allowed: a directory that can be created ({e.strerror})") from None
+    return created
+
+
+def _remove_dirs(created) -> None:
+    for d in reversed(created):
+        try:
+            d.rmdir()
+        except OSError:
+            pass
+
+
+class FileSet:
+    """Files written into one directory all or none.
+
+    ::
+
+        with FileSet(out, ["plan.json", "summary.csv"]) as fs:
+            fs.write("plan.json", lambda tmp: tmp.write_text(text))   # writes a temporary file
+            ...
+        # here every file is in place -- or, after an error, none is
+
+    Every file is written into a temporary directory on the target's filesystem: beside
+    ``out`` (``.<out>.tmp-*``) when ``out`` does not exist yet, inside it (``.a2g-tmp-*``)
+    when it does.  On leaving the block without an error the set is moved in: a new ``out``
+    by one rename of the whole directory, an existing one file by file (a file replaced
+    there is kept aside until the last rename has worked).  If anything fails -- a writer, a
+    rename, an interrupt -- the temporaries go, files already moved in this call are removed
+    again (a replaced file gets its old content back), and directories this call created are
+    removed; the existing directory's other files are never touched.
+
+    ``names`` are plain file names (no directory part, no leading dot).  Each final path must
+    resolve inside ``out`` (checked on resolved paths, so a symlink already in ``out`` that
+    points elsewhere is refused).  Errors are :class:`OutputError` naming the file, with
+    ``exit_code`` 2 for a user's mistake and 1 for a run-time failure.
+    """
+
+    def __init__(self, out, names, flag: str = "-o/--out"):
+        self.out = Path(out)
+        self.names = list(names)
+        self.flag = flag
+        for n in self.names:
+            if not _plain_name(n):
+                raise OutputError(f"{self.out / n}: not a plain file name inside {self.out}")
+        if len(set(self.names)) != len(self.names):
+            raise OutputError(f"{self.out}: the same file name twice in one set ({self.names})")
+        self._stage: Path | None = None
+        self._created: list[Path] = []
+        self._existed = False
+
+    # --- lifecycle ------------------------------------------------------------------------------
+    def __enter__(self) -> "FileSet":
+        check_out_dir(self.out, self.flag)
+        self._existed = self.out.is_dir()
+        try:
+            if self._existed:
+                self._check_targets()
+                self._stage = Path(tempfile.mkdtemp(dir=self.out, prefix=".a2g-tmp-"))
+            else:
+                self._created = make_out_dir(self.out.parent, self.flag)
+                self._stage = Path(tempfile.mkdtemp(dir=self.out.parent, prefix=f".{self.out.name}.tmp-"))
+        except OSError as e:
+            self._discard()
+            raise _os_error(self.out, "write there", e) from None
+        except BaseException:
+            self._discard()
+            raise
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        if exc_type is not None:
+            self._discard()
+            return False
+        try:
+            self._commit()
+        except BaseException:
+            self._discard()
+            raise
+        return False
+
+    # --- writing --------------------------------------------------------------------------------
+    def path(self, name: str) -> Path:
+        """The temporary path of ``name`` (write it there; it is moved in on success)."""
+        if name not in self.names:
+            raise OutputError(f"{self.out / name}: not one of this set's files ({', '.join(self.names)})")
+        return self._stage / name
+
+    def final(self, name: str) -> Path:
+        """Where ``name`` ends up."""
+        return self.out / name
+
+    def write(self, name: str, write) -> Path:
+        """``write(tmp_path)``; any failure becomes an :class:`OutputError` naming the final file."""
+        tmp = self.path(name)
+        try:
+            write(tmp)
+        except A2GError:
+            raise
+        except OSError as e:
+            raise _os_error(self.final(name), "write", e) from None
+        except Exception as e:  # noqa: BLE001 - a run-time failure; one line, not a traceback
+            raise OutputError(f"{self.final(name)}: cannot write ({type(e).__name__}: {e})", 1) from e
+        return self.final(name)
+
+    # --- internals ------------------------------------------------------------------------------
+    def _check_targets(self) -> None:
+        real = os.path.realpath(self.out)
+        for n in self.names:
+            p = self.out / n
+            if os.path.islink(p) or p.exists():
+                target = os.path.realpath(p)
+                if os.path.dirname(target) != real:
+                    raise OutputError(f"{p}: a symlink to {target}, outside {self.out} ({self.flag}); remove it or "
+                                      "choose another directory")
+                if os.path.isdir(target):
+                    raise OutputError(f"{p}: a directory is in the way; allowed: a file name that is free or a file")
+
+    def _commit(self) -> None:
+        for n in self.names:
+            if not (self._stage / n).is_file():
+                raise OutputError(f"{self.final(n)}: was not written", 1)
+        if not self._existed:
+            try:
+                os.chmod(self._stage, 0o777 & ~_UMASK)  # mkdtemp creates 0700; give the directory the usual mode
+                os.rename(self._stage, self.out)
+            except OSError as e:
+                raise _os_error(self.out, "create the directory", e) from None
+            self._stage = None
+            return
+        done: list[tuple[Path, Path | None]] = []
+        try:
+            for n in self.names:
+                final, backup = self.out / n, None
+                if os.path.lexists(final):
+                    backup = self._stage / f".old.{n}"
+                    os.rename(final, backup)
+                try:
+                    os.rename(self._stage / n, final)
+                except BaseException:
+                    if backup is not None:
+                        os.rename(backup, final)
+                    raise
+                done.append((final, backup))
+            shutil.rmtree(self._stage, ignore_errors=True)  # the replaced files' old copies
+            self._stage = None
+        except BaseException as e:
+            for final, backup in reversed(done):
+                try:
+                    os.unlink(final)
+                    if backup is not None:
+                        os.rename(backup, final)
+                except OSError:
+                    pass
+            if isinstance(e, OSError):
+                raise _os_error(self.out / n, "move into place", e) from None
+            raise
+
+    def _discard(self) -> None:
+        if self._stage is not None:
+            shutil.rmtree(self._stage, ignore_errors=True)
+            self._stage = None
+        _remove_dirs(self._created)
+        self._created = []
 
 
 def prepare_outputs() -> None:
@@ -131,14 +368,16 @@ def prepare_outputs() -> None:
 
 
 def write_outputs(plans, out_dir: str | Path) -> list[Path]:
-    """plan-<scheme>.json, summary.csv and the two PNG plots; each file written atomically.
+    """plan-<scheme>.json, summary.csv and the two PNG plots, as one set (:class:`FileSet`): all
+    of them appear in ``out_dir``, or none does (and a directory that did not exist is not left
+    behind).
 
     Three jobs on the cores (:func:`planner.parallel.fork_map`): this process writes the JSON
     and CSV files and then draws one plot, while a forked child draws the other (each imports
-    matplotlib, about 0.8 s, itself)."""
+    matplotlib, about 0.8 s, itself).  All write into the set's temporary directory."""
     out = Path(out_dir)
-    make_out_dir(out)
-    jsons = [out / f"plan-{p.scheme}.json" for p in plans]
+    jsons = [f"plan-{p.scheme}.json" for p in plans]
+    names = jsons + ["summary.csv", "trajectories.png", "secrecy-rates.png"]
 
     def summary_csv(t: Path):
         with t.open("w", newline="") as f:
@@ -154,17 +393,18 @@ def write_outputs(plans, out_dir: str | Path) -> list[Path]:
                             "" if s["min_sensing_margin_db"] is None else f"{s['min_sensing_margin_db']:.4f}",
                             s["sensing_slots"]])
 
-    def files(_):
-        for p, path in zip(plans, jsons):
-            atomic_write(path, lambda t, p=p: t.write_text(p.to_json() + "\n", encoding="utf-8"))
-        atomic_write(out / "summary.csv", summary_csv)
+    with FileSet(out, names) as fs:
+        def files(_):
+            for p, name in zip(plans, jsons):
+                fs.write(name, lambda t, p=p: t.write_text(p.to_json() + "\n", encoding="utf-8"))
+            fs.write("summary.csv", summary_csv)
 
-    def png(name):
-        from . import plots
+        def png(name):
+            from . import plots
 
-        draw = {"trajectories.png": plots.plot_trajectories, "secrecy-rates.png": plots.plot_secrecy_rates}[name]
-        atomic_write(out / name, lambda t: draw(plans, t))
+            draw = {"trajectories.png": plots.plot_trajectories, "secrecy-rates.png": plots.plot_secrecy_rates}[name]
+            fs.write(name, lambda t: draw(plans, t))
 
-    fork_map(lambda job: job[0](job[1]), [(files, None), (png, "trajectories.png"), (png, "secrecy-rates.png")],
-             workers=2)
-    return jsons + [out / "summary.csv", out / "trajectories.png", out / "secrecy-rates.png"]
+        fork_map(lambda job: job[0](job[1]), [(files, None), (png, "trajectories.png"), (png, "secrecy-rates.png")],
+                 workers=2)
+    return [out / n for n in names]

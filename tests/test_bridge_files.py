@@ -3,11 +3,13 @@
 import json
 import math
 
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from mavlink_bridge.files import MissionFileError, export_plan_files, from_qgc_plan, from_wpl, to_qgc_plan, to_wpl
+from mavlink_bridge.files import (MissionFileError, export_plan_files, fence_from_qgc_plan, from_qgc_plan, from_wpl,
+                                 to_qgc_plan, to_wpl)
 from mavlink_bridge.items import MissionItem
 from mavlink_bridge.mission_encoding import encode_mission
 
@@ -126,3 +128,94 @@ def test_cli_export_writes_one_file_per_uav(plan, tmp_path, capsys):
     assert export_plan_files(plan, tmp_path / "x", "wpl", home_at_seq0=True)[0].exists()
     with pytest.raises(MissionFileError, match="allowed"):
         export_plan_files(plan, tmp_path, "kml")
+
+
+# --- geoFence in the .plan file ------------------------------------------------------------------
+FENCE = {"polygon_m": [[-300, -300], [400, -300], [400, 300], [-300, 300]],
+         "circle": {"center_m": [50, 0], "radius_m": 450}, "max_alt_m": 150}
+
+
+@pytest.fixture(scope="module")
+def fenced_plan(case1):
+    from planner.schemes import get_scheme
+
+    return get_scheme("fhf").plan(case1.with_overrides({"mavlink.geofence": FENCE}))
+
+
+def test_no_fence_keeps_the_empty_geofence_section(plan):
+    doc = to_qgc_plan(encode_mission(plan, "alice"), **HOME)
+    assert doc["geoFence"] == {"circles": [], "polygons": [], "version": 2}
+    assert fence_from_qgc_plan(doc) is None
+    assert list(doc) == ["fileType", "version", "groundStation", "geoFence", "rallyPoints", "mission"]
+
+
+def test_fence_in_qgc_format_and_back(fenced_plan, tmp_path):
+    from mavlink_bridge.geodesy import Origin, enu2geodetic
+
+    sc = fenced_plan.scenario
+    origin = Origin.from_scenario(sc)
+    paths = export_plan_files(fenced_plan, tmp_path, "qgc-plan")
+    doc = json.loads(paths[0].read_text())
+    gf = doc["geoFence"]
+    # QGroundControl's keys (GeoFenceController::save, QGCFencePolygon/QGCFenceCircle::saveToJson)
+    assert set(gf) == {"circles", "polygons", "version"} and gf["version"] == 2
+    (poly,), (circ,) = gf["polygons"], gf["circles"]
+    assert set(poly) == {"inclusion", "polygon", "version"} and poly["inclusion"] is True and poly["version"] == 1
+    assert set(circ) == {"circle", "inclusion", "version"} and circ["inclusion"] is True and circ["version"] == 1
+    assert set(circ["circle"]) == {"center", "radius"} and circ["circle"]["radius"] == 450
+    # vertices: ENU around the scenario origin -> [lat, lon], in the polygon's (counter-clockwise) order
+    lat, lon, _ = enu2geodetic(np.array([-300.0, 400, 400, -300]), np.array([-300.0, -300, 300, 300]), np.zeros(4), origin)
+    np.testing.assert_allclose(poly["polygon"], np.stack([lat, lon], axis=1), atol=1e-7, rtol=0)
+    assert poly["polygon"][0][0] < sc.origin_lat_deg and poly["polygon"][2][1] > sc.origin_lon_deg  # SW first, NE third
+    assert doc["mission"]["plannedHomePosition"][:2] == [sc.origin_lat_deg, sc.origin_lon_deg]
+    # and back: the .plan file's fence is the scenario's, within 1e-7 deg (and a millimetre)
+    back = fence_from_qgc_plan(paths[0].read_text())
+    again = to_qgc_plan([], geofence=back, **{"home_lat_deg": sc.origin_lat_deg, "home_lon_deg": sc.origin_lon_deg,
+                                             "home_alt_m": sc.origin_alt_m})["geoFence"]
+    np.testing.assert_allclose(again["polygons"][0]["polygon"], poly["polygon"], atol=1e-7, rtol=0)
+    np.testing.assert_allclose(again["circles"][0]["circle"]["center"], circ["circle"]["center"], atol=1e-7, rtol=0)
+    np.testing.assert_allclose(back.polygon_m, sc.geofence.polygon_m, atol=1e-3)
+    np.testing.assert_allclose(back.circle_center_m, sc.geofence.circle_center_m, atol=1e-3)
+    assert back.circle_radius_m == 450 and back.max_alt_m is None  # QGC's fence has no altitude limits
+    # the mission import is unaffected by the fence
+    assert from_qgc_plan(paths[0].read_text()) == encode_mission(fenced_plan, "alice", home_at_seq0=False)
+
+
+def test_fence_written_by_qgroundcontrol_is_read(fenced_plan):
+    """A hand-written file as QGC saves it: clockwise vertices, extra keys, a breach return point."""
+    sc = fenced_plan.scenario
+    doc = to_qgc_plan(encode_mission(fenced_plan, "alice"), home_lat_deg=sc.origin_lat_deg,
+                      home_lon_deg=sc.origin_lon_deg, home_alt_m=sc.origin_alt_m, geofence=sc.geofence)
+    doc["groundStation"] = "QGroundControl"
+    doc["geoFence"]["polygons"][0]["polygon"].reverse()
+    doc["geoFence"]["polygons"][0]["polygonOffsets"] = {}
+    doc["geoFence"]["breachReturn"] = [sc.origin_lat_deg, sc.origin_lon_deg, 50]
+    back = fence_from_qgc_plan(json.dumps(doc))
+    np.testing.assert_allclose(back.polygon_m[[0, 2]].sum(axis=0), [100, 0], atol=1e-3)  # opposite corners
+    assert back.outside_m([[0.0, 0.0]])[0] < 0
+
+
+@pytest.mark.parametrize("edit, message", [
+    (lambda g: g.update(version=3), "geoFence.version"),
+    (lambda g: g["polygons"].append(g["polygons"][0]), "at most one inclusion polygon"),
+    (lambda g: g["polygons"][0].update(inclusion=False), "exclusion zones"),
+    (lambda g: g["polygons"][0].update(polygon=[[1, 2], [3]]), "polygon\\[1\\]"),
+    (lambda g: g["polygons"][0].update(polygon=[[95, 2], [1, 2], [1, 3]]), "lat"),
+    (lambda g: g["circles"][0].update(circle={"center": [0, 0]}), "circle"),
+    (lambda g: g["polygons"][0]["polygon"].insert(1, g["polygons"][0]["polygon"][2]), "convex"),
+])
+def test_bad_fences_are_named(fenced_plan, edit, message):
+    sc = fenced_plan.scenario
+    doc = to_qgc_plan([], home_lat_deg=sc.origin_lat_deg, home_lon_deg=sc.origin_lon_deg,
+                      home_alt_m=sc.origin_alt_m, geofence=sc.geofence)
+    edit(doc["geoFence"])
+    with pytest.raises(MissionFileError, match=message):
+        fence_from_qgc_plan(doc, source="f.plan")
+    from_qgc_plan({**doc, "mission": {**doc["mission"], "items": []}})  # the mission import never fails on it
+
+
+def test_old_or_missing_fence_sections_mean_no_fence(plan):
+    doc = to_qgc_plan(encode_mission(plan, "alice"), **HOME)
+    assert fence_from_qgc_plan({**doc, "geoFence": {"polygon": [[1, 2]], "version": 1}}) is None
+    del doc["geoFence"]
+    assert fence_from_qgc_plan(doc) is None
