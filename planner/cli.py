@@ -21,8 +21,10 @@ def register(sub) -> None:
     p = sub.add_parser(
         "plan", help="plan a mission: plan-<scheme>.json, summary, PNG plots",
         description="Plan MISSION.yaml with the named schemes and write plan-<scheme>.json, "
-                    "summary.csv, trajectories.png and secrecy-rates.png to OUT/. Nothing is written if "
-                    "the mission is invalid or a scheme fails.")
+                    "summary.csv, trajectories.png and secrecy-rates.png to OUT/, as one set: all of them "
+                    "or none (nothing is written if the mission is invalid, a scheme fails or writing fails; "
+                    "a directory the run would have created is not left behind; other files in OUT/ are "
+                    "never touched). Exit 2 on a user error, 1 when writing fails at run time.")
     p.add_argument("mission", help="mission YAML file (see docs/scenario.md)")
     p.add_argument("-o", "--out", required=True, help="output directory (created if missing)")
     p.add_argument("--scheme", action="extend", nargs="+", metavar="NAME",
