@@ -125,7 +125,7 @@ def fences(draw):
     return parse_geofence(spec)
 
 
-@settings(max_examples=80, deadline=None)
+@settings(max_examples=80, deadline=None, derandomize=True, database=None)
 @given(fences(), st.sampled_from([CMAC, EQUATOR, Origin(64.1, -21.9, 30.0)]))
 def test_items_round_trip(fence, origin):
     items = fence_items(fence, origin)
