@@ -394,11 +394,14 @@ def write_outputs(plans, out_dir: str | Path) -> list[Path]:
     jsons = [f"plan-{p.scheme}.json" for p in plans]
     names = jsons + ["summary.csv", "trajectories.png", "secrecy-rates.png"]
 
+    from .safety import unsafe_note
+
     def summary_csv(t: Path):
         with t.open("w", newline="") as f:
             w = csv.writer(f)
             w.writerow(["scheme", "asr_bps_hz", "upper_bound_bps_hz", "mission_upper_bound_bps_hz", "max_speed_mps",
-                        "max_accel_mps2", "max_jerk_mps3", "min_separation_m", "min_sensing_margin_db", "sensing_slots"])
+                        "max_accel_mps2", "max_jerk_mps3", "min_separation_m", "min_sensing_margin_db", "sensing_slots",
+                        "safety"])
             for p in plans:
                 s, c = p.summary(), p.certificate
                 w.writerow([s["scheme"], f"{s['asr_bps_hz']:.6f}", f"{c['upper_bound_bps_hz']:.6f}",
@@ -406,7 +409,7 @@ def write_outputs(plans, out_dir: str | Path) -> list[Path]:
                             "" if s["max_jerk_mps3"] is None else f"{s['max_jerk_mps3']:.4f}",
                             "" if s["min_separation_m"] is None else f"{s['min_separation_m']:.4f}",
                             "" if s["min_sensing_margin_db"] is None else f"{s['min_sensing_margin_db']:.4f}",
-                            s["sensing_slots"]])
+                            s["sensing_slots"], unsafe_note(p) or "ok"])
 
     with FileSet(out, names) as fs:
         def files(_):

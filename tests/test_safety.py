@@ -216,3 +216,24 @@ def test_a_failed_upload_leaves_the_old_pair_and_fly_refuses_to_start(case1, tmp
     finally:
         alice.close()
         jack.close()
+
+
+def test_plan_marks_unsafe_plans_in_its_summary_and_csv(tmp_path, capsys):
+    import csv
+
+    from sim.cli import main
+
+    mission = tmp_path / "collide.yaml"
+    mission.write_text("""name: collide
+uav: {h_a_m: 120, h_j_m: 120, alice_start_m: [0, 0], alice_end_m: [100, 0], jack_start_m: [0, 30],
+      jack_end_m: [100, 30], v_max_mps: 20, d_min_m: 20}
+ground: {bob_m: [50, 40], eve_m: [55, 45], targets_m: [[20, 10], [70, -10]]}
+timing: {t_s: 10, dt_s: 0.5}
+""")
+    assert main(["plan", str(mission), "-o", str(tmp_path / "out"), "--scheme", "fhf", "single_uav", "--quiet"]) == 0
+    out = capsys.readouterr().out
+    # FHF hovers Alice over Bob and Jack over Eve, 7.07 m apart at the same altitude; the legs dip to 7.03 m
+    assert "fhf: unsafe: separation 7.03 m < 20 m on the leg to slot 14" in out
+    assert "single_uav: unsafe" not in out
+    rows = {r["scheme"]: r for r in csv.DictReader((tmp_path / "out" / "summary.csv").open())}
+    assert rows["fhf"]["safety"].startswith("unsafe: separation 7.03 m") and rows["single_uav"]["safety"] == "ok"
