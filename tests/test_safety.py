@@ -237,3 +237,18 @@ timing: {t_s: 10, dt_s: 0.5}
     assert "single_uav: unsafe" not in out
     rows = {r["scheme"]: r for r in csv.DictReader((tmp_path / "out" / "summary.csv").open())}
     assert rows["fhf"]["safety"].startswith("unsafe: separation 7.03 m") and rows["single_uav"]["safety"] == "ok"
+
+
+@pytest.mark.parametrize("limits", [{}, {"a_max_mps2": 5, "j_max_mps3": 10}])
+def test_fast_keeps_separation_between_slot_points_too(tmp_path, limits):
+    """Equal altitudes: (3) at the slot points alone let fast's legs dip to 19.10 m; the leg rows keep d_min."""
+    from planner.schemes import get_scheme
+
+    d = {"name": "collide", "uav": {"h_a_m": 120, "h_j_m": 120, "alice_start_m": [0, 0], "alice_end_m": [100, 0],
+                                    "jack_start_m": [0, 30], "jack_end_m": [100, 30], "v_max_mps": 20, "d_min_m": 20,
+                                    **limits},
+         "ground": {"bob_m": [50, 40], "eve_m": [55, 45], "targets_m": [[20, 10], [70, -10]]},
+         "timing": {"t_s": 10, "dt_s": 0.5}}
+    plan = get_scheme("fast").plan(scenario_from_dict(d))
+    assert [p for p in safety_problems(plan) if p.check == "separation"] == []
+    assert plan.asr_bps_hz > 7.0

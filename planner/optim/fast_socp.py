@@ -17,6 +17,14 @@ once per scenario from the one source of truth of the kinematics:
   ``|u[n] - c| <= r - margin`` (fixed rows; without a fence the programme has none of them);
 * separation (3), linearised at the current point: e_n^T (u_a[n] - u_j[n]) >= sqrt(d_min^2
   - (H_a - H_j)^2) with e_n the unit vector between the UAVs (an inner approximation);
+* separation between the slot points (beyond the paper's (3), so the pre-flight gate's
+  continuous check holds): on each leg the relative position Alice - Jack is a straight line
+  (ideal kinematics) or a cubic Bezier curve (splines) whose control points are linear in
+  the variables; all of them in the half-plane e_l^T r >= sep, e_l the unit vector to the
+  leg's control hull's point closest to the origin at the current point, keeps the whole
+  leg at least sep apart (the curve lies in the hull).  The current point is feasible
+  whenever its legs are (e_l separates the hull from the disc).  Only when the altitudes
+  alone do not keep d_min (sep > 0), so the shipped missions' programmes are unchanged;
 * a box trust region around the current point.
 
 :class:`TrackProgram` holds the fixed rows; :meth:`TrackProgram.solve` adds the moving
@@ -129,6 +137,7 @@ class TrackProgram:
             if cones is not None:  # after the kinematic cones, so the fence-free data keep their order
                 soc_A.append(cones[0])
                 soc_b.append(cones[1])
+        self._legs = self._leg_rows() if self.sep > 0 else None
         self.A_eq = sp.vstack(eq_A).tocsc() if eq_A else sp.csc_matrix((0, self.nv))
         self.b_eq = np.concatenate(eq_b) if eq_b else np.zeros(0)
         self.A_soc = sp.vstack(soc_A).tocsc()
@@ -156,6 +165,57 @@ class TrackProgram:
             cone_b = np.tile([inner.radius, -inner.center[0], -inner.center[1]], 2 * k)
             cones = (sp.vstack(blocks).tocsr(), cone_b)
         return lin, cones
+
+    def _leg_rows(self):
+        """Relative control points Alice - Jack of every leg as (Rx, Ry, Rc, fixed, per_leg): row r is
+        ``(Rx_r z, Ry_r z) + Rc_r`` (units of D); ``per_leg`` control points per leg, legs in order."""
+        n = self.n
+        eye = np.eye(n + 1)
+        EP = np.hstack([eye, np.zeros((n + 1, n + 1))])
+        EV = np.hstack([np.zeros((n + 1, n + 1)), eye])
+        if self.cubic:  # Bezier control points of leg i: P_i, P_i + V_i / 3, P_i+1 - V_i+1 / 3, P_i+1 (h = 1)
+            cp = [EP[:-1], EP[:-1] + EV[:-1] / 3.0, EP[1:] - EV[1:] / 3.0, EP[1:]]
+        else:
+            cp = [EP[:-1], EP[1:]]
+        M = np.stack(cp, axis=1).reshape(-1, 2 * n + 2)  # leg-major rows
+        var = [[self._place(M, w, c) for c in range(2)] for w in range(2)]
+        Rx, Ry = (var[0][0] - var[1][0]).tocsr(), (var[0][1] - var[1][1]).tocsr()
+        const = []
+        for uav in ("alice", "jack"):
+            start, end = (x / self.D for x in self.fixed[uav])
+            v0, v1 = self.v_bounds[uav]
+            c = M[:, :1] * start + M[:, n:n + 1] * end
+            if self.cubic:
+                c = c + M[:, n + 1:n + 2] * v0 + M[:, 2 * n + 1:] * v1
+            const.append(c)
+        fixed = (np.asarray(abs(Rx).sum(axis=1)).ravel() == 0) & (np.asarray(abs(Ry).sum(axis=1)).ravel() == 0)
+        return Rx, Ry, const[0] - const[1], fixed, len(cp)
+
+    def _leg_separation(self, z0: np.ndarray):
+        """The rows (A, b) of ``A z <= b`` keeping every leg sep apart, linearised at ``z0``."""
+        Rx, Ry, Rc, fixed, per = self._legs
+        rel = np.stack([Rx @ z0, Ry @ z0], axis=1) + Rc  # (legs * per, 2)
+        pts = rel.reshape(self.n, per, 2)
+        pairs = [(i, j) for i in range(per) for j in range(i + 1, per)]  # the hull's edges are among these
+        p, q = pts[:, [i for i, _ in pairs]], pts[:, [j for _, j in pairs]]
+        d = q - p
+        s = np.clip(-np.sum(p * d, axis=-1) / np.maximum(np.sum(d * d, axis=-1), 1e-300), 0.0, 1.0)
+        near = p + s[..., None] * d  # (legs, pairs, 2)
+        best = np.argmin(np.linalg.norm(near, axis=-1), axis=1)
+        e = near[np.arange(self.n), best]
+        e = e / np.maximum(np.linalg.norm(e, axis=1), 1e-12)[:, None]
+        fixed = fixed.reshape(self.n, per)
+        fixed_ok = np.all(~fixed | (np.linalg.norm(pts, axis=-1) >= self.sep * (1 - 1e-9)), axis=1)
+        # a fixed point (start, end, boundary velocity) outside e's half-plane: turn e towards it
+        short = fixed & (np.sum(pts * e[:, None, :], axis=-1) < self.sep)
+        for leg in np.flatnonzero(fixed_ok & short.any(axis=1)):
+            c = pts[leg, np.flatnonzero(short[leg])[0]]
+            e[leg] = c / np.linalg.norm(c)
+        use = (fixed_ok[:, None] & ~fixed).ravel()  # a leg whose fixed points are too close is left alone
+        ex, ey = np.repeat(e[:, 0], per)[use], np.repeat(e[:, 1], per)[use]
+        A = -(sp.diags(ex) @ Rx[use] + sp.diags(ey) @ Ry[use])
+        b = ex * Rc[use, 0] + ey * Rc[use, 1] - self.sep
+        return A.tocsr(), b
 
     def _pcol(self, w: int, coord: int) -> int:
         return (2 * w + coord) * self.k
@@ -216,6 +276,7 @@ class TrackProgram:
             S = sp.hstack([sp.diags(e[:, 0]), sp.diags(e[:, 1]), -sp.diags(e[:, 0]), -sp.diags(e[:, 1]),
                            sp.csr_matrix((k, nv - npos))])
             rows.append((-S.tocsr(), np.full(k, -self.sep)))
+            rows.append(self._leg_separation(z0))
         extra_cols = 0
         q = np.zeros(nv)
         soc_extra_A, soc_extra_b = [], []
