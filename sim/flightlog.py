@@ -15,8 +15,10 @@ the lossy live telemetry.  This module is pure (numpy, no I/O, no clock):
   numpy arrays, header fields, ``track()`` for :mod:`sim.verify`), raising
   :class:`FlightLogError` naming what is wrong.
 
-Units: simulated seconds since boot; ENU metres relative to home (z = altitude above
-home); ENU m/s; home as WGS-84 degrees and metres (the vehicle's configured home).
+Units: simulated seconds since boot; metres of the vehicle's local-level frame
+(:mod:`sim.local_frame`: east/north of home, z = height above home); ENU m/s; home as
+WGS-84 degrees and metres (the vehicle's configured home).  Record flags: bit 0 armed,
+bit 1 crashed (:data:`FLAG_CRASHED`), bit 2 outside the geofence (:data:`FLAG_FENCE_BREACH`).
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ import numpy as np
 from planner.errors import A2GError
 
 __all__ = ["MAGIC", "VERSION", "HEADER_DTYPE", "RECORD_DTYPE", "HEADER_SIZE", "RECORD_SIZE", "FLAG_ARMED",
-           "HEADER_FLAG_CAPPED", "FlightLogError", "FlightLog", "FlightLogRecorder", "read_flight_log"]
+           "FLAG_CRASHED", "FLAG_FENCE_BREACH", "HEADER_FLAG_CAPPED", "FlightLogError", "FlightLog", "FlightLogRecorder", "read_flight_log"]
 
 MAGIC = b"A2GLOG"
 VERSION = 1
@@ -61,12 +63,14 @@ RECORD_DTYPE = np.dtype([
     ("seq", "<u2"),             # current mission item (MAVLink seq is uint16)
     ("beam_slot", "<i2"),       # beam-table slot applied, -1 none
     ("mode", "u1"),             # vehicle mode code (the vehicle's own small integers)
-    ("flags", "u1"),            # bit 0: armed
+    ("flags", "u1"),            # bit 0: armed, bit 1: crashed (from the crash on), bit 2: outside the geofence
     ("reserved", "<u2"),
 ])
 HEADER_SIZE = HEADER_DTYPE.itemsize
 RECORD_SIZE = RECORD_DTYPE.itemsize
 FLAG_ARMED = 0x01
+FLAG_CRASHED = 0x02  # the vehicle has crashed (set from the crash on; sim.vehicle_safety)
+FLAG_FENCE_BREACH = 0x04  # armed, airborne and outside its geofence at that instant
 HEADER_FLAG_CAPPED = 0x01
 MAX_PERIOD_S = 0.02  # >= 50 Hz
 DEFAULT_CAP_S = 2 * 3600.0
@@ -86,8 +90,9 @@ class FlightLog:
 
     ``t_s`` (K,) s; ``pos_m`` (K, 3) ENU m; ``vel_mps`` (K, 3) ENU m/s; ``mode`` (K,) uint8;
     ``seq`` (K,) uint16 current mission item; ``beam_slot`` (K,) int16 (-1 none);
-    ``armed`` (K,) bool.  ``capped``: recording stopped at the record cap (``dropped``
-    grid points are missing at the end).
+    ``armed`` (K,) bool; ``flags`` (K,) uint8, the raw record flags (``crashed`` and
+    ``fence_breach`` read its bits 1 and 2).  ``capped``: recording stopped at the record
+    cap (``dropped`` grid points are missing at the end).
     """
 
     t_s: np.ndarray
@@ -107,6 +112,22 @@ class FlightLog:
     label: str = ""
     capped: bool = False
     dropped: int = 0
+    flags: np.ndarray | None = None
+
+    @property
+    def crashed(self) -> np.ndarray:
+        """(K,) bool: the vehicle had crashed at that record (:data:`FLAG_CRASHED`)."""
+        return self._flag(FLAG_CRASHED)
+
+    @property
+    def fence_breach(self) -> np.ndarray:
+        """(K,) bool: the vehicle was outside its geofence (:data:`FLAG_FENCE_BREACH`)."""
+        return self._flag(FLAG_FENCE_BREACH)
+
+    def _flag(self, bit: int) -> np.ndarray:
+        if self.flags is None:
+            return np.zeros(len(self.t_s), dtype=bool)
+        return (np.asarray(self.flags) & bit).astype(bool)
 
     def __len__(self) -> int:
         return len(self.t_s)
@@ -128,11 +149,11 @@ class FlightLog:
         """The records with ``t_lo_s <= t_s <= t_hi_s`` (same header fields)."""
         lo = int(np.searchsorted(self.t_s, t_lo_s, side="left"))
         hi = int(np.searchsorted(self.t_s, t_hi_s, side="right"))
-        cols = {f: getattr(self, f)[lo:hi] for f in _COLUMNS}
+        cols = {f: getattr(self, f)[lo:hi] for f in _COLUMNS if getattr(self, f) is not None}
         return dataclasses.replace(self, **cols)
 
 
-_COLUMNS = ("t_s", "pos_m", "vel_mps", "mode", "seq", "beam_slot", "armed")
+_COLUMNS = ("t_s", "pos_m", "vel_mps", "mode", "seq", "beam_slot", "armed", "flags")
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
@@ -144,7 +165,7 @@ def _log_from_records(rec: np.ndarray, **header) -> FlightLog:
     """Columns of a record array (views; made read-only) plus header fields -> :class:`FlightLog`."""
     return FlightLog(t_s=_readonly(rec["t_s"]), pos_m=_readonly(rec["pos_m"]), vel_mps=_readonly(rec["vel_mps"]),
                      mode=_readonly(rec["mode"]), seq=_readonly(rec["seq"]), beam_slot=_readonly(rec["beam_slot"]),
-                     armed=_readonly((rec["flags"] & FLAG_ARMED).astype(bool)), **header)
+                     armed=_readonly((rec["flags"] & FLAG_ARMED).astype(bool)), flags=_readonly(rec["flags"]), **header)
 
 
 class FlightLogRecorder:
@@ -197,11 +218,12 @@ class FlightLogRecorder:
 
     # --- recording -------------------------------------------------------------------------------
     def record(self, t_s: float, pos_enu_m, vel_enu_mps, mode: int, current_seq: int, beam_slot: int,
-               armed: bool) -> bool:
+               armed: bool, crashed: bool = False, fence_breach: bool = False) -> bool:
         """Keep the state at ``t_s`` if a grid point is due (``t_s >= next_due_s``); True if recorded.
 
         ``t_s``: simulated s since boot; ``pos_enu_m``: ENU m from home; ``vel_enu_mps``:
-        ENU m/s; ``mode``: 0..255; ``current_seq``: 0..65535; ``beam_slot``: -1..32767.
+        ENU m/s; ``mode``: 0..255; ``current_seq``: 0..65535; ``beam_slot``: -1..32767;
+        ``armed``, ``crashed``, ``fence_breach``: the record's flag bits 0, 1, 2.
         Calls before the next grid point are ignored.  A call that skipped grid points
         (the caller jumped over them) keeps one record at ``t_s``; the gap shows in ``t_s``.
         """
@@ -217,7 +239,8 @@ class FlightLogRecorder:
             return False
         if self._n == len(self._buf):
             self._grow()
-        self._buf[self._n] = (t, pos_enu_m, vel_enu_mps, current_seq, beam_slot, mode, FLAG_ARMED if armed else 0, 0)
+        flags = (FLAG_ARMED if armed else 0) | (FLAG_CRASHED if crashed else 0) | (FLAG_FENCE_BREACH if fence_breach else 0)
+        self._buf[self._n] = (t, pos_enu_m, vel_enu_mps, current_seq, beam_slot, mode, flags, 0)
         self._n += 1
         return True
 

@@ -8,7 +8,10 @@ The mission is first compiled into a :class:`Route` (:func:`compile_route`): one
 :class:`Action` per mission item, in seq order.  ``step`` then flies it:
 
 * ``goto`` (NAV_WAYPOINT, NAV_TAKEOFF, NAV_LOITER_TIME, NAV_LAND, NAV_RETURN_TO_LAUNCH):
-  fly to ``pos_m`` at the current speed, then hold ``hold_s`` seconds;
+  fly to ``pos_m`` at the current speed, then hold ``hold_s`` seconds.  A landing (NAV_LAND,
+  NAV_RETURN_TO_LAUNCH) is two gotos with the item's seq, as PX4 flies it: an *approach*
+  to the landing point at the altitude the vehicle has (a stop; no MISSION_ITEM_REACHED),
+  then the descent to the ground (z = 0) at most ``Limits.land_speed_mps``;
 * ``speed`` (DO_CHANGE_SPEED): set the ground speed used from here on (clamped to the
   speed limit); executed the moment it becomes current, as PX4 and ArduPilot do for a
   DO item that follows the previous NAV item;
@@ -65,7 +68,8 @@ class Action:
     ``seq`` is the mission item's sequence number; ``pos_m`` the ENU target (3,) of a
     goto; ``hold_s`` the hold time after arriving; ``radius_m`` its acceptance radius;
     ``speed_mps`` the new ground speed of a ``speed`` action (``None``: back to cruise).
-    ``final`` marks a goto after which the vehicle should stop (land, or last waypoint).
+    ``land`` marks the descent of a landing, ``approach`` the horizontal flight before it
+    (to ``pos_m``'s x, y at the current altitude; a stop that reports no arrival).
     """
 
     kind: str
@@ -75,6 +79,14 @@ class Action:
     radius_m: float = 0.0
     speed_mps: float | None = None
     land: bool = False
+    approach: bool = False
+
+    def target(self, here) -> np.ndarray:
+        """Where this goto flies from position ``here``: ``pos_m``, or for an approach its x, y at here's altitude."""
+        t = np.array(self.pos_m, dtype=float)
+        if self.approach:
+            t[2] = float(here[2])
+        return t
 
 
 @dataclass(frozen=True)
@@ -97,15 +109,27 @@ class Route:
 
 @dataclass(frozen=True)
 class Limits:
-    """Vehicle limits: speed limit, cruise speed (used before any DO_CHANGE_SPEED), acceleration limit (0 = ideal)."""
+    """Vehicle limits: speed limit, cruise speed (used before any DO_CHANGE_SPEED), acceleration limit (0 = ideal).
+
+    ``land_speed_mps``: the most a landing leg (``Action.land``) may descend; its speed along
+    the straight leg is reduced to keep the vertical component within it (inf: no limit).
+    """
 
     speed_max_mps: float = 20.0
     cruise_mps: float = 5.0
     accel_max_mps2: float = 0.0
+    land_speed_mps: float = math.inf
 
     def clamp_speed(self, v: float | None) -> float:
         v = self.cruise_mps if v is None else v
         return float(min(max(v, 0.0), self.speed_max_mps))
+
+    def leg_speed(self, v: float | None, action: "Action", off) -> float:
+        """The speed along the leg towards ``action`` (offset ``off`` from here): clamped, and landing-limited."""
+        speed = self.clamp_speed(v)
+        if action.land and off[2] < 0.0 and math.isfinite(self.land_speed_mps):
+            speed = min(speed, self.land_speed_mps * float(np.linalg.norm(off)) / -float(off[2]))
+        return speed
 
 
 @dataclass(frozen=True)
@@ -178,10 +202,11 @@ def compile_route(items, home_enu_m=(0.0, 0.0, 0.0), default_radius_m: float = 2
             out.append(Action(GOTO, it.seq, pos, max(float(it.param1), 0.0) if _finite(it.param1) else 0.0, default_radius_m))
         elif cmd == m.MAV_CMD_NAV_TAKEOFF and pos is not None:
             out.append(Action(GOTO, it.seq, pos, 0.0, default_radius_m))  # climb to (x, y, alt); vertical if x, y = here
-        elif cmd == m.MAV_CMD_NAV_LAND and pos is not None:
-            out.append(Action(GOTO, it.seq, (pos[0], pos[1], float(home_enu_m[2])), 0.0, default_radius_m, land=True))
-        elif cmd == m.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-            out.append(Action(GOTO, it.seq, tuple(float(c) for c in home_enu_m), 0.0, default_radius_m, land=True))
+        elif (cmd == m.MAV_CMD_NAV_LAND and pos is not None) or cmd == m.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            spot = (pos[0], pos[1], float(home_enu_m[2])) if cmd == m.MAV_CMD_NAV_LAND else \
+                tuple(float(c) for c in home_enu_m)
+            out.append(Action(GOTO, it.seq, spot, 0.0, default_radius_m, approach=True))
+            out.append(Action(GOTO, it.seq, spot, 0.0, default_radius_m, land=True))
         elif cmd == m.MAV_CMD_DO_CHANGE_SPEED and _finite(it.param1) and int(it.param1) in (2, 3):
             out.append(Action(SKIP, it.seq))  # climb/descent speed: the point mass flies straight 3-D legs
         elif cmd == m.MAV_CMD_DO_CHANGE_SPEED:
@@ -271,10 +296,10 @@ def _step_ideal(state: FlightState, dt_s: float, route: Route, limits: Limits):
                 break
             st = replace(st, index=st.index + 1, hold_left_s=None, leg_start_m=tuple(p))
             continue
-        target = np.array(a.pos_m)
+        target = a.target(p)
         off = target - p
         dist = float(np.linalg.norm(off))
-        speed = limits.clamp_speed(st.speed_mps)
+        speed = limits.leg_speed(st.speed_mps, a, off)
         if dist > _EPS_M and speed <= 0:
             vel = np.zeros(3)
             break  # commanded speed 0: wait here (a GCS can change the speed or the mode)
@@ -287,7 +312,8 @@ def _step_ideal(state: FlightState, dt_s: float, route: Route, limits: Limits):
         p, t = target.copy(), t + need
         if dist > _EPS_M:
             vel = off / dist * speed
-        events.append(Reached(a.seq, t))
+        if not a.approach:
+            events.append(Reached(a.seq, t))
         if a.hold_s > 0:
             st = replace(st, hold_left_s=a.hold_s)
         else:
@@ -322,17 +348,17 @@ def _step_accel(state: FlightState, h: float, route: Route, limits: Limits):
             return replace(state, t_s=state.t_s + h, pos_m=tuple(p), vel_mps=tuple(v)), ()
         return _coast(state, h, limits), ()
     a = route.actions[state.index]
-    target = np.array(a.pos_m)
-    speed = limits.clamp_speed(state.speed_mps)
+    target = a.target(p)
+    speed = limits.leg_speed(state.speed_mps, a, target - p)
     if state.hold_left_s is not None:  # hold position at the waypoint
         p, v = _track(p, v, target, speed, h, limits, True)
         st = replace(state, t_s=state.t_s + h, pos_m=tuple(p), vel_mps=tuple(v))
         hold = state.hold_left_s - h
         if hold > 1e-12:
             return replace(st, hold_left_s=hold), ()
-        st = replace(st, index=state.index + 1, hold_left_s=None, leg_start_m=a.pos_m)
+        st = replace(st, index=state.index + 1, hold_left_s=None, leg_start_m=tuple(float(c) for c in target))
         return _finish_if_done(st, route, limits), ()
-    stop_here = a.hold_s > 0 or a.land or state.index == route.last_goto_index
+    stop_here = a.hold_s > 0 or a.land or a.approach or state.index == route.last_goto_index
     p_new, v_new = _track(p, v, target, speed, h, limits, stop_here)
     st = replace(state, t_s=state.t_s + h, pos_m=tuple(p_new), vel_mps=tuple(v_new))
     leg0 = np.array(state.leg_start_m if state.leg_start_m is not None else state.pos_m)
@@ -344,10 +370,10 @@ def _step_accel(state: FlightState, h: float, route: Route, limits: Limits):
     else:  # fly-through: inside the acceptance radius, or past the plane through the waypoint
         arrived = d_new <= max(a.radius_m, _EPS_M) or crossed
     if arrived:
-        ev = (Reached(a.seq, st.t_s),)
+        ev = () if a.approach else (Reached(a.seq, st.t_s),)
         if a.hold_s > 0:
             return replace(st, hold_left_s=a.hold_s), ev
-        st = replace(st, index=state.index + 1, leg_start_m=a.pos_m)
+        st = replace(st, index=state.index + 1, leg_start_m=tuple(float(c) for c in target))
         return _finish_if_done(st, route, limits), ev
     return st, ()
 

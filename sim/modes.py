@@ -18,7 +18,9 @@ The rules for entering and leaving offboard differ per convention (sim/vehicle.p
 The onboard flight log stores the mode as a small integer, :data:`LOG_MODE_CODES`:
 0 = hold (AUTO.LOITER, POSCTL; ArduPilot LOITER, POSHOLD, BRAKE), 1 = mission
 (AUTO.MISSION; AUTO), 2 = offboard (OFFBOARD; GUIDED), 3 = failsafe hold (the hold mode
-entered by the offboard-loss failsafe, until the next mode change).
+entered by the offboard-loss failsafe, until the next mode change), 4 = geofence hold (the
+mode :attr:`Convention.brake` entered by a geofence breach with FENCE_ACTION 4, until the
+next mode change).
 """
 
 from __future__ import annotations
@@ -28,11 +30,12 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import common as mavlink
 
 __all__ = ["Mode", "Convention", "CONVENTIONS", "MISSION", "HOLD", "OFFBOARD", "LOG_MODE_CODES",
-           "LOG_FAILSAFE_HOLD"]
+           "LOG_FAILSAFE_HOLD", "LOG_FENCE_HOLD"]
 
 MISSION, HOLD, OFFBOARD = "mission", "hold", "offboard"
 LOG_MODE_CODES = {HOLD: 0, MISSION: 1, OFFBOARD: 2}
 LOG_FAILSAFE_HOLD = 3
+LOG_FENCE_HOLD = 4
 
 
 @dataclass(frozen=True)
@@ -54,12 +57,16 @@ def _px4(main: int, sub: int = 0) -> int:
 
 @dataclass(frozen=True)
 class Convention:
-    """One autopilot's mode numbering: ``autopilot`` is the MAV_AUTOPILOT value the heartbeat sends."""
+    """One autopilot's mode numbering: ``autopilot`` is the MAV_AUTOPILOT value the heartbeat sends.
+
+    ``brake``: the hold mode a geofence breach switches to (PX4 AUTO.LOITER, ArduPilot BRAKE).
+    """
 
     name: str
     autopilot: int
     modes: tuple[Mode, ...]
     default: str  # the mode at boot
+    brake: str = "AUTO.LOITER"
 
     def by_name(self, name: str) -> Mode:
         return next(m for m in self.modes if m.name == name)
@@ -98,5 +105,5 @@ CONVENTIONS: dict[str, Convention] = {
         Mode("LOITER", HOLD, 5, _POS_FLAGS),
         Mode("POSHOLD", HOLD, 16, _POS_FLAGS),
         Mode("BRAKE", HOLD, 17, _GUIDED_FLAGS),
-    ), "LOITER"),
+    ), "LOITER", "BRAKE"),
 }

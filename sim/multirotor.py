@@ -42,6 +42,7 @@ MPC_Z_V_AUTO_UP    3 m/s       mission climb speed           WPNAV_SPEED_UP (2.5
 MPC_Z_V_AUTO_DN    1.5 m/s     mission descent speed         WPNAV_SPEED_DN (1.5)
 MPC_ACC_UP_MAX     4 m/s^2     upward acceleration           WPNAV_ACCEL_Z (1)
 MPC_ACC_DOWN_MAX   3 m/s^2     downward acceleration         WPNAV_ACCEL_Z
+MPC_LAND_SPEED     0.7 m/s     landing descent speed         LAND_SPEED (0.5)
 =================  ==========  ============================  =========================
 
 (Sources: PX4-Autopilot v1.14 ``mc_pos_control_params.c`` / ``multicopter_*_params.c``,

@@ -50,7 +50,9 @@ the incoming leg and turns just after it (a swing out of the corner of about
 The corner speed is finally clamped to what the leg can reach from its entry state (up:
 accelerating; down: braking -- arriving a little fast beats looping back).  The vehicle
 stops (``v_c = 0``) at the last waypoint, before a hold (NAV_WAYPOINT param1 or
-LOITER_TIME), at a landing and before a zero-length leg.
+LOITER_TIME), at a landing and before a zero-length leg.  A landing (NAV_LAND, RTL) is an
+approach at the current altitude (a stop) and then a vertical descent at most
+min(MPC_Z_V_AUTO_DN, MPC_LAND_SPEED) (:mod:`sim.kinematics`, ``Action.approach``).
 DO_CHANGE_SPEED sets the cruise speed of the following legs (clamped to MPC_XY_VEL_MAX).
 """
 
@@ -175,8 +177,12 @@ def _traj1(p0, v0, a0, p1, v1, vmax, vmin, amax, amin, jmax) -> Trajectory:
     return traj
 
 
-def _plan_leg(t_s: float, p, v, a, target, end_speed: float, cruise: float, params: MultirotorParams) -> _Leg:
-    """One mission leg from (p, v, a) to ``target``, arriving at ``end_speed`` along the leg (0: a stop)."""
+def _plan_leg(t_s: float, p, v, a, target, end_speed: float, cruise: float, params: MultirotorParams,
+              land: bool = False) -> _Leg:
+    """One mission leg from (p, v, a) to ``target``, arriving at ``end_speed`` along the leg (0: a stop).
+
+    ``land``: a landing leg, descending at most min(MPC_Z_V_AUTO_DN, MPC_LAND_SPEED).
+    """
     dx, dy = target[0] - p[0], target[1] - p[1]
     length = math.hypot(dx, dy)
     vxy = math.hypot(v[0], v[1])
@@ -199,7 +205,8 @@ def _plan_leg(t_s: float, p, v, a, target, end_speed: float, cruise: float, para
     vc = max(cruise, 1e-3) * c_cr
     cross = _traj1(0.0, v_cr, a_cr, 0.0, 0.0, vc, -vc, params.acc_hor_mps2 * c_cr, -params.acc_hor_mps2 * c_cr,
                    params.jerk_auto_mps3 * c_cr)
-    vert = _traj1(p[2], v[2], a[2], target[2], 0.0, params.z_v_auto_up_mps, -params.z_v_auto_dn_mps,
+    v_down = min(params.z_v_auto_dn_mps, params.land_speed_mps) if land else params.z_v_auto_dn_mps
+    vert = _traj1(p[2], v[2], a[2], target[2], 0.0, params.z_v_auto_up_mps, -v_down,
                   params.acc_up_max_mps2, -params.acc_down_max_mps2, params.jerk_auto_mps3)
     dur = along.duration if not stop else max(along.duration, cross.duration, vert.duration)
     return _Leg(t_s, t_s + dur, tuple(float(c) for c in target), stop, (p[0], p[1]), u, along, cross, vert)
@@ -232,7 +239,7 @@ def _next_goto(route: Route, index: int, speed):
 
 
 def _is_stop(act, nxt) -> bool:
-    return act.hold_s > 0 or act.land or nxt is None
+    return act.hold_s > 0 or act.land or act.approach or nxt is None
 
 
 def _leg_for(state: RotorState, route: Route, params: MultirotorParams) -> _Leg:
@@ -256,7 +263,9 @@ def _leg_for(state: RotorState, route: Route, params: MultirotorParams) -> _Leg:
         v_exit = corner_speed(chain[k - 1][0], chain[k][0], chain[k + 1][0], chain[k][1], chain[k][2], chain[k + 1][2],
                               params, v_exit)
     end_speed = 0.0 if chain[1][3] else v_exit
-    return _plan_leg(state.t_s, state.pos_m, state.vel_mps, state.acc_mps2, act.pos_m, end_speed, cruise, params)
+    target = tuple(float(c) for c in act.target(state.pos_m))
+    return _plan_leg(state.t_s, state.pos_m, state.vel_mps, state.acc_mps2, target, end_speed, cruise, params,
+                     act.land)
 
 
 def mission_step(state: RotorState, dt_s: float, route: Route,
@@ -292,7 +301,8 @@ def mission_step(state: RotorState, dt_s: float, route: Route,
             p, v, a = leg.at(t_end)
             return replace(st, t_s=t_end, pos_m=p, vel_mps=v, acc_mps2=a), tuple(events)
         t_arr = max(leg.t_end_s, st.t_s)
-        events.append(Reached(act.seq, t_arr))
+        if not act.approach:
+            events.append(Reached(act.seq, t_arr))
         if leg.stop:
             st = replace(st, t_s=t_arr, pos_m=leg.target_m, vel_mps=(0.0, 0.0, 0.0), acc_mps2=(0.0, 0.0, 0.0), leg=None)
         else:

@@ -1,8 +1,10 @@
 """The emulated vehicle's parameters and the vehicle side of the MAVLink parameter protocol (sans-IO).
 
 Names follow PX4 (the heartbeat claims a generic/PX4 autopilot), except GUID_TIMEOUT
-(ArduPilot's, used by the ArduPilot convention only); ``SIM_*`` parameters are this
-emulator's own.  Defaults are PX4 v1.14's for the multirotor parameters
+(ArduPilot's, used by the ArduPilot convention only) and the geofence's FENCE_ENABLE,
+FENCE_ACTION (ArduPilot's numbering), FENCE_ALT_MAX and FENCE_ALT_MIN (ArduPilot's names;
+PX4's GF_* differ); ``SIM_*`` parameters are this emulator's own.  A parameter with
+``values`` accepts only those (FENCE_ACTION: the actions implemented).  Defaults are PX4 v1.14's for the multirotor parameters
 (:mod:`sim.multirotor` lists them with their sources and ArduPilot equivalents); three
 keep this emulator's earlier values so the ideal model is unchanged: MPC_XY_VEL_MAX 20 m/s
 (PX4 12), NAV_ACC_RAD 2 m (PX4 10), MPC_ACC_HOR_MAX 0 (PX4 5; 0 = "no limit" for the
@@ -41,6 +43,7 @@ class ParamDef:
     doc: str
     type: int = REAL32
     read_only: bool = False
+    values: tuple = ()  # if given, the only values allowed (within lo..hi)
 
 
 PARAMS: tuple[ParamDef, ...] = (
@@ -76,6 +79,24 @@ PARAMS: tuple[ParamDef, ...] = (
              "effect; 0 or a time already past = at once.  Also t0 of the beam-slot clock in OFFBOARD/GUIDED"),
     ParamDef("SIM_TLM_HZ", 10.0, 0.1, 200.0, "Hz", "rate of the position streams in simulated time "
              "(GLOBAL_POSITION_INT, LOCAL_POSITION_NED; SET_MESSAGE_INTERVAL overrides per message)"),
+    ParamDef("MPC_LAND_SPEED", 0.7, 0.1, 10.0, "m/s", "descent speed of a landing (NAV_LAND, NAV_RETURN_TO_LAUNCH): "
+             "the ideal model slows its straight leg so the descent is at most this, the multirotor descends at "
+             "min(this, MPC_Z_V_AUTO_DN); PX4 default"),
+    ParamDef("MIS_DIST_1WP", 900.0, -1.0, 1.0e7, "m", "mission start (MISSION_START, the mission mode, arming in it) "
+             "is refused when the first waypoint is horizontally farther than this from the vehicle; <= 0 disables "
+             "(PX4 default)"),
+    ParamDef("SIM_CRASH_VZ", 2.5, 0.1, 100.0, "m/s", "ground contact (altitude above home reaching 0) while armed "
+             "and descending faster than this is a crash: disarmed, stays on the ground, arming refused"),
+    ParamDef("SIM_CRASH_VXY", 2.0, 0.1, 100.0, "m/s", "armed on the ground (altitude 0) and moving horizontally "
+             "faster than this (flown into the ground, or dragged along it) is a crash too"),
+    ParamDef("FENCE_ENABLE", 1, 0, 1, "", "geofence: 1 = enforce the stored fence (mission_type 1) and the altitude "
+             "limits while armed and airborne, and check missions against it at start; 0 = off", INT32),
+    ParamDef("FENCE_ACTION", 4, 0, 4, "", "geofence breach action (ArduPilot numbering): 0 = report only "
+             "(STATUSTEXT, FENCE_STATUS, log), 4 = brake to a stop and hold there (PX4 AUTO.LOITER / ArduPilot "
+             "BRAKE; PX4's GF_ACTION 2)", INT32, values=(0, 4)),
+    ParamDef("FENCE_ALT_MAX", 0.0, 0.0, 10000.0, "m", "geofence ceiling, metres above home; 0 = none"),
+    ParamDef("FENCE_ALT_MIN", 0.0, 0.0, 10000.0, "m", "geofence floor, metres above home, enforced once the vehicle "
+             "has been above it since arming; 0 = none"),
     ParamDef("MAV_SYS_ID", 1, 1, 254, "", "this vehicle's MAVLink system id (from --sysid)", INT32, True),
 )
 
@@ -124,6 +145,8 @@ class ParamServer:
             return False
         if d.type == INT32 and value != int(value):
             return False
+        if d.values and value not in d.values:
+            return False
         self._values[name] = float(value)
         return True
 
@@ -170,7 +193,7 @@ def render_markdown() -> str:
     for d in PARAMS:
         unit = f" {d.unit}" if d.unit else ""
         default = "--sysid" if d.name == "MAV_SYS_ID" else f"{d.default:g}{unit}"
-        rng = "read-only" if d.read_only else f"{d.lo:g} .. {d.hi:g}"
+        rng = "read-only" if d.read_only else (", ".join(f"{v:g}" for v in d.values) if d.values else f"{d.lo:g} .. {d.hi:g}")
         rows.append(f"  | {d.name} | {default} | {rng} | {d.doc} |")
     return "\n".join(rows)
 

@@ -60,6 +60,7 @@ class MultirotorParams:
     z_v_auto_dn_mps: float = 1.5
     acc_up_max_mps2: float = 4.0
     acc_down_max_mps2: float = 3.0
+    land_speed_mps: float = 0.7
 
     @classmethod
     def from_params(cls, p) -> "MultirotorParams":
@@ -69,7 +70,7 @@ class MultirotorParams:
                    acc_max if acc_max > 0 else PX4_ACC_HOR_MAX_DEFAULT, p["MPC_JERK_AUTO"], p["MPC_JERK_MAX"],
                    p["MPC_XY_TRAJ_P"], p["NAV_ACC_RAD"], p["MPC_XY_P"], p["MPC_XY_VEL_P_ACC"], p["MPC_Z_P"],
                    p["MPC_Z_VEL_P_ACC"], p["MPC_Z_VEL_MAX_UP"], p["MPC_Z_VEL_MAX_DN"], p["MPC_Z_V_AUTO_UP"],
-                   p["MPC_Z_V_AUTO_DN"], p["MPC_ACC_UP_MAX"], p["MPC_ACC_DOWN_MAX"])
+                   p["MPC_Z_V_AUTO_DN"], p["MPC_ACC_UP_MAX"], p["MPC_ACC_DOWN_MAX"], p["MPC_LAND_SPEED"])
 
     def cruise(self, speed_mps: float | None) -> float:
         """The commanded mission speed (None: MPC_XY_CRUISE), clamped to [0, MPC_XY_VEL_MAX]."""

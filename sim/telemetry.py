@@ -2,7 +2,9 @@
 
 Positions come from GLOBAL_POSITION_INT (absolute lat/lon degE7 and altitude above home in
 mm, so they do not depend on where a vehicle put its local origin), converted to the
-scenario's ENU frame with :mod:`mavlink_bridge.geodesy`; velocities from its vx/vy/vz
+local-level frame around the scenario's origin (:mod:`sim.local_frame`: lat/lon projected
+around the origin, up = ``relative_alt``, the height above home real autopilots report);
+velocities from its vx/vy/vz
 (cm/s, north/east/down).  Times are the vehicles' ``time_boot_ms`` (simulated time).
 The recorder also keeps what a GCS learns from MISSION_CURRENT / MISSION_ITEM_REACHED.
 """
@@ -60,11 +62,12 @@ class TrackRecorder:
         return len(self._t)
 
     def track(self):
-        from mavlink_bridge.geodesy import global_to_enu
-
+        from .local_frame import LocalFrame
         from .verify_types import FlownTrack
 
         if not self._t:
             return FlownTrack(np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)))
-        e, n, u = global_to_enu(np.array(self._lat), np.array(self._lon), np.array(self._alt), self.origin)
-        return FlownTrack(np.array(self._t), np.stack([e, n, u], axis=-1), np.array(self._vel))
+        frame = LocalFrame(self.origin.lat_deg, self.origin.lon_deg, self.origin.alt_m)
+        e, n = frame.to_local(np.array(self._lat, dtype=np.int64) / 1e7, np.array(self._lon, dtype=np.int64) / 1e7)
+        return FlownTrack(np.array(self._t), np.stack([e, n, np.array(self._alt, dtype=float)], axis=-1),
+                          np.array(self._vel))

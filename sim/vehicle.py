@@ -62,11 +62,13 @@ import numpy as np
 
 from . import multirotor as mr
 from .kinematics import FlightState, Limits, Route, fast_replace, step
-from .modes import CONVENTIONS, HOLD, LOG_FAILSAFE_HOLD, LOG_MODE_CODES, MISSION, OFFBOARD
+from .local_frame import LocalFrame
+from .modes import CONVENTIONS, HOLD, LOG_FAILSAFE_HOLD, LOG_FENCE_HOLD, LOG_MODE_CODES, MISSION, OFFBOARD
 from .params import ParamServer
 from .vehicle_commands import ARM_FORCE_MAGIC, CommandsMixin
-from .vehicle_messages import STREAMABLE, MessagesMixin, _geo_frame, _Stream
+from .vehicle_messages import STREAMABLE, MessagesMixin, _Stream
 from .vehicle_offboard import OFFBOARD_STREAM_MAX_GAP_S, OFFBOARD_STREAM_MIN_S, OffboardMixin
+from .vehicle_safety import SafetyMixin
 
 __all__ = ["VehicleConfig", "Vehicle", "STREAMABLE", "ARM_FORCE_MAGIC", "OFFBOARD_STREAM_MIN_S",
            "OFFBOARD_STREAM_MAX_GAP_S", "LOG_PERIOD_S", "LOG_ID", "LOGS_KEPT"]
@@ -107,7 +109,7 @@ class VehicleConfig:
             raise ValueError(f"autopilot: got {self.autopilot!r}; allowed: {', '.join(CONVENTIONS)}")
 
 
-class Vehicle(OffboardMixin, CommandsMixin, MessagesMixin):
+class Vehicle(OffboardMixin, CommandsMixin, SafetyMixin, MessagesMixin):
     """One emulated autopilot (see the module docstring).
 
     ``mav``: the generated dialect module (message classes and constants).
@@ -126,8 +128,9 @@ class Vehicle(OffboardMixin, CommandsMixin, MessagesMixin):
         self.m = mav
         self.conv = CONVENTIONS[config.autopilot]
         self.origin = Origin(config.home_lat_deg, config.home_lon_deg, config.home_alt_m)
-        self._geo = _geo_frame(config.home_lat_deg, config.home_lon_deg, config.home_alt_m)
+        self.frame = LocalFrame(config.home_lat_deg, config.home_lon_deg, config.home_alt_m)
         self.params = ParamServer({"MAV_SYS_ID": config.sysid, **config.params})
+        self._init_safety()  # crash state, geofence (sim.vehicle_safety)
         self.mode = self.conv.by_name(self.conv.default)
         self.armed = False
         self._dynamics = int(self.params["SIM_DYNAMICS"])
@@ -187,7 +190,7 @@ class Vehicle(OffboardMixin, CommandsMixin, MessagesMixin):
     @property
     def limits(self) -> Limits:
         p = self.params
-        return Limits(p["MPC_XY_VEL_MAX"], p["MPC_XY_CRUISE"], p["MPC_ACC_HOR_MAX"])
+        return Limits(p["MPC_XY_VEL_MAX"], p["MPC_XY_CRUISE"], p["MPC_ACC_HOR_MAX"], p["MPC_LAND_SPEED"])
 
     @property
     def executing(self) -> bool:
@@ -204,9 +207,11 @@ class Vehicle(OffboardMixin, CommandsMixin, MessagesMixin):
 
     @property
     def log_mode_code(self) -> int:
-        """The mode as the onboard log stores it (:data:`sim.modes.LOG_MODE_CODES`, 3 = failsafe hold)."""
+        """The mode as the onboard log stores it (:data:`sim.modes.LOG_MODE_CODES`, 3/4 = failsafe/geofence hold)."""
         if self._failsafe_hold and self.mode.behaviour == HOLD:
             return LOG_FAILSAFE_HOLD
+        if self._fence_hold and self.mode.behaviour == HOLD:
+            return LOG_FENCE_HOLD
         return LOG_MODE_CODES[self.mode.behaviour]
 
     def beam_slot_at(self, t_s: float) -> int:
@@ -238,6 +243,8 @@ class Vehicle(OffboardMixin, CommandsMixin, MessagesMixin):
         if wall_now >= self._next_wall["heartbeat"]:
             self._next_wall["heartbeat"] = wall_now + HEARTBEAT_PERIOD_S
             out += [self._heartbeat(), self._sys_status(), self._extended_sys_state(), self._mission_current()]
+            if self.fence.present:
+                out.append(self._fence_status())
         if wall_now >= self._next_wall["home"]:
             self._next_wall["home"] = wall_now + HOME_PERIOD_S
             out.append(self._home_position())
@@ -281,6 +288,12 @@ class Vehicle(OffboardMixin, CommandsMixin, MessagesMixin):
             elif isinstance(ev, Cleared) and ev.service == "mission" and ev.mission_type == 0:
                 self.store_mission(())
                 self.mission_id = 0
+            elif isinstance(ev, (Stored, Cleared)) and ev.service == "mission" and ev.mission_type == 1:
+                self.store_fence(ev.items if isinstance(ev, Stored) else ())
+                if isinstance(ev, Stored):
+                    self._status(extra, self.m.MAV_SEVERITY_INFO, f"Geofence stored: {len(self.fence.zones)} zones")
+                for err in self.fence.errors:
+                    self._status(extra, self.m.MAV_SEVERITY_ERROR, f"Geofence invalid: {err}")
             elif isinstance(ev, Stored) and ev.service not in ("mission", "fence", "rally"):
                 table = getattr(self.table_server, "table", None)
                 self.store_tables(table if table is not None else ev.items)
@@ -320,6 +333,7 @@ class Vehicle(OffboardMixin, CommandsMixin, MessagesMixin):
             fl = mr.offboard_step(self.flight, dt, self.setpoint, self._mrp)
         else:
             fl = mr.hold_step(self.flight, dt, self._mrp)
+        fl = self._ground_contact(self.flight, fl, out)  # never below the ground; a hard contact is a crash
         self.flight = fl
         self._sim_now = t
         for ev in events:
@@ -334,6 +348,7 @@ class Vehicle(OffboardMixin, CommandsMixin, MessagesMixin):
                 out.append(self._statustext(self.m.MAV_SEVERITY_INFO, "Mission finished"))
             if changed or fl.finished:
                 out.append(self._mission_current())
+        self._check_fence(t, out)
 
     # ------------------------------------------------------------------ onboard log
     def _log_due(self) -> float:
@@ -341,7 +356,8 @@ class Vehicle(OffboardMixin, CommandsMixin, MessagesMixin):
 
     def _record(self, t: float) -> None:
         self.flightlog.record(t, self.flight.pos_m, self.flight.vel_mps, self.log_mode_code,
-                              max(0, min(int(self.current_seq), 65535)), self.beam_slot_at(t), self.armed)
+                              max(0, min(int(self.current_seq), 65535)), self.beam_slot_at(t), self.armed,
+                              self.crashed, self._fence_out)
 
     def logs(self) -> list:
         """What the log server offers: [(id, time_utc_s, bytes)], the finished logs and the current one (0 = no UTC)."""

@@ -1,8 +1,11 @@
 """Commands of the emulated vehicle: COMMAND_LONG/INT handlers, mode changes, mission start and storage.
 
 :class:`CommandsMixin` is mixed into :class:`sim.vehicle.Vehicle` and works on its
-attributes.  ``_command`` answers COMMAND_LONG/COMMAND_INT with a COMMAND_ACK (plus any
-STATUSTEXT or requested message); ``_set_mode`` is shared with SET_MODE; ``store_mission`` /
+attributes.  ``_command`` answers every COMMAND_LONG/COMMAND_INT with exactly one
+COMMAND_ACK (plus any STATUSTEXT or requested message): UNSUPPORTED for a command it does
+not know, DENIED when a parameter the command uses is not finite or out of its range
+(:data:`PARAM_RULES`), FAILED (logged, counted in ``stats["errors"]``) should a handler
+raise; ``_set_mode`` is shared with SET_MODE; ``store_mission`` /
 ``store_tables`` are called when the bridge's mission and beam-table servers accept an
 upload or a clear; ``_params_changed`` follows PARAM_SET (flight model, stream rates).
 The messages it sends are built by :class:`sim.vehicle_messages.MessagesMixin`.
@@ -13,14 +16,32 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
+import logging
+
+import numpy as np
+
 from . import multirotor as mr
 from .kinematics import FlightState, compile_route
 from .modes import HOLD, MISSION, OFFBOARD
 from .vehicle_messages import _REQUESTABLE, STREAMABLE, _Stream
 
-__all__ = ["CommandsMixin", "ARM_FORCE_MAGIC"]
+__all__ = ["CommandsMixin", "ARM_FORCE_MAGIC", "PARAM_RULES"]
+
+log = logging.getLogger(__name__)
 
 ARM_FORCE_MAGIC = 21196  # param2 of COMPONENT_ARM_DISARM that forces (PX4 and ArduPilot)
+_U32 = 2.0 ** 32 - 1
+# per command: (param index 0..3, lowest, highest, must be an integer, NaN means "default") of every
+# parameter it uses; a used parameter that is NaN (unless that means the default), infinite or
+# outside this is MAV_RESULT_DENIED
+PARAM_RULES = {
+    400: ((0, 0, 1, True, False), (1, -_U32, _U32, False, True)),  # COMPONENT_ARM_DISARM: arm 0/1, force magic
+    176: ((0, 0, 255, True, False), (1, 0, _U32, True, False), (2, 0, _U32, True, False)),  # DO_SET_MODE
+    300: ((0, -1, 65535, False, True), (1, -1, 65535, False, True)),  # MISSION_START: first, last item
+    512: ((0, 0, 2 ** 24 - 1, True, False),),  # REQUEST_MESSAGE: message id
+    511: ((0, 0, 2 ** 24 - 1, True, False), (1, -1, _U32, False, False)),  # SET_MESSAGE_INTERVAL: id, interval us
+    510: ((0, 0, 2 ** 24 - 1, True, False),),  # GET_MESSAGE_INTERVAL: id
+}
 
 
 class CommandsMixin:
@@ -29,7 +50,7 @@ class CommandsMixin:
     def _command(self, msg, src) -> list:
         m = self.m
         cmd = int(msg.command)
-        p = [msg.param1, msg.param2, msg.param3, msg.param4]
+        p = [float(msg.param1), float(msg.param2), float(msg.param3), float(msg.param4)]
         extra: list = []
         handler = {
             m.MAV_CMD_COMPONENT_ARM_DISARM: self._cmd_arm,
@@ -41,7 +62,17 @@ class CommandsMixin:
             m.MAV_CMD_GET_HOME_POSITION: lambda p, extra: (extra.append(self._home_position()), m.MAV_RESULT_ACCEPTED)[1],
             m.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: lambda p, extra: (extra.append(self._autopilot_version()), m.MAV_RESULT_ACCEPTED)[1],
         }.get(cmd)
-        result = m.MAV_RESULT_UNSUPPORTED if handler is None else handler(p, extra)
+        if handler is None:
+            result = m.MAV_RESULT_UNSUPPORTED
+        elif not _params_ok(cmd, p):
+            result = m.MAV_RESULT_DENIED
+        else:
+            try:
+                result = handler(p, extra)
+            except Exception:  # noqa: BLE001 - a command is always answered
+                self.stats["errors"] += 1
+                log.exception("command %d %r failed", cmd, p)
+                result, extra = m.MAV_RESULT_FAILED, []
         ack = m.MAVLink_command_ack_message(cmd, result, 0, 0, src[0], src[1])
         return [ack] + extra
 
@@ -49,14 +80,21 @@ class CommandsMixin:
         m = self.m
         if p[0] == 1:
             if not self.armed:
+                if self.crashed:
+                    extra.append(self._statustext(m.MAV_SEVERITY_CRITICAL, "Arming denied: crashed"))
+                    return m.MAV_RESULT_DENIED
+                starts = self.mode.behaviour == MISSION and bool(self.items)
+                if starts and self._refuse_start(max(self.current_seq, self._first_seq()), extra):
+                    return m.MAV_RESULT_DENIED
                 self._new_log()
                 self.armed = True
+                self._fence_floor = False
                 extra.append(self._statustext(m.MAV_SEVERITY_INFO, "Armed"))
-                if self.mode.behaviour == MISSION and self.items:
+                if starts:
                     self._request_start(self.current_seq, extra)
             return m.MAV_RESULT_ACCEPTED
         if p[0] == 0:
-            if self.armed and not self.landed and int(p[1]) != ARM_FORCE_MAGIC:
+            if self.armed and not self.landed and p[1] != ARM_FORCE_MAGIC:
                 extra.append(self._statustext(m.MAV_SEVERITY_WARNING, "Disarm refused: not landed"))
                 return m.MAV_RESULT_DENIED
             self.armed = False
@@ -76,6 +114,9 @@ class CommandsMixin:
     def _set_mode(self, mode, extra) -> bool:
         """Change mode (DO_SET_MODE, SET_MODE); False if refused (PX4: OFFBOARD without a setpoint stream)."""
         changed = mode != self.mode
+        if mode.behaviour == MISSION and self.armed and self.items and not self.started and \
+                self._refuse_start(max(self.current_seq, self._first_seq()), extra):
+            return False
         if changed and mode.behaviour == OFFBOARD:
             if self.conv.name != "ardupilot" and not self.offboard_stream_ok:
                 extra.append(self._statustext(self.m.MAV_SEVERITY_CRITICAL, "Offboard denied: no setpoint stream"))
@@ -86,7 +127,7 @@ class CommandsMixin:
             self._slot_t0 = t_sched if t_sched > 0 else self._sim_now
         self.mode = mode
         if changed:
-            self._failsafe_hold = False
+            self._failsafe_hold = self._fence_hold = False
             extra.append(self._heartbeat())
         if mode.behaviour == MISSION and self.armed and self.items and not self.started:
             self._request_start(self.current_seq, extra)
@@ -102,11 +143,13 @@ class CommandsMixin:
         if not self.armed:
             extra.append(self._statustext(m.MAV_SEVERITY_WARNING, "Mission start refused: not armed"))
             return m.MAV_RESULT_DENIED
-        first = int(p[0]) if _finite(p[0]) and p[0] > 0 else self._first_seq()
+        first = int(p[0]) if p[0] > 0 else self._first_seq()
         if first >= len(self.items):
             return m.MAV_RESULT_DENIED
+        if self._refuse_start(first, extra):
+            return m.MAV_RESULT_DENIED
         self.mode = self._mission_mode()
-        self._failsafe_hold = False
+        self._failsafe_hold = self._fence_hold = False
         self.current_seq = first
         self._request_start(first, extra)
         extra.append(self._heartbeat())
@@ -133,17 +176,17 @@ class CommandsMixin:
         out.append(self._mission_current())
 
     def _cmd_request_message(self, p, extra) -> int:
-        name = _REQUESTABLE.get(int(p[0]) if _finite(p[0]) else -1)
+        name = _REQUESTABLE.get(int(p[0]))
         if name is None:
             return self.m.MAV_RESULT_UNSUPPORTED
         extra.append(self._build(name))
         return self.m.MAV_RESULT_ACCEPTED
 
     def _cmd_set_interval(self, p, extra) -> int:
-        msg_id, interval_us = int(p[0]) if _finite(p[0]) else -1, p[1]
+        msg_id, interval_us = int(p[0]), p[1]
         name = next((n for n, i in STREAMABLE.items() if i == msg_id), None)
-        if name is None or not _finite(interval_us):
-            return self.m.MAV_RESULT_UNSUPPORTED if name is None else self.m.MAV_RESULT_DENIED
+        if name is None:
+            return self.m.MAV_RESULT_UNSUPPORTED
         if interval_us == -1:
             self._set_interval(name, None)
         elif interval_us == 0:
@@ -155,7 +198,7 @@ class CommandsMixin:
         return self.m.MAV_RESULT_ACCEPTED
 
     def _cmd_get_interval(self, p, extra) -> int:
-        msg_id = int(p[0]) if _finite(p[0]) else -1
+        msg_id = int(p[0])
         name = next((n for n, i in STREAMABLE.items() if i == msg_id), None)
         if name is None:
             return self.m.MAV_RESULT_UNSUPPORTED
@@ -168,6 +211,10 @@ class CommandsMixin:
 
     def _params_changed(self) -> None:
         self._mrp = mr.MultirotorParams.from_params(self.params)
+        alt = (self.params["FENCE_ALT_MAX"] if self.params["FENCE_ALT_MAX"] > 0 else None,
+               self.params["FENCE_ALT_MIN"] if self.params["FENCE_ALT_MIN"] > 0 else None)
+        if alt != (self.fence.alt_max_m, self.fence.alt_min_m):
+            self._rebuild_fence()
         dyn = int(self.params["SIM_DYNAMICS"])
         if dyn != self._dynamics:  # switch flight model, keeping position, velocity and mission progress
             fl = self.flight
@@ -184,19 +231,25 @@ class CommandsMixin:
 
     # ------------------------------------------------------------------ mission storage (called by sim.services)
     def store_mission(self, items) -> None:
-        """A mission upload (or clear) was accepted by the mission server: fly this from now on."""
-        from mavlink_bridge.geodesy import global_to_enu
-        from mavlink_bridge.items import RELATIVE_ALT_FRAMES, GLOBAL_FRAMES
+        """A mission upload (or clear) was accepted by the mission server: fly this from now on.
+
+        Positions in the local-level frame (:mod:`sim.local_frame`): latitude/longitude
+        projected around home, z = the altitude above home (frames 3/6: as given; the AMSL
+        frames 0/5: minus home's altitude).  Items at lat = lon = 0 have no position.
+        """
+        from mavlink_bridge.items import GLOBAL_FRAMES, RELATIVE_ALT_FRAMES
 
         self.items = list(items)
-        enu = []
-        for it in self.items:
-            pos = None
-            if it.frame in GLOBAL_FRAMES and not (it.x == 0 and it.y == 0):
-                alt_rel = it.z if it.frame in RELATIVE_ALT_FRAMES else it.z - self.origin.alt_m
-                e, n, u = global_to_enu(it.x, it.y, alt_rel, self.origin)
-                pos = (float(e), float(n), float(u))
-            enu.append(_Positioned(it, pos))
+        placed = [i for i, it in enumerate(self.items) if it.frame in GLOBAL_FRAMES and not (it.x == 0 and it.y == 0)]
+        pos: list = [None] * len(self.items)
+        if placed:
+            its = [self.items[i] for i in placed]
+            e, n = self.frame.to_local(np.array([it.x for it in its], dtype=np.int64) / 1e7,
+                                       np.array([it.y for it in its], dtype=np.int64) / 1e7)
+            z = np.array([it.z if it.frame in RELATIVE_ALT_FRAMES else it.z - self.origin.alt_m for it in its])
+            for k, i in enumerate(placed):
+                pos[i] = (float(e[k]), float(n[k]), float(z[k]))
+        enu = [_Positioned(it, p) for it, p in zip(self.items, pos)]
         self.route = compile_route(enu, home_enu_m=(0.0, 0.0, 0.0), default_radius_m=self.params["NAV_ACC_RAD"],
                                    skip_seq0=self.cfg.home_at_seq0)
         self.started = False
@@ -237,8 +290,12 @@ class _Positioned:
 
 
 
-def _finite(x) -> bool:
-    try:
-        return math.isfinite(float(x))
-    except (TypeError, ValueError):
-        return False
+def _params_ok(cmd: int, p) -> bool:
+    """Every parameter ``cmd`` uses is finite, in range and (where it must be) an integer (:data:`PARAM_RULES`)."""
+    for i, lo, hi, integral, nan_default in PARAM_RULES.get(cmd, ()):
+        x = p[i]
+        if math.isnan(x) and nan_default:
+            continue
+        if not (math.isfinite(x) and lo <= x <= hi) or (integral and x != int(x)):
+            return False
+    return True

@@ -4,8 +4,9 @@
 (mode, armed, flight, items, origin, clocks); it never changes it.  ``STREAMABLE`` and
 ``_Stream`` describe the simulated-time position streams (SET_MESSAGE_INTERVAL), and
 ``_REQUESTABLE`` the messages REQUEST_MESSAGE can produce.  ``position_global`` converts
-the ENU position to degE7 with a scalar WGS-84 formula (``_geo_frame`` /
-``_enu_to_geodetic``), the telemetry hot path.
+the local-level position to degE7 and altitudes with :class:`sim.local_frame.LocalFrame`
+(scalar pure math, the telemetry hot path).  ``_status`` sends a STATUSTEXT, in MAVLink 2
+chunks (``id``/``chunk_seq``) when the text is longer than one message's 50 characters.
 """
 
 from __future__ import annotations
@@ -21,7 +22,9 @@ __all__ = ["MessagesMixin", "STREAMABLE"]
 STREAMABLE = {"GLOBAL_POSITION_INT": 33, "LOCAL_POSITION_NED": 32}
 # messages REQUEST_MESSAGE can produce
 _REQUESTABLE = {0: "HEARTBEAT", 1: "SYS_STATUS", 32: "LOCAL_POSITION_NED", 33: "GLOBAL_POSITION_INT",
-                42: "MISSION_CURRENT", 148: "AUTOPILOT_VERSION", 242: "HOME_POSITION", 245: "EXTENDED_SYS_STATE"}
+                42: "MISSION_CURRENT", 148: "AUTOPILOT_VERSION", 162: "FENCE_STATUS", 242: "HOME_POSITION",
+                245: "EXTENDED_SYS_STATE"}
+STATUSTEXT_LEN = 50  # characters in one STATUSTEXT
 
 
 @dataclass
@@ -50,21 +53,20 @@ class MessagesMixin:
     def position_global(self):
         """(lat_e7, lon_e7, alt_msl_m, alt_rel_m) of the current position.
 
-        A scalar pure-math version of :func:`mavlink_bridge.geodesy.enu_to_global` (the
-        telemetry hot path: pymap3d costs ~0.5 ms per scalar call); the tests cross-check
-        the two to well below the degE7 resolution.
+        The local-level frame's inverse (:meth:`sim.local_frame.LocalFrame.to_global`) for
+        latitude/longitude; the altitude above home is the local ``z`` itself, the AMSL
+        altitude home's plus that (the ground is flat at home's altitude).
         """
         e, n, u = self.flight.pos_m
-        lat, lon, h = _enu_to_geodetic(e, n, u, self._geo)
-        rel = h - self.origin.alt_m
-        return round(lat * 1e7), round(lon * 1e7), h, rel
+        lat, lon = self.frame.to_global(e, n)
+        return round(lat * 1e7), round(lon * 1e7), self.origin.alt_m + u, float(u)
 
     def _build(self, name: str):
         return {"HEARTBEAT": self._heartbeat, "SYS_STATUS": self._sys_status, "HOME_POSITION": self._home_position,
                 "GLOBAL_POSITION_INT": lambda: self._telemetry("GLOBAL_POSITION_INT"),
                 "LOCAL_POSITION_NED": lambda: self._telemetry("LOCAL_POSITION_NED"),
                 "MISSION_CURRENT": self._mission_current, "AUTOPILOT_VERSION": self._autopilot_version,
-                "EXTENDED_SYS_STATE": self._extended_sys_state}[name]()
+                "EXTENDED_SYS_STATE": self._extended_sys_state, "FENCE_STATUS": self._fence_status}[name]()
 
     def _heartbeat(self):
         m = self.m
@@ -76,8 +78,13 @@ class MessagesMixin:
         m = self.m
         sensors = (m.MAV_SYS_STATUS_SENSOR_3D_GYRO | m.MAV_SYS_STATUS_SENSOR_3D_ACCEL | m.MAV_SYS_STATUS_SENSOR_3D_MAG
                    | m.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | m.MAV_SYS_STATUS_SENSOR_GPS)
-        health = sensors | m.MAV_SYS_STATUS_GEOFENCE  # no fence present; healthy so GCSs report no breach
-        return m.MAVLink_sys_status_message(sensors, sensors, health, 100, 16800, 500, 100, 0, 0, 0, 0, 0, 0)
+        present, enabled, health = sensors, sensors, sensors
+        fence = m.MAV_SYS_STATUS_GEOFENCE
+        if self.fence.present or self.fence.errors:  # the geofence bits say what is there (sim.vehicle_safety)
+            present |= fence
+            enabled |= fence if self.fence_enabled else 0
+            health |= fence if self.fence_healthy else 0
+        return m.MAVLink_sys_status_message(present, enabled, health, 100, 16800, 500, 100, 0, 0, 0, 0, 0, 0)
 
     def _extended_sys_state(self):
         m = self.m
@@ -129,35 +136,21 @@ class MessagesMixin:
                                                      int(round(vn * 100)), int(round(ve * 100)), int(round(-vu * 100)), hdg)
 
     def _statustext(self, severity: int, text: str):
-        return self.m.MAVLink_statustext_message(severity, text.encode("ascii", "replace")[:50])
+        """One STATUSTEXT (``text`` cut at 50 characters; :meth:`_status` sends longer ones in chunks)."""
+        return self.m.MAVLink_statustext_message(severity, text.encode("ascii", "replace")[:STATUSTEXT_LEN])
 
+    def _status(self, out: list, severity: int, text: str) -> None:
+        """Append STATUSTEXT for ``text`` to ``out``: one message, or MAVLink 2 chunks sharing a non-zero ``id``.
 
-_WGS84_A = 6378137.0
-_WGS84_F = 1.0 / 298.257223563
-_WGS84_E2 = _WGS84_F * (2.0 - _WGS84_F)
-
-
-def _geo_frame(lat_deg: float, lon_deg: float, h_m: float) -> tuple:
-    """Origin of the local ENU frame: its ECEF position and the trigonometry of its latitude/longitude."""
-    phi, lam = math.radians(lat_deg), math.radians(lon_deg)
-    sp, cp, sl, cl = math.sin(phi), math.cos(phi), math.sin(lam), math.cos(lam)
-    n = _WGS84_A / math.sqrt(1.0 - _WGS84_E2 * sp * sp)
-    return ((n + h_m) * cp * cl, (n + h_m) * cp * sl, (n * (1.0 - _WGS84_E2) + h_m) * sp, sp, cp, sl, cl)
-
-
-def _enu_to_geodetic(e: float, n: float, u: float, geo: tuple) -> tuple[float, float, float]:
-    """ENU metres around ``geo`` -> (lat_deg, lon_deg, ellipsoidal height m), WGS-84 (ENU -> ECEF -> geodetic)."""
-    x0, y0, z0, sp, cp, sl, cl = geo
-    x = x0 - sl * e - sp * cl * n + cp * cl * u
-    y = y0 + cl * e - sp * sl * n + cp * sl * u
-    z = z0 + cp * n + sp * u
-    lon = math.atan2(y, x)
-    p = math.hypot(x, y)
-    lat = math.atan2(z, p * (1.0 - _WGS84_E2))
-    h = 0.0
-    for _ in range(8):  # fixed-point iteration; converges to < 1e-12 rad within a few passes near the surface
-        s = math.sin(lat)
-        nn = _WGS84_A / math.sqrt(1.0 - _WGS84_E2 * s * s)
-        h = p / math.cos(lat) - nn if abs(lat) < 1.5 else z / s - nn * (1.0 - _WGS84_E2)
-        lat = math.atan2(z, p * (1.0 - _WGS84_E2 * nn / (nn + h)))
-    return math.degrees(lat), math.degrees(lon), h
+        Chunks are ``chunk_seq`` 0, 1, ...; the last one is shorter than 50 characters (its
+        NUL ends the text; an empty chunk follows a text of an exact multiple of 50).
+        """
+        raw = text.encode("ascii", "replace")
+        if len(raw) <= STATUSTEXT_LEN:
+            out.append(self.m.MAVLink_statustext_message(severity, raw))
+            return
+        self._statustext_id = self._statustext_id % 65535 + 1
+        parts = [raw[i:i + STATUSTEXT_LEN] for i in range(0, len(raw), STATUSTEXT_LEN)]
+        if len(parts[-1]) == STATUSTEXT_LEN:
+            parts.append(b"")
+        out += [self.m.MAVLink_statustext_message(severity, part, self._statustext_id, k) for k, part in enumerate(parts)]

@@ -12,7 +12,8 @@ itself (tracking the setpoint) is :func:`sim.multirotor.offboard_step` /
 Setpoints are SET_POSITION_TARGET_LOCAL_NED (MAV_FRAME_LOCAL_NED: origin home, x north, y
 east, z down; converted to ENU) or SET_POSITION_TARGET_GLOBAL_INT (frames GLOBAL_INT: alt
 above mean sea level = the home altitude's datum, GLOBAL_RELATIVE_ALT_INT: alt above home;
-converted with :mod:`mavlink_bridge.geodesy`; velocities/accelerations NED), addressed to
+converted to the vehicle's local-level frame, :mod:`sim.local_frame`: the altitude above
+home is the local z; velocities/accelerations NED), addressed to
 this system and component (0 = broadcast).  ``type_mask`` bits (POSITION_TARGET_TYPEMASK_*,
 a set bit means "ignore") select components one by one; an axis with nothing set keeps
 the position it had when the setpoint arrived; FORCE_SET accelerations and yaw are
@@ -110,8 +111,6 @@ class OffboardMixin:
         return []
 
     def _parse_setpoint(self, msg) -> "mr.Setpoint | None":
-        from mavlink_bridge.geodesy import global_to_enu
-
         m = self.m
         mask, frame = int(msg.type_mask), int(msg.coordinate_frame)
         use = [not mask & bit for bit in (m.POSITION_TARGET_TYPEMASK_X_IGNORE, m.POSITION_TARGET_TYPEMASK_Y_IGNORE,
@@ -134,10 +133,10 @@ class OffboardMixin:
                 return None
             alt_rel = alt - self.origin.alt_m if frame == m.MAV_FRAME_GLOBAL_INT else alt
             if use[0]:
-                e, n, u = (float(c) for c in global_to_enu(msg.lat_int, msg.lon_int, alt_rel if use[2] else 0.0, self.origin))
+                e, n = self.frame.to_local(msg.lat_int / 1e7, msg.lon_int / 1e7)
             else:
                 e = n = nan
-                u = alt_rel
+            u = alt_rel
             ned = [n, e, -u]
         vals = ned + [float(msg.vx), float(msg.vy), float(msg.vz), float(msg.afx), float(msg.afy), float(msg.afz)]
         if any(u_ and not math.isfinite(v) for u_, v in zip(use, vals)):

@@ -194,10 +194,13 @@ def test_timesync_is_answered_with_the_vehicle_clock():
 
 
 def test_position_telemetry_geodesy_matches_the_bridge():
+    # near home the local-level frame is the tangent plane at home's height (sim.local_frame); the
+    # altitude above home is the local z itself, not the tangent plane's u + d^2 / (2 R) (0.2 m here)
     v = vehicle(start=(1234.5, -987.6, 55.0))
-    lat, lon, _, rel = v.position_global()
-    want = enu_to_global(1234.5, -987.6, 55.0, Origin(v.cfg.home_lat_deg, v.cfg.home_lon_deg, v.cfg.home_alt_m))
-    assert (lat, lon) == (int(want[0]), int(want[1])) and rel == pytest.approx(float(want[2]), abs=1e-6)
+    lat, lon, msl, rel = v.position_global()
+    want = enu_to_global(1234.5, -987.6, 0.0, Origin(v.cfg.home_lat_deg, v.cfg.home_lon_deg, v.cfg.home_alt_m))
+    assert abs(lat - int(want[0])) <= 1 and abs(lon - int(want[1])) <= 1  # degE7 rounding
+    assert rel == 55.0 and msl == v.cfg.home_alt_m + 55.0
 
 
 # ------------------------------------------------------------------------------ onboard log
