@@ -15,7 +15,8 @@ at 50 m, not 78 km below the tangent plane.  This module is that frame for the e
   the centre of home's Gaussian sphere, radius ``Rg = sqrt(M N)``), so distances from home
   are great-circle distances to within the ellipsoid's flattening (< 0.5 %) and no point
   folds back (|(e, n)| <= pi Rg).  Near home it is home's tangent plane (pymap3d's ENU of
-  the point at home's height) to within ``d^3 / (3 R^2)`` -- 5e-9 m at 100 m, 5e-6 m at 1 km.
+  the point at home's height) to within about ``d^3 / (4 R^2)``: 4e-9 m at 100 m, 4e-6 m
+  at 1 km, 4 mm at 10 km.
 
 :meth:`LocalFrame.to_local` is vectorised (mission items, fences, telemetry tracks);
 :meth:`LocalFrame.to_global` is scalar pure math (the telemetry hot path: pymap3d costs

@@ -20,7 +20,9 @@ axis (an ignored component is NaN in :class:`Setpoint`): with a position the vel
 feed-forward; velocity alone is tracked; acceleration alone is applied.  The actual
 acceleration follows ``a_cmd`` with the jerk limit MPC_JERK_MAX (horizontal: Euclidean),
 piecewise-constant jerk over sub-steps of at most :data:`SUBSTEP_S`, integrated exactly.
-The vehicle never goes below the ground (z >= 0).
+The vehicle never goes below the ground (z >= 0); a contact inside a step is reported in
+``RotorState.touchdown_mps`` (the descent speed then), since the state at the step's end
+may already have left the ground again.
 
 The ideal point mass of :mod:`sim.kinematics` stays the model for reproducing the paper;
 :func:`ideal_offboard_step` is its offboard counterpart (the point is exactly where the
@@ -152,6 +154,7 @@ def offboard_step(state: RotorState, dt_s: float, setpoint: Setpoint | None, par
     ax, ay, az = state.acc_mps2
     jmax = params.jerk_max_mps3
     t = state.t_s
+    touch = None  # descent speed at a ground contact inside this step
     for k in range(n):
         sp_p, sp_v, sp_a = setpoint.at(t)
         cx, cy, cz = _acc_command((px, py, pz), (vx, vy, vz), sp_p, sp_v, sp_a, params)
@@ -171,9 +174,11 @@ def offboard_step(state: RotorState, dt_s: float, setpoint: Setpoint | None, par
         ay += jy * h
         az += jz * h
         if pz < 0.0:  # never below the ground
+            touch = max(touch or 0.0, -vz)
             pz, vz, az = 0.0, max(vz, 0.0), max(az, 0.0)
         t = state.t_s + (k + 1) * h
-    return replace(state, t_s=state.t_s + dt_s, pos_m=(px, py, pz), vel_mps=(vx, vy, vz), acc_mps2=(ax, ay, az), leg=None)
+    return replace(state, t_s=state.t_s + dt_s, pos_m=(px, py, pz), vel_mps=(vx, vy, vz), acc_mps2=(ax, ay, az), leg=None,
+                   touchdown_mps=touch)
 
 
 def ideal_offboard_step(state: FlightState, dt_s: float, setpoint: Setpoint | None) -> FlightState:

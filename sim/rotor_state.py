@@ -134,7 +134,8 @@ class RotorState:
     ``pos_m``/``vel_mps``/``acc_mps2``: ENU (3,) tuples.  ``active``/``index``/``speed_mps``/
     ``hold_left_s``/``finished`` mean what they mean in :class:`sim.kinematics.FlightState`
     (same names, so the vehicle treats both models alike); ``leg`` is the trajectory being
-    flown (a mission leg or a brake).
+    flown (a mission leg or a brake).  ``touchdown_mps``: set by the offboard controller when
+    it met the ground inside its last step (the vehicle reads and clears it).
     """
 
     t_s: float
@@ -147,6 +148,7 @@ class RotorState:
     hold_left_s: float | None = None
     finished: bool = False
     leg: _Leg | None = None
+    touchdown_mps: float | None = None  # offboard: descent speed at a ground contact inside the last step
 
     @classmethod
     def from_flight(cls, fl) -> "RotorState":

@@ -147,11 +147,14 @@ class SafetyMixin:
     # ------------------------------------------------------------------ the ground
     def _ground_contact(self, prev, fl, out: list):
         """``fl`` clamped to the ground (z >= 0), after judging any contact while armed (module docstring)."""
+        touch = getattr(fl, "touchdown_mps", None)  # a contact inside the step (the offboard controller)
+        if touch is not None:
+            fl = _replace(fl, touchdown_mps=None)
         z = fl.pos_m[2]
-        if z > 0.0:
+        if z > 0.0 and touch is None:
             return fl
         raw = fl
-        if z < 0.0 or fl.vel_mps[2] < 0.0:
+        if z < 0.0 or (z == 0.0 and fl.vel_mps[2] < 0.0):
             fl = _clamped(fl)
         if not self.armed or self.crashed:
             return fl
@@ -163,7 +166,7 @@ class SafetyMixin:
             frac = p0[2] / (p0[2] - z) if z < 0.0 else 1.0
             t_c = prev.t_s + frac * dt
             xy = (p0[0] + frac * (raw.pos_m[0] - p0[0]), p0[1] + frac * (raw.pos_m[1] - p0[1]))
-            v_down = max(-v0[2], (p0[2] - z) / dt if dt > 0 else 0.0, 0.0)
+            v_down = max(-v0[2], (p0[2] - z) / dt if dt > 0 else 0.0, touch or 0.0, 0.0)
             if v_down > lim_z:
                 return self._crash(fl, t_c, xy, f"Crash detected: hit the ground descending at {v_down:.1f} m/s "
                                    f"(limit {lim_z:g})", out)

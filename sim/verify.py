@@ -13,7 +13,9 @@ so secrecy rates (16)-(17), sensing gains (18), speeds (2), separation (3) and e
 :func:`verify` returns an immutable :class:`VerificationReport`: one :class:`Check` per
 promise with its value, tolerance and pass/fail (docs/sim.md lists them).
 :func:`verify_flight` does the same for a :class:`Flight` (however it was flown) and adds
-what only a flight record can tell (:func:`beam_slot_check`, :func:`failsafe_check`).
+what only a flight record can tell (:func:`beam_slot_check`, :func:`failsafe_check`,
+:func:`safety_checks`: a crash or a geofence breach in a vehicle's onboard log fails the
+flight, naming the vehicle and the time).
 
 This module holds the checks; the types they take and return -- :class:`FlownTrack`,
 :class:`FlownBeams`, :class:`Flight`, :class:`Tolerances`, :class:`Check`,
@@ -33,7 +35,8 @@ from planner.plan import Plan
 from .verify_types import Check, Flight, FlownBeams, FlownTrack, Tolerances, VerificationReport
 
 __all__ = ["FlownTrack", "FlownBeams", "Tolerances", "Check", "VerificationReport", "verify", "sample_track",
-           "timing_errors", "along_track_timing_errors", "Flight", "verify_flight", "beam_slot_check", "failsafe_check"]
+           "timing_errors", "along_track_timing_errors", "Flight", "verify_flight", "beam_slot_check", "failsafe_check",
+           "safety_checks"]
 
 
 def sample_track(track: FlownTrack, times_s) -> np.ndarray:
@@ -301,12 +304,43 @@ def failsafe_check(uav: str, t0_s: float, t_end_s: float, log=None, offboard_mod
     return Check(name, 0.0, 0.0, "<=", "s", "no heartbeat outside offboard while streaming")
 
 
+def safety_checks(log, uav: str, t0_s: float) -> tuple[Check, ...]:
+    """What the onboard log says about safety over the whole log: ``no_crash_{uav}`` and ``geofence_{uav}``.
+
+    From the record flags (:mod:`sim.flightlog`: bit 1 crashed, bit 2 outside the geofence).
+    ``no_crash``: 1 if the vehicle crashed (must be 0); ``geofence``: seconds spent outside
+    the fence while armed and airborne (must be 0).  The detail names the vehicle and the
+    first time (vehicle clock, and relative to t0).  No log: no checks (nothing to tell).
+    """
+    if log is None or not len(log):
+        return ()
+    t = np.asarray(log.t_s)
+    out = []
+    crashed = np.asarray(log.crashed)
+    if np.any(crashed):
+        i = int(np.flatnonzero(crashed)[0])
+        out.append(Check(f"no_crash_{uav}", 1.0, 0.0, "<=", "", f"CRASH: {uav} crashed at t = {t[i]:.2f} s "
+                         f"(t0 {t[i] - t0_s:+.2f} s) at ({log.pos_m[i][0]:.1f}, {log.pos_m[i][1]:.1f}) m, onboard log"))
+    else:
+        out.append(Check(f"no_crash_{uav}", 0.0, 0.0, "<=", "", "no crash in the onboard log"))
+    outside = np.asarray(log.fence_breach)
+    if np.any(outside):
+        i = int(np.flatnonzero(outside)[0])
+        out.append(Check(f"geofence_{uav}", float(np.count_nonzero(outside) * log.period_s), 0.0, "<=", "s",
+                         f"GEOFENCE: {uav} breached its geofence at t = {t[i]:.2f} s (t0 {t[i] - t0_s:+.2f} s) "
+                         f"at ({log.pos_m[i][0]:.1f}, {log.pos_m[i][1]:.1f}, {log.pos_m[i][2]:.1f}) m, onboard log"))
+    else:
+        out.append(Check(f"geofence_{uav}", 0.0, 0.0, "<=", "s", "inside the geofence (or none) throughout the log"))
+    return tuple(out)
+
+
 def verify_flight(plan: Plan, flight: Flight, tol: Tolerances | None = None) -> VerificationReport:
     """:func:`verify` on a :class:`Flight`, plus what only a flight record can tell.
 
     Offboard control: slot positions within 0.5 m (``Tolerances.position_m``), the
     applied beam slot against the schedule, offboard held from t0 to t0 + T (a failsafe
-    fails the flight).  The live telemetry's longest gap is reported as an informational
+    fails the flight).  Any control, from the onboard logs: no crash, never outside the
+    geofence (:func:`safety_checks`).  The live telemetry's longest gap is reported as an informational
     check when the tracks come from the onboard log: it never fails a run.
     """
     sc = plan.scenario
@@ -319,6 +353,7 @@ def verify_flight(plan: Plan, flight: Flight, tol: Tolerances | None = None) -> 
     t_lo, t_hi = flight.t0_s, flight.t0_s + sc.t_s
     for uav in flight.uavs:
         log = flight.logs.get(uav)
+        extra += safety_checks(log, uav, flight.t0_s)
         if flight.source == "onboard log":
             extra.append(beam_slot_check(log, uav, flight.t0_s, sc.dt_s, sc.n_slots))
             tel = flight.telemetry.get(uav)
