@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -58,25 +59,30 @@ class Zone:
         items = f"item {self.seqs[0]}" if self.seqs[0] == self.seqs[1] else f"items {self.seqs[0]}-{self.seqs[1]}"
         return f"{'exclusion ' if not self.inclusion else ''}{self.kind} ({items})"
 
+    @cached_property
+    def _edges(self):
+        """Polygon edges a -> b as (ax, ay, dx, dy, |d|^2), each (K,)."""
+        a = self.vertices_m
+        d = np.roll(a, -1, axis=0) - a
+        return a[:, 0].copy(), a[:, 1].copy(), d[:, 0].copy(), d[:, 1].copy(), np.maximum(d[:, 0] ** 2 + d[:, 1] ** 2,
+                                                                                          1e-300)
+
     def signed_distance_m(self, xy) -> np.ndarray:
         """(M, 2) local positions -> (M,) distance to the zone's boundary, negative inside the zone."""
         p = np.asarray(xy, dtype=float).reshape(-1, 2)
+        px, py = p[:, 0:1], p[:, 1:2]  # (M, 1) against (K,) edges
         if self.kind == "circle":
-            return np.hypot(p[:, 0] - self.centre_m[0], p[:, 1] - self.centre_m[1]) - self.radius_m
-        a = self.vertices_m
-        b = np.roll(a, -1, axis=0)
-        ab = b - a  # (K, 2) edges
-        ap = p[:, None, :] - a[None, :, :]  # (M, K, 2)
-        t = np.clip(np.einsum("mkj,kj->mk", ap, ab) / np.maximum(np.einsum("kj,kj->k", ab, ab), 1e-300), 0.0, 1.0)
-        d = np.min(np.linalg.norm(ap - t[..., None] * ab[None], axis=2), axis=1)
+            return np.hypot(px[:, 0] - self.centre_m[0], py[:, 0] - self.centre_m[1]) - self.radius_m
+        ax, ay, dx, dy, d2 = self._edges
+        rx, ry = px - ax, py - ay
+        t = np.clip((rx * dx + ry * dy) / d2, 0.0, 1.0)
+        dist = np.sqrt(np.min((rx - t * dx) ** 2 + (ry - t * dy) ** 2, axis=1))
         # even-odd ray casting (a ray towards +x)
-        y0, y1 = a[None, :, 1], b[None, :, 1]
-        py = p[:, 1:2]
-        straddle = (y0 > py) != (y1 > py)
+        straddle = (ay > py) != (ay + dy > py)
         with np.errstate(divide="ignore", invalid="ignore"):
-            x_cross = a[None, :, 0] + (py - y0) * (b[None, :, 0] - a[None, :, 0]) / (y1 - y0)
-        inside = np.count_nonzero(straddle & (p[:, 0:1] < x_cross), axis=1) % 2 == 1
-        return np.where(inside, -d, d)
+            x_cross = ax + (py - ay) * dx / dy
+        inside = np.count_nonzero(straddle & (px < x_cross), axis=1) % 2 == 1
+        return np.where(inside, -dist, dist)
 
 
 @dataclass(frozen=True)
@@ -144,6 +150,22 @@ class Fence:
     def breach(self, pos_m, check_alt_min: bool = True) -> Breach | None:
         """How the local position ``pos_m`` (3,) breaks the fence, or None when it is inside."""
         return self.violations(np.asarray(pos_m, dtype=float)[None, :3], check_alt_min)[0]
+
+    def clearance_m(self, xy) -> float:
+        """How far (m) a horizontal position inside the zones can move without changing that (inf: no zones).
+
+        The larger depth inside a containing inclusion zone, capped by the distance to every
+        exclusion zone; the vehicle re-checks only once it has moved that far (a hot path).
+        """
+        p = np.asarray(xy, dtype=float).reshape(1, 2)
+        depth = math.inf
+        incl = [z for z in self.zones if z.inclusion]
+        if incl:
+            depth = max(0.0, max(-float(z.signed_distance_m(p)[0]) for z in incl))
+        for z in self.zones:
+            if not z.inclusion:
+                depth = min(depth, max(float(z.signed_distance_m(p)[0]), 0.0))
+        return depth
 
 
 def fence_from_items(items, to_local, alt_max_m: float | None = None, alt_min_m: float | None = None) -> Fence:

@@ -42,7 +42,8 @@ while a fence is present), ``(t, "geofence")`` in ``failsafes``, the log's fence
 outside, and the FENCE_ACTION: 0 = nothing more; 4 = **brake to a stop and hold there** (the
 convention's brake mode, PX4 AUTO.LOITER / ArduPilot BRAKE, log mode code 4; the stop point
 is outside by the braking distance -- the vehicle does not fly back in) until the next mode
-change.  Going back inside re-arms the breach detection.  SYS_STATUS reports the geofence
+change.  Going back inside re-arms the breach detection (a new or changed fence does not:
+a vehicle already outside is not breached again).  SYS_STATUS reports the geofence
 present (a fence stored or an altitude limit set), enabled (FENCE_ENABLE) and healthy (no
 invalid fence item, not outside).
 """
@@ -79,6 +80,7 @@ class SafetyMixin:
         self._fence_last: tuple | None = None  # (simulated time, Breach) of the latest breach
         self._fence_hold = False  # in the brake mode a breach switched to (log mode code 4)
         self._fence_floor = False  # the floor is enforced (the vehicle has been above it since arming)
+        self._fence_clear: tuple | None = None  # ((x, y), clearance m): inside the zones until moved that far
         self._statustext_id = 0
         self._rebuild_fence()
 
@@ -93,7 +95,7 @@ class SafetyMixin:
         self.fence = fence_from_items(self.fence_items, self.frame.to_local,
                                       p["FENCE_ALT_MAX"] if p["FENCE_ALT_MAX"] > 0 else None,
                                       p["FENCE_ALT_MIN"] if p["FENCE_ALT_MIN"] > 0 else None)
-        self._fence_out = False
+        self._fence_clear = None
 
     @property
     def fence_enabled(self) -> bool:
@@ -201,12 +203,22 @@ class SafetyMixin:
         if not (self.armed and self.fence_enabled and z > AIRBORNE_M):
             self._fence_out = False
             return
-        if self.fence.alt_min_m is not None and z >= self.fence.alt_min_m:
+        fence, pos = self.fence, self.flight.pos_m
+        if fence.alt_min_m is not None and z >= fence.alt_min_m:
             self._fence_floor = True
-        b = self.fence.breach(self.flight.pos_m, check_alt_min=self._fence_floor)
+        alt_ok = (fence.alt_max_m is None or z <= fence.alt_max_m) and \
+            (fence.alt_min_m is None or not self._fence_floor or z >= fence.alt_min_m)
+        if alt_ok and self._fence_clear is not None:  # still well inside the zones: nothing to compute
+            (x0, y0), clear = self._fence_clear
+            if math.hypot(pos[0] - x0, pos[1] - y0) < clear:
+                self._fence_out = False
+                return
+        b = fence.breach(pos, check_alt_min=self._fence_floor)
         if b is None:
             self._fence_out = False
+            self._fence_clear = ((float(pos[0]), float(pos[1])), fence.clearance_m(pos[:2]))
             return
+        self._fence_clear = None
         if self._fence_out:
             return
         self._fence_out = True

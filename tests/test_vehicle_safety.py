@@ -67,13 +67,16 @@ class Wire:
     def upload(self, items, kind=MISSION):
         op = TransferClient.upload(kind, items, (self.v.cfg.sysid, 1))
         out = op.start(self.t)
+        kept = []  # what the vehicle says besides the transfer (STATUSTEXT, ...) stays in the inbox
         for _ in range(10_000):  # bounded
             for s in out.send:
                 self.send(s)
             if out.done is not None:
                 assert out.done.ok, out.done
+                self.inbox = kept + self.inbox
                 return
             replies, self.inbox = self.inbox, []
+            kept += [r for r in replies if not r.get_type().startswith("MISSION")]
             out = op.tick(self.t)
             for r in replies:
                 out = out + op.receive(r, self.t)
