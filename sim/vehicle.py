@@ -15,6 +15,9 @@ The mission and beamformer-table transfers and the log protocol are the bridge's
 vehicle-side machines (:mod:`mavlink_bridge`), not a copy; this module only stores what
 they accept and flies it.  What the vehicle answers, and how, is documented in docs/sim.md.
 
+**Frame**: positions are metres of the local-level frame of :mod:`sim.local_frame` (east/
+north of home, z = height above home: a far waypoint is never a line through the earth).
+
 **Flight model** (parameter SIM_DYNAMICS): 0 = the ideal point mass of
 :mod:`sim.kinematics` (the paper's model, the default), 1 = the multirotor of
 :mod:`sim.multirotor` (jerk-limited mission navigator, cascaded offboard position
@@ -34,7 +37,8 @@ SDLOG_MODE "from arming", ArduPilot's per-arm logs; the last :data:`LOGS_KEPT` a
 offered, the newest has the highest id), each with the *true* state at every
 :data:`LOG_PERIOD_S` grid point of simulated time (the flight is stepped exactly to each
 grid point): position, velocity, mode code (:data:`sim.modes.LOG_MODE_CODES`; 3 =
-failsafe hold), current mission seq, beam-table slot in use and the armed flag.  The
+failsafe hold, 4 = geofence hold), current mission seq, beam-table slot in use and the
+armed, crashed and outside-the-geofence flags.  The
 slot in use is n (1..N, the table's slot numbers) while the time since the *slot clock
 start* lies in ((n-1) dt, n dt] (dt = the table's slot length; so at t0 + n dt it is n, the
 instant the verifier samples slot n), -1 outside or without a table.  The slot clock
@@ -48,6 +52,8 @@ and work on the same attributes (plain methods, no state of their own):
 * :class:`sim.vehicle_offboard.OffboardMixin`: offboard/guided setpoints and failsafes;
 * :class:`sim.vehicle_commands.CommandsMixin`: COMMAND_LONG/INT handlers, mode changes,
   mission start, stream intervals, parameter changes and mission/table storage;
+* :class:`sim.vehicle_safety.SafetyMixin`: mission feasibility at start (MIS_DIST_1WP, the
+  geofence), the ground (never below it; a hard contact is a crash) and the geofence;
 * :class:`sim.vehicle_messages.MessagesMixin`: the messages the vehicle builds
   (HEARTBEAT, telemetry, MISSION_CURRENT, ...) and the fast ENU -> global conversion.
 """
@@ -117,6 +123,7 @@ class Vehicle(OffboardMixin, CommandsMixin, SafetyMixin, MessagesMixin):
     (:class:`mavlink_bridge.mission_protocol.MissionServer` and the beamformer-table
     server; sans-IO, ``receive(msg, now)`` / ``tick(now)`` returning an ``Output`` with
     messages and ``Stored``/``Cleared``/``CurrentSet`` events); built here by default.
+    A stored fence (mission_type 1) becomes the vehicle's geofence (:mod:`sim.vehicle_safety`).
     """
 
     def __init__(self, config: VehicleConfig, mav, mission_server=None, table_server=None,
