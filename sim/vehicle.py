@@ -295,12 +295,6 @@ class Vehicle(OffboardMixin, CommandsMixin, SafetyMixin, MessagesMixin):
             elif isinstance(ev, Cleared) and ev.service == "mission" and ev.mission_type == 0:
                 self.store_mission(())
                 self.mission_id = 0
-            elif isinstance(ev, (Stored, Cleared)) and ev.service == "mission" and ev.mission_type == 1:
-                self.store_fence(ev.items if isinstance(ev, Stored) else ())
-                if isinstance(ev, Stored):
-                    self._status(extra, self.m.MAV_SEVERITY_INFO, f"Geofence stored: {len(self.fence.zones)} zones")
-                for err in self.fence.errors:
-                    self._status(extra, self.m.MAV_SEVERITY_ERROR, f"Geofence invalid: {err}")
             elif isinstance(ev, Stored) and ev.service not in ("mission", "fence", "rally"):
                 table = getattr(self.table_server, "table", None)
                 self.store_tables(table if table is not None else ev.items)
@@ -310,6 +304,12 @@ class Vehicle(OffboardMixin, CommandsMixin, SafetyMixin, MessagesMixin):
                 self.current_seq = ev.seq
                 if self.started:
                     self._begin_mission([])
+            elif isinstance(ev, (Stored, Cleared)) and ev.service == "mission" and ev.mission_type == 1:
+                self.store_fence(ev.items if isinstance(ev, Stored) else ())
+                if isinstance(ev, Stored):
+                    self._status(extra, self.m.MAV_SEVERITY_INFO, f"Geofence stored: {len(self.fence.zones)} zones")
+                for err in self.fence.errors:
+                    self._status(extra, self.m.MAV_SEVERITY_ERROR, f"Geofence invalid: {err}")
         return [self._mission_current() if msg.get_type() == "MISSION_CURRENT" else msg for msg in res.send] + extra
 
     def next_server_deadline(self) -> float:
