@@ -32,7 +32,8 @@ import numpy as np
 from planner.errors import A2GError
 
 __all__ = ["MAGIC", "VERSION", "HEADER_DTYPE", "RECORD_DTYPE", "HEADER_SIZE", "RECORD_SIZE", "FLAG_ARMED",
-           "FLAG_CRASHED", "FLAG_FENCE_BREACH", "HEADER_FLAG_CAPPED", "FlightLogError", "FlightLog", "FlightLogRecorder", "read_flight_log"]
+           "FLAG_CRASHED", "FLAG_FENCE_BREACH", "HEADER_FLAG_CAPPED", "FlightLogError", "FlightLog", "FlightLogRecorder",
+           "read_flight_log"]
 
 MAGIC = b"A2GLOG"
 VERSION = 1
@@ -239,7 +240,8 @@ class FlightLogRecorder:
             return False
         if self._n == len(self._buf):
             self._grow()
-        flags = (FLAG_ARMED if armed else 0) | (FLAG_CRASHED if crashed else 0) | (FLAG_FENCE_BREACH if fence_breach else 0)
+        flags = ((FLAG_ARMED if armed else 0) | (FLAG_CRASHED if crashed else 0)
+                 | (FLAG_FENCE_BREACH if fence_breach else 0))
         self._buf[self._n] = (t, pos_enu_m, vel_enu_mps, current_seq, beam_slot, mode, flags, 0)
         self._n += 1
         return True

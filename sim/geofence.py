@@ -31,9 +31,9 @@ from functools import cached_property
 
 import numpy as np
 
-__all__ = ["Zone", "Fence", "Breach", "fence_from_items", "POLYGON_INCLUSION", "POLYGON_EXCLUSION",
-           "CIRCLE_INCLUSION", "CIRCLE_EXCLUSION", "RETURN_POINT", "BREACH_MINALT", "BREACH_MAXALT",
-           "BREACH_BOUNDARY"]
+__all__ = ["Zone", "Fence", "Breach", "fence_from_items", "format_distance", "POLYGON_INCLUSION",
+           "POLYGON_EXCLUSION", "CIRCLE_INCLUSION", "CIRCLE_EXCLUSION", "RETURN_POINT", "BREACH_MINALT",
+           "BREACH_MAXALT", "BREACH_BOUNDARY"]
 
 RETURN_POINT, POLYGON_INCLUSION, POLYGON_EXCLUSION, CIRCLE_INCLUSION, CIRCLE_EXCLUSION = 5000, 5001, 5002, 5003, 5004
 BREACH_MINALT, BREACH_MAXALT, BREACH_BOUNDARY = 1, 2, 3  # FENCE_BREACH_* (FENCE_STATUS.breach_type)
@@ -98,7 +98,7 @@ class Breach:
         where = "inside" if self.what.startswith("exclusion") else ("above" if self.breach_type == BREACH_MAXALT else
                                                                      "below" if self.breach_type == BREACH_MINALT else
                                                                      "outside")
-        return f"{self.what}, {_fmt_m(self.distance_m)} {where}"
+        return f"{self.what}, {format_distance(self.distance_m)} {where}"
 
 
 @dataclass(frozen=True, eq=False)
@@ -214,5 +214,6 @@ def fence_from_items(items, to_local, alt_max_m: float | None = None, alt_min_m:
     return Fence(tuple(zones), alt_max_m, alt_min_m, tuple(errors), len(items))
 
 
-def _fmt_m(d: float) -> str:
-    return f"{d / 1000:.1f} km" if d >= 10_000 else f"{d:.1f} m"
+def format_distance(d_m: float) -> str:
+    """Metres as PX4-style text: one decimal, in km from 10 km on."""
+    return f"{d_m / 1000:.1f} km" if d_m >= 10_000 else f"{d_m:.1f} m"

@@ -4,7 +4,8 @@ Names follow PX4 (the heartbeat claims a generic/PX4 autopilot), except GUID_TIM
 (ArduPilot's, used by the ArduPilot convention only) and the geofence's FENCE_ENABLE,
 FENCE_ACTION (ArduPilot's numbering), FENCE_ALT_MAX and FENCE_ALT_MIN (ArduPilot's names;
 PX4's GF_* differ); ``SIM_*`` parameters are this emulator's own.  A parameter with
-``values`` accepts only those (FENCE_ACTION: the actions implemented).  Defaults are PX4 v1.14's for the multirotor parameters
+``values`` accepts only those (FENCE_ACTION: the actions implemented).  Defaults are PX4
+v1.14's for the multirotor parameters and MIS_DIST_1WP / MPC_LAND_SPEED
 (:mod:`sim.multirotor` lists them with their sources and ArduPilot equivalents); three
 keep this emulator's earlier values so the ideal model is unchanged: MPC_XY_VEL_MAX 20 m/s
 (PX4 12), NAV_ACC_RAD 2 m (PX4 10), MPC_ACC_HOR_MAX 0 (PX4 5; 0 = "no limit" for the
@@ -193,7 +194,10 @@ def render_markdown() -> str:
     for d in PARAMS:
         unit = f" {d.unit}" if d.unit else ""
         default = "--sysid" if d.name == "MAV_SYS_ID" else f"{d.default:g}{unit}"
-        rng = "read-only" if d.read_only else (", ".join(f"{v:g}" for v in d.values) if d.values else f"{d.lo:g} .. {d.hi:g}")
+        if d.read_only:
+            rng = "read-only"
+        else:
+            rng = ", ".join(f"{v:g}" for v in d.values) if d.values else f"{d.lo:g} .. {d.hi:g}"
         rows.append(f"  | {d.name} | {default} | {rng} | {d.doc} |")
     return "\n".join(rows)
 

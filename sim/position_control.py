@@ -177,8 +177,8 @@ def offboard_step(state: RotorState, dt_s: float, setpoint: Setpoint | None, par
             touch = max(touch or 0.0, -vz)
             pz, vz, az = 0.0, max(vz, 0.0), max(az, 0.0)
         t = state.t_s + (k + 1) * h
-    return replace(state, t_s=state.t_s + dt_s, pos_m=(px, py, pz), vel_mps=(vx, vy, vz), acc_mps2=(ax, ay, az), leg=None,
-                   touchdown_mps=touch)
+    return replace(state, t_s=state.t_s + dt_s, pos_m=(px, py, pz), vel_mps=(vx, vy, vz), acc_mps2=(ax, ay, az),
+                   leg=None, touchdown_mps=touch)
 
 
 def ideal_offboard_step(state: FlightState, dt_s: float, setpoint: Setpoint | None) -> FlightState:

@@ -153,4 +153,5 @@ class MessagesMixin:
         parts = [raw[i:i + STATUSTEXT_LEN] for i in range(0, len(raw), STATUSTEXT_LEN)]
         if len(parts[-1]) == STATUSTEXT_LEN:
             parts.append(b"")
-        out += [self.m.MAVLink_statustext_message(severity, part, self._statustext_id, k) for k, part in enumerate(parts)]
+        out += [self.m.MAVLink_statustext_message(severity, part, self._statustext_id, k)
+                for k, part in enumerate(parts)]

@@ -54,17 +54,12 @@ import math
 
 import numpy as np
 
-from .geofence import BREACH_MINALT, Fence, fence_from_items
+from .geofence import BREACH_MINALT, Fence, fence_from_items, format_distance
 from .kinematics import GOTO
 
 __all__ = ["SafetyMixin", "AIRBORNE_M"]
 
 AIRBORNE_M = 0.05  # above this height (m) an armed vehicle is airborne for the geofence
-
-
-def format_distance(d_m: float) -> str:
-    """Metres as PX4-style text: one decimal, km from 10 km on."""
-    return f"{d_m / 1000:.1f} km" if d_m >= 10_000 else f"{d_m:.1f} m"
 
 
 class SafetyMixin:
