@@ -55,7 +55,8 @@ and work on the same attributes (plain methods, no state of their own):
 * :class:`sim.vehicle_safety.SafetyMixin`: mission feasibility at start (MIS_DIST_1WP, the
   geofence), the ground (never below it; a hard contact is a crash) and the geofence;
 * :class:`sim.vehicle_messages.MessagesMixin`: the messages the vehicle builds
-  (HEARTBEAT, telemetry, MISSION_CURRENT, ...) and the fast ENU -> global conversion.
+  (HEARTBEAT, telemetry, MISSION_CURRENT, FENCE_STATUS, chunked STATUSTEXT, ...) and the
+  fast local -> global conversion.
 """
 
 from __future__ import annotations

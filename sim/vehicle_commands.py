@@ -13,12 +13,12 @@ The messages it sends are built by :class:`sim.vehicle_messages.MessagesMixin`.
 
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import dataclass, replace
 
-import logging
-
 import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
 
 from . import multirotor as mr
 from .kinematics import FlightState, compile_route
@@ -34,13 +34,14 @@ _U32 = 2.0 ** 32 - 1
 # per command: (param index 0..3, lowest, highest, must be an integer, NaN means "default") of every
 # parameter it uses; a used parameter that is NaN (unless that means the default), infinite or
 # outside this is MAV_RESULT_DENIED
+_MSG_ID = (0, 0, 2 ** 24 - 1, True, False)  # param1 = a message id
 PARAM_RULES = {
-    400: ((0, 0, 1, True, False), (1, -_U32, _U32, False, True)),  # COMPONENT_ARM_DISARM: arm 0/1, force magic
-    176: ((0, 0, 255, True, False), (1, 0, _U32, True, False), (2, 0, _U32, True, False)),  # DO_SET_MODE
-    300: ((0, -1, 65535, False, True), (1, -1, 65535, False, True)),  # MISSION_START: first, last item
-    512: ((0, 0, 2 ** 24 - 1, True, False),),  # REQUEST_MESSAGE: message id
-    511: ((0, 0, 2 ** 24 - 1, True, False), (1, -1, _U32, False, False)),  # SET_MESSAGE_INTERVAL: id, interval us
-    510: ((0, 0, 2 ** 24 - 1, True, False),),  # GET_MESSAGE_INTERVAL: id
+    mavlink.MAV_CMD_COMPONENT_ARM_DISARM: ((0, 0, 1, True, False), (1, -_U32, _U32, False, True)),  # arm, force
+    mavlink.MAV_CMD_DO_SET_MODE: ((0, 0, 255, True, False), (1, 0, _U32, True, False), (2, 0, _U32, True, False)),
+    mavlink.MAV_CMD_MISSION_START: ((0, -1, 65535, False, True), (1, -1, 65535, False, True)),  # first, last item
+    mavlink.MAV_CMD_REQUEST_MESSAGE: (_MSG_ID,),
+    mavlink.MAV_CMD_SET_MESSAGE_INTERVAL: (_MSG_ID, (1, -1, _U32, False, False)),  # id, interval us
+    mavlink.MAV_CMD_GET_MESSAGE_INTERVAL: (_MSG_ID,),
 }
 
 
