@@ -15,6 +15,9 @@ The mission and beamformer-table transfers and the log protocol are the bridge's
 vehicle-side machines (:mod:`mavlink_bridge`), not a copy; this module only stores what
 they accept and flies it.  What the vehicle answers, and how, is documented in docs/sim.md.
 
+**Frame**: positions are metres of the local-level frame of :mod:`sim.local_frame` (east/
+north of home, z = height above home: a far waypoint is never a line through the earth).
+
 **Flight model** (parameter SIM_DYNAMICS): 0 = the ideal point mass of
 :mod:`sim.kinematics` (the paper's model, the default), 1 = the multirotor of
 :mod:`sim.multirotor` (jerk-limited mission navigator, cascaded offboard position
@@ -34,7 +37,8 @@ SDLOG_MODE "from arming", ArduPilot's per-arm logs; the last :data:`LOGS_KEPT` a
 offered, the newest has the highest id), each with the *true* state at every
 :data:`LOG_PERIOD_S` grid point of simulated time (the flight is stepped exactly to each
 grid point): position, velocity, mode code (:data:`sim.modes.LOG_MODE_CODES`; 3 =
-failsafe hold), current mission seq, beam-table slot in use and the armed flag.  The
+failsafe hold, 4 = geofence hold), current mission seq, beam-table slot in use and the
+armed, crashed and outside-the-geofence flags.  The
 slot in use is n (1..N, the table's slot numbers) while the time since the *slot clock
 start* lies in ((n-1) dt, n dt] (dt = the table's slot length; so at t0 + n dt it is n, the
 instant the verifier samples slot n), -1 outside or without a table.  The slot clock
@@ -48,8 +52,11 @@ and work on the same attributes (plain methods, no state of their own):
 * :class:`sim.vehicle_offboard.OffboardMixin`: offboard/guided setpoints and failsafes;
 * :class:`sim.vehicle_commands.CommandsMixin`: COMMAND_LONG/INT handlers, mode changes,
   mission start, stream intervals, parameter changes and mission/table storage;
+* :class:`sim.vehicle_safety.SafetyMixin`: mission feasibility at start (MIS_DIST_1WP, the
+  geofence), the ground (never below it; a hard contact is a crash) and the geofence;
 * :class:`sim.vehicle_messages.MessagesMixin`: the messages the vehicle builds
-  (HEARTBEAT, telemetry, MISSION_CURRENT, ...) and the fast ENU -> global conversion.
+  (HEARTBEAT, telemetry, MISSION_CURRENT, FENCE_STATUS, chunked STATUSTEXT, ...) and the
+  fast local -> global conversion.
 """
 
 from __future__ import annotations
@@ -62,11 +69,13 @@ import numpy as np
 
 from . import multirotor as mr
 from .kinematics import FlightState, Limits, Route, fast_replace, step
-from .modes import CONVENTIONS, HOLD, LOG_FAILSAFE_HOLD, LOG_MODE_CODES, MISSION, OFFBOARD
+from .local_frame import LocalFrame
+from .modes import CONVENTIONS, HOLD, LOG_FAILSAFE_HOLD, LOG_FENCE_HOLD, LOG_MODE_CODES, MISSION, OFFBOARD
 from .params import ParamServer
 from .vehicle_commands import ARM_FORCE_MAGIC, CommandsMixin
-from .vehicle_messages import STREAMABLE, MessagesMixin, _geo_frame, _Stream
+from .vehicle_messages import STREAMABLE, MessagesMixin, _Stream
 from .vehicle_offboard import OFFBOARD_STREAM_MAX_GAP_S, OFFBOARD_STREAM_MIN_S, OffboardMixin
+from .vehicle_safety import SafetyMixin
 
 __all__ = ["VehicleConfig", "Vehicle", "STREAMABLE", "ARM_FORCE_MAGIC", "OFFBOARD_STREAM_MIN_S",
            "OFFBOARD_STREAM_MAX_GAP_S", "LOG_PERIOD_S", "LOG_ID", "LOGS_KEPT"]
@@ -107,7 +116,7 @@ class VehicleConfig:
             raise ValueError(f"autopilot: got {self.autopilot!r}; allowed: {', '.join(CONVENTIONS)}")
 
 
-class Vehicle(OffboardMixin, CommandsMixin, MessagesMixin):
+class Vehicle(OffboardMixin, CommandsMixin, SafetyMixin, MessagesMixin):
     """One emulated autopilot (see the module docstring).
 
     ``mav``: the generated dialect module (message classes and constants).
@@ -115,6 +124,7 @@ class Vehicle(OffboardMixin, CommandsMixin, MessagesMixin):
     (:class:`mavlink_bridge.mission_protocol.MissionServer` and the beamformer-table
     server; sans-IO, ``receive(msg, now)`` / ``tick(now)`` returning an ``Output`` with
     messages and ``Stored``/``Cleared``/``CurrentSet`` events); built here by default.
+    A stored fence (mission_type 1) becomes the vehicle's geofence (:mod:`sim.vehicle_safety`).
     """
 
     def __init__(self, config: VehicleConfig, mav, mission_server=None, table_server=None,
@@ -126,8 +136,9 @@ class Vehicle(OffboardMixin, CommandsMixin, MessagesMixin):
         self.m = mav
         self.conv = CONVENTIONS[config.autopilot]
         self.origin = Origin(config.home_lat_deg, config.home_lon_deg, config.home_alt_m)
-        self._geo = _geo_frame(config.home_lat_deg, config.home_lon_deg, config.home_alt_m)
+        self.frame = LocalFrame(config.home_lat_deg, config.home_lon_deg, config.home_alt_m)
         self.params = ParamServer({"MAV_SYS_ID": config.sysid, **config.params})
+        self._init_safety()  # crash state, geofence (sim.vehicle_safety)
         self.mode = self.conv.by_name(self.conv.default)
         self.armed = False
         self._dynamics = int(self.params["SIM_DYNAMICS"])
@@ -189,7 +200,7 @@ class Vehicle(OffboardMixin, CommandsMixin, MessagesMixin):
     @property
     def limits(self) -> Limits:
         p = self.params
-        return Limits(p["MPC_XY_VEL_MAX"], p["MPC_XY_CRUISE"], p["MPC_ACC_HOR_MAX"])
+        return Limits(p["MPC_XY_VEL_MAX"], p["MPC_XY_CRUISE"], p["MPC_ACC_HOR_MAX"], p["MPC_LAND_SPEED"])
 
     @property
     def executing(self) -> bool:
@@ -206,9 +217,11 @@ class Vehicle(OffboardMixin, CommandsMixin, MessagesMixin):
 
     @property
     def log_mode_code(self) -> int:
-        """The mode as the onboard log stores it (:data:`sim.modes.LOG_MODE_CODES`, 3 = failsafe hold)."""
+        """The mode as the onboard log stores it (:data:`sim.modes.LOG_MODE_CODES`, 3/4 = failsafe/geofence hold)."""
         if self._failsafe_hold and self.mode.behaviour == HOLD:
             return LOG_FAILSAFE_HOLD
+        if self._fence_hold and self.mode.behaviour == HOLD:
+            return LOG_FENCE_HOLD
         return LOG_MODE_CODES[self.mode.behaviour]
 
     def beam_slot_at(self, t_s: float) -> int:
@@ -240,6 +253,8 @@ class Vehicle(OffboardMixin, CommandsMixin, MessagesMixin):
         if wall_now >= self._next_wall["heartbeat"]:
             self._next_wall["heartbeat"] = wall_now + HEARTBEAT_PERIOD_S
             out += [self._heartbeat(), self._sys_status(), self._extended_sys_state(), self._mission_current()]
+            if self.fence.present:
+                out.append(self._fence_status())
         if wall_now >= self._next_wall["home"]:
             self._next_wall["home"] = wall_now + HOME_PERIOD_S
             out.append(self._home_position())
@@ -293,6 +308,12 @@ class Vehicle(OffboardMixin, CommandsMixin, MessagesMixin):
                 self.current_seq = ev.seq
                 if self.started:
                     self._begin_mission([])
+            elif isinstance(ev, (Stored, Cleared)) and ev.service == "mission" and ev.mission_type == 1:
+                self.store_fence(ev.items if isinstance(ev, Stored) else ())
+                if isinstance(ev, Stored):
+                    self._status(extra, self.m.MAV_SEVERITY_INFO, f"Geofence stored: {len(self.fence.zones)} zones")
+                for err in self.fence.errors:
+                    self._status(extra, self.m.MAV_SEVERITY_ERROR, f"Geofence invalid: {err}")
         return [self._mission_current() if msg.get_type() == "MISSION_CURRENT" else msg for msg in res.send] + extra
 
     def _refresh_tables(self) -> None:
@@ -327,6 +348,7 @@ class Vehicle(OffboardMixin, CommandsMixin, MessagesMixin):
             fl = mr.offboard_step(self.flight, dt, self.setpoint, self._mrp)
         else:
             fl = mr.hold_step(self.flight, dt, self._mrp)
+        fl = self._ground_contact(self.flight, fl, out)  # never below the ground; a hard contact is a crash
         self.flight = fl
         self._sim_now = t
         for ev in events:
@@ -341,6 +363,7 @@ class Vehicle(OffboardMixin, CommandsMixin, MessagesMixin):
                 out.append(self._statustext(self.m.MAV_SEVERITY_INFO, "Mission finished"))
             if changed or fl.finished:
                 out.append(self._mission_current())
+        self._check_fence(t, out)
 
     # ------------------------------------------------------------------ onboard log
     def _log_due(self) -> float:
@@ -348,7 +371,8 @@ class Vehicle(OffboardMixin, CommandsMixin, MessagesMixin):
 
     def _record(self, t: float) -> None:
         self.flightlog.record(t, self.flight.pos_m, self.flight.vel_mps, self.log_mode_code,
-                              max(0, min(int(self.current_seq), 65535)), self.beam_slot_at(t), self.armed)
+                              max(0, min(int(self.current_seq), 65535)), self.beam_slot_at(t), self.armed,
+                              self.crashed, self._fence_out)
 
     def logs(self) -> list:
         """What the log server offers: [(id, time_utc_s, bytes)], the finished logs and the current one (0 = no UTC)."""
