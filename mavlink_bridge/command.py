@@ -166,9 +166,14 @@ class ParamSetOp(RequestOp):
         if pid.rstrip("\x00") != self.name:
             return NOTHING
         self.heard = True
-        if struct.unpack("f", struct.pack("f", msg.param_value)) == struct.unpack("f", struct.pack("f", self.value)):
+        got = float(msg.param_value)
+        values = [got]
+        if 1 <= int(getattr(msg, "param_type", 9)) <= 6:  # an integer parameter: PX4 echoes its bits in the float
+            values.append(float(struct.unpack("<i", struct.pack("<f", got))[0]))
+        want = struct.unpack("f", struct.pack("f", self.value))
+        if any(struct.unpack("f", struct.pack("f", v)) == want for v in values):
             return self._finish(Result.SUCCESS, "")
-        return self._finish(Result.INVALID, f"vehicle kept {self.name} = {msg.param_value:g} (asked {self.value:g})")
+        return self._finish(Result.INVALID, f"vehicle kept {self.name} = {values[-1]:g} (asked {self.value:g})")
 
 
 def arm_op(target, arm: bool = True, **kw) -> CommandClient:

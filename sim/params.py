@@ -95,6 +95,9 @@ PARAMS: tuple[ParamDef, ...] = (
     ParamDef("FENCE_ACTION", 4, 0, 4, "", "geofence breach action (ArduPilot numbering): 0 = report only "
              "(STATUSTEXT, FENCE_STATUS, log), 4 = brake to a stop and hold there (PX4 AUTO.LOITER / ArduPilot "
              "BRAKE; PX4's GF_ACTION 2)", INT32, values=(0, 4)),
+    ParamDef("FENCE_TYPE", 5, 0, 15, "", "geofence kinds enabled (ArduPilot bitmask: 1 ceiling, 4 the stored fence "
+             "items, 8 floor; 2, ArduPilot's home circle FENCE_RADIUS, is not emulated); recorded as sent, the checks "
+             "follow FENCE_ENABLE and the limits themselves", INT32),
     ParamDef("FENCE_ALT_MAX", 0.0, 0.0, 10000.0, "m", "geofence ceiling, metres above home; 0 = none"),
     ParamDef("FENCE_ALT_MIN", 0.0, 0.0, 10000.0, "m", "geofence floor, metres above home, enforced once the vehicle "
              "has been above it since arming; 0 = none"),

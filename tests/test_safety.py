@@ -252,3 +252,81 @@ def test_fast_keeps_separation_between_slot_points_too(tmp_path, limits):
     plan = get_scheme("fast").plan(scenario_from_dict(d))
     assert [p for p in safety_problems(plan) if p.check == "separation"] == []
     assert plan.asr_bps_hz > 7.0
+
+
+# --- the geofence over MAVLink -------------------------------------------------------------------------
+FENCE = {"polygon_m": [[-60, -80], [180, -80], [180, 100], [-60, 100]], "max_alt_m": 150, "min_alt_m": 10}
+
+
+@pytest.fixture(scope="module")
+def fenced_plan(case1):
+    from planner.schemes import get_scheme
+
+    return get_scheme("fhf").plan(case1.with_overrides({"mavlink.geofence": FENCE}))
+
+
+def test_a_fence_round_trips_through_upload_and_download(fenced_plan):
+    from mavlink_bridge.fence import fence_from_items, fence_items
+    from mavlink_bridge.geodesy import Origin
+    from mavlink_bridge.uploader import upload_plan
+    from tests.test_bridge_loopback import FAST, SimVehicle, _targets
+
+    sc = fenced_plan.scenario
+    alice, jack = SimVehicle(sc.alice_sysid, sc), SimVehicle(sc.jack_sysid, sc)
+    try:
+        report = upload_plan(fenced_plan, _targets(sc, alice.conn, jack.conn), timeouts=FAST)
+        assert report.ok, report.lines()
+        origin = Origin.from_scenario(sc)
+        for v, rep in ((alice, report.vehicle("alice")), (jack, report.vehicle("jack"))):
+            stored = v.vehicle.mission_server.items(1)  # mission_type FENCE
+            assert stored == fence_items(sc.geofence, origin) and rep.downloaded_fence == stored
+            back = fence_from_items(rep.downloaded_fence, origin)
+            assert np.allclose(back.polygon_m, sc.geofence.polygon_m, atol=0.02)
+            assert v.vehicle.params["FENCE_ALT_MAX"] == 150 and v.vehicle.params["FENCE_ALT_MIN"] == 10
+        assert "4 fence items" in "\n".join(report.lines())
+    finally:
+        alice.close()
+        jack.close()
+
+
+def test_mavproxy_reads_the_uploaded_fence_back(fenced_plan, tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    pytest.importorskip("MAVProxy")
+    mavproxy = Path(sys.executable).with_name("mavproxy.py")
+    if not mavproxy.exists():
+        pytest.skip("mavproxy.py not installed")
+    from mavlink_bridge.uploader import upload_plan
+    from tests.test_bridge_loopback import FAST, SimVehicle, _targets
+    from tests.test_run_udp import _Console
+
+    sc = fenced_plan.scenario
+    alice, jack = SimVehicle(sc.alice_sysid, sc), SimVehicle(sc.jack_sysid, sc)
+    mp = None
+    try:
+        assert upload_plan(fenced_plan, _targets(sc, alice.conn, jack.conn), timeouts=FAST).ok
+        # MAVProxy as a second ground station of Alice (her udpin endpoint answers every peer)
+        mp = subprocess.Popen([sys.executable, str(mavproxy), f"--master={alice.conn}", "--nowait", "--no-state",
+                               "--source-system=200"], cwd=tmp_path, stdin=subprocess.PIPE,
+                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1)
+        con = _Console(mp)
+        assert con.wait_for("online system 1", 30), "".join(con.lines)
+        con.send("fence list")
+        assert con.wait_for("5001", 20), "".join(con.lines)  # MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION rows
+        rows = [line for line in con.lines if line.startswith("5001 ")]
+        assert len(rows) == 4, "".join(con.lines)
+    finally:
+        if mp is not None:
+            try:
+                con.send("exit")
+            except (BrokenPipeError, OSError):
+                pass
+            try:
+                mp.wait(5)
+            except subprocess.TimeoutExpired:
+                mp.kill()
+                mp.wait()
+        alice.close()
+        jack.close()
