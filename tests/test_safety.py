@@ -330,3 +330,81 @@ def test_mavproxy_reads_the_uploaded_fence_back(fenced_plan, tmp_path):
                 mp.wait()
         alice.close()
         jack.close()
+
+
+def test_pymavlink_sees_a_mission_16000_km_away_refused_with_denied_and_statustext(case1):
+    """A first waypoint 16,000 km away (uploaded with the mission protocol over UDP): MISSION_START is DENIED
+    with PX4's STATUSTEXT, seen by a plain pymavlink ground station, and the vehicle stays where it is."""
+    import time
+
+    from pymavlink import mavutil
+
+    from mavlink_bridge.link import GroundStation, VehicleLink
+    from mavlink_bridge.mission import upload_op
+    from tests.test_bridge_loopback import FAST, SimVehicle
+    from tests.test_vehicle_safety import far_mission
+
+    alice = SimVehicle(case1.alice_sysid, case1)
+    conn = None
+    try:
+        with GroundStation([VehicleLink("alice", alice.conn, 1)]) as gs:
+            res = gs.run({"alice": [lambda: upload_op(far_mission(alice.vehicle), (1, 1), timeouts=FAST)]})
+            assert res["alice"][-1].outcome.ok
+        conn = mavutil.mavlink_connection(alice.conn, source_system=250, source_component=190)
+        conn.mav.heartbeat_send(6, 8, 0, 0, 0)
+
+        def ack_of(command, *params, deadline_s=10.0):
+            texts = []
+            conn.mav.command_long_send(1, 1, command, 0, *(list(params) + [0] * (7 - len(params))))
+            end = time.monotonic() + deadline_s
+            while time.monotonic() < end:
+                msg = conn.recv_match(type=["COMMAND_ACK", "STATUSTEXT"], blocking=True, timeout=0.5)
+                if msg is None:
+                    continue
+                if msg.get_type() == "STATUSTEXT":  # MAVLink 2 chunks: same id, chunk_seq 0, 1, ...
+                    if texts and getattr(msg, "id", 0) and texts[-1][2] == msg.id:
+                        texts[-1] = (texts[-1][0], texts[-1][1] + msg.text, msg.id)
+                    else:
+                        texts.append((msg.severity, msg.text, getattr(msg, "id", 0)))
+                elif msg.command == command:
+                    end = min(end, time.monotonic() + 0.5)  # a STATUSTEXT may follow the ACK
+                    result = msg.result
+            return result, [(sev, text) for sev, text, _ in texts]
+
+        assert ack_of(mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)[0] == mavutil.mavlink.MAV_RESULT_ACCEPTED
+        result, texts = ack_of(mavutil.mavlink.MAV_CMD_MISSION_START)
+        assert result == mavutil.mavlink.MAV_RESULT_DENIED
+        assert (mavutil.mavlink.MAV_SEVERITY_CRITICAL,
+                "Mission rejected: first waypoint too far away: 16000.0 km > 900 m") in texts
+        assert not alice.vehicle.started
+    finally:
+        if conn is not None:
+            conn.close()
+        alice.close()
+
+
+def test_upload_of_bad_plan_files_exits_2_and_sends_nothing(fhf_doc, case1, tmp_path, capsys):
+    from sim.cli import main
+    from tests.test_bridge_loopback import SimVehicle
+
+    def shift(d):
+        for row in [d["start"]] + d["slots"]:
+            row["alice"]["x_m"] += 1.0e6
+
+    edits = {"shifted 1000 km": shift,
+             "NaN beam": lambda d: d["slots"][3]["w_a"][0].__setitem__(0, float("nan")),
+             "start.jack null": lambda d: d["start"].__setitem__("jack", None)}
+    alice, jack = SimVehicle(case1.alice_sysid, case1), SimVehicle(case1.jack_sysid, case1)
+    try:
+        for name, fn in edits.items():
+            path = tmp_path / "plan.json"
+            path.write_text(json.dumps(_edit(fhf_doc, fn)))
+            code = main(["upload", str(path), "--alice", alice.conn, "--jack", jack.conn, "--quiet", "--force"])
+            err = capsys.readouterr().err
+            assert code == 2, (name, err)
+            assert err.count("\n") == 1 and "Traceback" not in err, err  # one line
+            assert alice.vehicle.mission_server.items() == () and jack.vehicle.mission_server.items() == ()
+            assert alice.vehicle.table_server.table is None and jack.vehicle.table_server.table is None
+    finally:
+        alice.close()
+        jack.close()
