@@ -137,7 +137,9 @@ def run_mission(args) -> int:
         raise A2GError(f"--accel-limit: got {v}; allowed: a finite number >= 0 (m/s^2)")
     cut_at, cut_for = _parse_cut(getattr(args, "cut_stream", None))
     dyn_param = _dynamics_param(args.dynamics)
-    out = Path(args.out or Path("out") / sc.name)
+    from planner.outputs import safe_basename
+
+    out = Path(args.out or Path("out") / safe_basename(sc.name, "mission"))  # a name like ../../x stays in out/
     check_out_dir(out)  # every argument is checked before anything is written
     key = None
     if args.signing_key:
@@ -339,7 +341,9 @@ def fly_mission(args) -> int:
     from planner.safety import check_plan_safe
 
     check_plan_safe(plan, force=bool(getattr(args, "force", False)))  # before anything (again with homes in fly_plan)
-    out = Path(args.out or Path("out") / f"{sc.name}-fly")
+    from planner.outputs import safe_basename
+
+    out = Path(args.out or Path("out") / f"{safe_basename(sc.name, 'mission')}-fly")
     check_out_dir(out)
     key = resolve_key(args.signing_key, getattr(args, "signing_passphrase", None))
     out.mkdir(parents=True, exist_ok=True)
