@@ -107,3 +107,20 @@ def test_accel_sweep_has_an_ideal_reference_line_and_infeasible_low_limits():
     assert low and all(p.invalid and p.invalid.startswith("case1-flyable.yaml: timing.t_s") for p in low)
     assert all("/" not in p.invalid.split(":")[0] for p in low)  # the file by name, no machine path
 
+
+
+def test_the_figure_files_are_package_data_and_every_package_is_listed():
+    """`a2g-isac figures` finds its files in an installed package: missions/ ships as a2g_isac_missions."""
+    import tomllib
+    from pathlib import Path
+
+    from planner.figures.cli import FIGURES_DIR
+
+    root = Path(__file__).resolve().parents[1]
+    cfg = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]
+    listed = set(cfg["packages"])
+    found = {".".join(p.parent.relative_to(root).parts) for top in ("planner", "mavlink_bridge", "sim")
+             for p in (root / top).rglob("__init__.py")}
+    assert found <= listed, f"packages missing from pyproject.toml: {sorted(found - listed)}"
+    assert cfg["package-dir"]["a2g_isac_missions"] == "missions"
+    assert {p.name for p in FIGURES_DIR.glob("*.yaml")} == {p.name for p in (root / "missions" / "figures").glob("*.yaml")}

@@ -13,7 +13,17 @@ from .spec import figure_files, load_figure
 
 __all__ = ["register", "run_figures", "FIGURES_DIR"]
 
-FIGURES_DIR = Path(__file__).resolve().parents[2] / "missions" / "figures"
+def _shipped_figures() -> Path:
+    """The figure files installed with the package (``missions/figures`` of the source tree)."""
+    from importlib.resources import files
+
+    try:
+        return Path(str(files("a2g_isac_missions") / "figures"))
+    except ModuleNotFoundError:  # pragma: no cover - run from a source tree that was never installed
+        return Path(__file__).resolve().parents[2] / "missions" / "figures"
+
+
+FIGURES_DIR = _shipped_figures()
 
 
 def register(sub) -> None:
@@ -30,7 +40,8 @@ def register(sub) -> None:
     p.add_argument("--scheduler", metavar="ADDR", help="run points on a Dask distributed scheduler (tcp://host:8786)")
     p.add_argument("--scheme", action="extend", nargs="+", metavar="NAME", help="only these schemes (repeatable)")
     p.add_argument("--cache", metavar="DIR", help="point cache directory (default: OUT/.cache)")
-    p.add_argument("--figures-dir", default=str(FIGURES_DIR), help="where figure files live (default: missions/figures)")
+    p.add_argument("--figures-dir", default=None, help="where figure files live (default: the shipped ones, "
+                                                       "missions/figures of the source tree, installed with the package)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=cmd_figures)
 
@@ -39,7 +50,8 @@ def _resolve(names, figures_dir) -> list[Path]:
     files = figure_files(figures_dir)
     if not names:
         if not files:
-            raise A2GError(f"--figures-dir: got {str(figures_dir)!r}; allowed: a directory with figure YAML files")
+            shown = "the shipped figure files" if Path(figures_dir) == FIGURES_DIR else repr(str(figures_dir))
+            raise A2GError(f"--figures-dir: got {shown}; allowed: a directory with figure YAML files")
         return list(files.values())
     out = []
     for n in names:
@@ -87,7 +99,8 @@ def run_figures(names, out, jobs=1, quick=False, scheduler=None, schemes=None, c
 
 def cmd_figures(args: argparse.Namespace) -> int:
     written, _ = run_figures(args.names, args.out, jobs=args.jobs, quick=args.quick, scheduler=args.scheduler,
-                             schemes=args.scheme, cache_dir=args.cache, figures_dir=args.figures_dir,
+                             schemes=args.scheme, cache_dir=args.cache,
+                             figures_dir=FIGURES_DIR if args.figures_dir is None else args.figures_dir,
                              quiet=args.quiet, log=lambda s: print(s, file=sys.stdout))
     print(f"wrote {len(written)} files to {args.out}/")
     return 0
