@@ -34,7 +34,6 @@ from planner.errors import A2GError
 
 from . import dialect
 from .mission_protocol import GCS_COMPID, GCS_SYSID, Outcome, Result
-from .signing import timestamp_from_unix
 
 __all__ = ["LinkError", "Endpoint", "parse_connection", "VehicleLink", "JobResult", "GroundStation"]
 
@@ -202,8 +201,7 @@ class VehicleLink:
         self.name = name
         self.endpoint = parse_connection(connection)
         self.target = (int(target_sysid), int(target_compid))
-        ts = timestamp_from_unix(time.time()) if signing is not None else None
-        self.codec = dialect.codec(source[0], source[1], signing=signing, signing_timestamp=ts)
+        self.codec = dialect.codec(source[0], source[1], signing=signing, signing_clock=time.time)
         self.transport = _Tcp(self.endpoint) if self.endpoint.kind == "tcp" else _Udp(self.endpoint)
         self.signing = signing
         self.stats = {"sent": 0, "received": 0, "bad": 0, "rejected_signature": 0, "other_source": 0}
@@ -271,6 +269,7 @@ class VehicleLink:
 
     def close(self) -> None:
         self.transport.close()
+        dialect.release(self.codec)  # saves the signing state file, if any
 
 
 @dataclass

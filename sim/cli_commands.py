@@ -24,6 +24,10 @@ def register(sub) -> None:
     v.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key file (32 raw bytes or 64 hex digits): "
                    "then only signed commands, missions, tables and parameters are obeyed")
     v.add_argument("--signing-passphrase", metavar="TEXT", help="signing key = SHA-256 of TEXT (MAVProxy convention)")
+    v.add_argument("--signing-state", metavar="FILE",
+                   help="where signing timestamps persist across restarts, so replayed frames are refused "
+                        "(docs/mavlink.md, Signing); default with --signing-key: KEYFILE.sysidN.state beside the key; "
+                        "with --signing-passphrase: none (memory only); 'none': memory only")
     v.add_argument("--speedup", type=float, default=1.0, help="simulated time runs this many times faster (default 1)")
     v.add_argument("--autopilot", choices=("generic", "px4", "ardupilot"), default="generic",
                    help="autopilot type the heartbeat claims and whose mode numbers it uses (default generic = PX4 "
@@ -174,6 +178,7 @@ def cmd_vehicle(args: argparse.Namespace) -> int:
             d = probe.definition(k)
             raise A2GError(f"--param {k}: got {val:g}; allowed: {d.lo:g}..{d.hi:g}")
     key = resolve_key(args.signing_key, args.signing_passphrase)
+    state = _signing_state(args, key)
     lat, lon, alt = args.home
     cfg = VehicleConfig(sysid=args.sysid, autopilot=args.autopilot, home_lat_deg=lat, home_lon_deg=lon, home_alt_m=alt,
                         start_enu_m=args.start, home_at_seq0=args.home_at_seq0, params=params)
@@ -183,12 +188,27 @@ def cmd_vehicle(args: argparse.Namespace) -> int:
     clock_now = (time.monotonic() - epoch) * args.speedup
     vehicle = Vehicle(cfg, dialect.load(), sim_now=clock_now, wall_now=time.monotonic())
     try:
-        run_endpoint(vehicle, EndpointOptions(args.connect, args.speedup, epoch, key),
+        run_endpoint(vehicle, EndpointOptions(args.connect, args.speedup, epoch, key, state),
                      ready=lambda conn: print(f"vehicle {args.sysid} ready on {args.connect}", file=sys.stderr, flush=True))
+    except A2GError:  # e.g. a signing state file that cannot be written (SigningError is also a ValueError)
+        raise
     except (OSError, ValueError, OverflowError) as e:
         raise A2GError(f"--connect: got {args.connect!r}; allowed: an address this machine can open "
                        f"({getattr(e, 'strerror', None) or e})") from None
     return 0
+
+
+def _signing_state(args, key) -> str | None:
+    """The vehicle's signing state file: --signing-state, else beside --signing-key, else none."""
+    from mavlink_bridge.signing import vehicle_state_file
+
+    if args.signing_state is not None:
+        if key is None:
+            raise A2GError("--signing-state: needs --signing-key or --signing-passphrase")
+        return None if args.signing_state.lower() == "none" else args.signing_state
+    if args.signing_key is not None:
+        return str(vehicle_state_file(args.signing_key, args.sysid))
+    return None
 
 
 def cmd_run(args: argparse.Namespace) -> int:

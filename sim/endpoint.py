@@ -48,6 +48,7 @@ class EndpointOptions:
     speedup: float = 1.0
     clock_epoch: float | None = None  # monotonic seconds; None = now
     signing_key: bytes | None = None
+    signing_state: str | None = None  # signing state file (mavlink_bridge.signing_state); None = memory only
 
 
 def open_transport(connect: str, sysid: int, compid: int):
@@ -98,8 +99,9 @@ def run_endpoint(vehicle, opts: EndpointOptions, stop: threading.Event | None = 
         for sig in (signal.SIGTERM, signal.SIGINT):
             signal.signal(sig, lambda *_: stop.set())
     cfg = vehicle.cfg
-    signing = Signing(opts.signing_key, 0, VEHICLE_ALLOW_UNSIGNED) if opts.signing_key else None
-    mav = dialect.codec(cfg.sysid, cfg.compid, signing, None)
+    signing = (Signing(opts.signing_key, 0, VEHICLE_ALLOW_UNSIGNED, state_file=opts.signing_state)
+               if opts.signing_key else None)
+    mav = dialect.codec(cfg.sysid, cfg.compid, signing, signing_clock=time.time)
     clock = SimClock(opts.speedup, time.monotonic() if opts.clock_epoch is None else opts.clock_epoch)
     conn = open_transport(opts.connect, cfg.sysid, cfg.compid)
     stream = _is_stream(conn)
@@ -175,5 +177,6 @@ def run_endpoint(vehicle, opts: EndpointOptions, stop: threading.Event | None = 
             conn.close()
         except Exception:  # noqa: BLE001
             pass
+        dialect.release(mav)  # saves the signing state file, if any
         log.info("vehicle sysid %d stopped: %s", cfg.sysid, counters)
     return counters

@@ -14,16 +14,22 @@ Stable API (used by ``sim``; keep it):
 ``load() -> module``
     The generated module (``MAVLink``, ``MAVLink_*_message`` classes, ``MAV_*`` and
     ``A2G_*`` constants, ``enums``).  Cached per process.
-``codec(source_system, source_component, signing=None, signing_timestamp=None) -> MAVLink``
+``codec(source_system, source_component, signing=None, signing_timestamp=None, signing_clock=None) -> MAVLink``
     A MAVLink 2 codec object that packs with the given source ids, parses robustly
     (garbage becomes ``BAD_DATA`` messages, never an exception) and, with a
     :class:`mavlink_bridge.signing.Signing`, signs everything it packs and rejects
     incoming unsigned or wrongly signed frames except the policy's allow-list
     (rejected frames come out of :func:`parse` as ``BAD_DATA`` with reason
-    ``"Invalid signature"``).  ``signing_timestamp``: initial signing timestamp in
-    MAVLink units (10 us since 2015-01-01); default from the wall clock.
+    ``"Invalid signature"``).  The signature check is the bridge's own
+    (:mod:`mavlink_bridge.signing_check`: signature before timestamps, so a forged frame
+    changes no state), installed in place of pymavlink's ``check_signature``.
+    ``signing_timestamp``: initial signing timestamp in MAVLink units (10 us since
+    2015-01-01); ``signing_clock``: UNIX seconds the signing clock never falls behind;
+    neither given: the wall clock.
 ``pack(mav, msg) -> bytes``
-    One frame for ``msg`` (advances the codec's sequence number).
+    One frame for ``msg`` (advances the codec's sequence number and, signed, its clock).
+``release(mav)``
+    Done with a signing codec: saves its signing state file, if any (idempotent).
 ``parse(mav, datagram) -> list``
     Every message in one datagram (parser state is reset first, so a truncated or corrupt
     datagram cannot spoil the next one).  Includes ``BAD_DATA`` entries for garbage;
@@ -49,8 +55,8 @@ import tempfile
 import threading
 from pathlib import Path
 
-__all__ = ["NAME", "XML_PATH", "MSG_IDS", "load", "codec", "pack", "parse", "is_bad", "register_with_mavutil",
-           "DialectError"]
+__all__ = ["NAME", "XML_PATH", "MSG_IDS", "load", "codec", "pack", "parse", "is_bad", "release",
+           "register_with_mavutil", "DialectError"]
 
 NAME = "a2g_isac"
 _HERE = Path(__file__).resolve().parent
@@ -159,7 +165,8 @@ def load():
     return _module
 
 
-def codec(source_system: int, source_component: int, signing=None, signing_timestamp: int | None = None):
+def codec(source_system: int, source_component: int, signing=None, signing_timestamp: int | None = None,
+          signing_clock=None):
     """A MAVLink 2 codec (``MAVLink`` object, no file) with robust parsing and optional signing."""
     mav_mod = load()
     mav = mav_mod.MAVLink(None, srcSystem=int(source_system), srcComponent=int(source_component))
@@ -167,13 +174,18 @@ def codec(source_system: int, source_component: int, signing=None, signing_times
     if signing is not None:
         from ..signing import apply_signing
 
-        apply_signing(mav, signing, signing_timestamp)
+        apply_signing(mav, signing, signing_timestamp, signing_clock)
     return mav
 
 
 def pack(mav, msg) -> bytes:
     """Pack ``msg`` into one frame with ``mav``'s source ids (and signature) and advance its seq."""
+    guard = getattr(mav, "a2g_signing", None) if mav.signing.sign_outgoing else None
+    if guard is not None:
+        guard.before_pack()
     buf = msg.pack(mav)
+    if guard is not None:
+        guard.after_pack()
     mav.seq = (mav.seq + 1) % 256
     mav.total_packets_sent += 1
     mav.total_bytes_sent += len(buf)
@@ -200,6 +212,13 @@ def parse(mav, datagram: bytes) -> list:
         out.append(bad)
     _reset_parser(mav)
     return out
+
+
+def release(mav) -> None:
+    """Done with ``mav``: save and close its signing state file, if it has one (idempotent)."""
+    guard = getattr(mav, "a2g_signing", None)
+    if guard is not None:
+        guard.release()
 
 
 def is_bad(msg) -> bool:
