@@ -385,14 +385,15 @@ def test_forged_heartbeats_do_not_lock_the_gcs_out_of_a_signed_vehicle(case1, fl
     states = {s: tmp_path / f"v{s}.state" if persisted else None for s in (case1.alice_sysid, case1.jack_sysid)}
     alice, jack = (fleet(SignedVehicle, s, KEY, states[s], origin) for s in (case1.alice_sysid, case1.jack_sysid))
     for v in (alice, jack):
-        _send_forged(v.port)  # queued before the GCS's first datagram on the same socket: read first
+        _send_forged(v.port)
+        # the forged GCS heartbeats were read (taken as unsigned, allow-listed) before the GCS says anything
+        assert wait_until(lambda: v.vehicle._gcs == (255, 190), 5.0)
     targets = [VehicleTarget("alice", alice.conn, case1.alice_sysid), VehicleTarget("jack", jack.conn, case1.jack_sysid)]
     report = upload_plan(plan, targets, timeouts=FAST, signing=Signing(KEY))
     assert report.ok, report.lines()
     assert alice.vehicle.mission_server.items() == encode_mission(plan, "alice")
     for v in (alice, jack):
         v.close()
-        assert v.counters["messages"] >= 2  # the forged heartbeats were read (allow-listed, unsigned)
     if persisted:
         for s, p in states.items():
             ts = [row["timestamp"] for row in json.loads(p.read_text())["streams"]]
