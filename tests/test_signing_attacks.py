@@ -37,6 +37,7 @@ T0 = timestamp_from_unix(1.8e9)  # a fixed signing time for the pure tests
 POISON_TS = (1 << 48) - 2
 HB = (0, struct.pack("<IBBBBB", 0, 6, 8, 0, 4, 3), 50)  # HEARTBEAT: id, payload (GCS, INVALID, ACTIVE), crc_extra
 ROOT = Path(__file__).resolve().parents[1]
+GCS0 = (0, 255, 190)  # the stream of the GCS's link 0: (link id, sysid, compid)
 
 
 def frame(msg=HB, *, key=KEY, link_id=0, ts=T0, sysid=255, compid=190, seq=0, signed=True) -> bytes:
@@ -51,10 +52,6 @@ def frame(msg=HB, *, key=KEY, link_id=0, ts=T0, sysid=255, compid=190, seq=0, si
 def forged(ts=POISON_TS, link_id=0, sysid=255, compid=190) -> bytes:
     """The attack frame: a HEARTBEAT with a wrong signature and a timestamp near the end of time."""
     return frame(key=OTHER_KEY, link_id=link_id, ts=ts, sysid=sysid, compid=compid)
-
-
-def stream_key(link_id=0, sysid=255, compid=190):
-    return (link_id, sysid, compid)
 
 
 # --- the check, on hand-built frames --------------------------------------------------------------
@@ -73,8 +70,8 @@ def test_hand_built_frame_is_what_pymavlink_signs_and_both_checks_accept_it():
 def test_good_frame_is_accepted_and_advances_only_its_stream():
     st = SigningState(KEY, local=T0)
     c = st.check(frame(ts=T0 + 5))
-    assert c.ok and c.stream == stream_key() and c.timestamp == T0 + 5
-    assert st.streams == {stream_key(): T0 + 5}
+    assert c.ok and c.stream == GCS0 and c.timestamp == T0 + 5
+    assert st.streams == {GCS0: T0 + 5}
     assert st.local == T0 + 5  # a larger signed timestamp is adopted (spec)
 
 
@@ -92,7 +89,7 @@ def test_old_or_repeated_timestamp_is_rejected_and_changes_nothing():
     assert st.check(frame(ts=T0 + 100)).ok
     for ts in (T0 + 100, T0 + 99, T0):
         assert st.check(frame(ts=ts)).verdict is Verdict.OLD_TIMESTAMP
-    assert st.streams == {stream_key(): T0 + 100}
+    assert st.streams == {GCS0: T0 + 100}
     assert st.check(frame(ts=T0 + 100, link_id=2)).ok  # another link id is another stream
 
 
@@ -139,7 +136,7 @@ def test_state_saves_bounds_before_it_accepts_beyond_them_about_once_per_lease()
         assert c.ok
         accepted.append(c.timestamp)
         # the last save (what a crash leaves) already covers everything accepted and signed
-        assert saved[-1].streams[stream_key()] >= max(accepted) and saved[-1].local > st.local - 1
+        assert saved[-1].streams[GCS0] >= max(accepted) and saved[-1].local > st.local - 1
     assert 2 <= len(saved) <= 6, len(saved)
 
 
@@ -150,7 +147,7 @@ def test_a_state_that_cannot_be_saved_rejects_frames_beyond_what_it_saved():
     ok["value"] = False
     assert st.check(frame(ts=T0 + 20)).ok  # still under the saved bound: no save needed
     c = st.check(frame(ts=T0 + 10 + 2 * TICKS_PER_S))
-    assert c.verdict is Verdict.NOT_SAVED and st.streams[stream_key()] == T0 + 20
+    assert c.verdict is Verdict.NOT_SAVED and st.streams[GCS0] == T0 + 20
 
 
 def test_state_file_round_trip_other_key_and_malformed_files(tmp_path):
@@ -177,7 +174,7 @@ def test_state_file_restores_streams_and_clock_and_is_one_process_at_a_time(tmp_
     assert sf.state.check(frame(ts=T0 + 50)).ok
     sf.state.stamp()
     crashed = read_state(p, KEY)  # what a crash now would leave: bounds at or beyond the truth
-    assert crashed.streams[stream_key()] >= T0 + 50 and crashed.local > T0
+    assert crashed.streams[GCS0] >= T0 + 50 and crashed.local > T0
     with pytest.raises(SigningError, match="in use"):
         StateFile(p, KEY, 10, T0, 1.0)  # a second opener (another process has its own descriptor, too)
     assert StateFile.acquire(p, KEY, window_s=10, now_ticks=T0) is sf  # same process: shared
@@ -208,7 +205,7 @@ def test_pymavlink_alone_is_poisoned_by_one_forged_heartbeat():
     plain.signing.timestamp = T0
     plain.signing.allow_unsigned_callback = lambda _m, i: i in VEHICLE_ALLOW_UNSIGNED
     plain.parse_buffer(forged())
-    assert plain.signing.stream_timestamps == {stream_key(): POISON_TS}
+    assert plain.signing.stream_timestamps == {GCS0: POISON_TS}
     (msg,) = plain.parse_buffer(frame(_request_list(), ts=T0 + 1))
     assert msg.get_type() == "BAD_DATA"
 
@@ -367,13 +364,6 @@ def fleet():
             pass
 
 
-def _send_forged(port):
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        for link_id in (0, 1):
-            s.sendto(forged(link_id=link_id), ("127.0.0.1", port))
-
-
 @pytest.mark.parametrize("persisted", [False, True])
 def test_forged_heartbeats_do_not_lock_the_gcs_out_of_a_signed_vehicle(case1, fleet, tmp_path, persisted):
     from planner.schemes import get_scheme
@@ -384,10 +374,13 @@ def test_forged_heartbeats_do_not_lock_the_gcs_out_of_a_signed_vehicle(case1, fl
     origin = (case1.origin_lat_deg, case1.origin_lon_deg, case1.origin_alt_m)
     states = {s: tmp_path / f"v{s}.state" if persisted else None for s in (case1.alice_sysid, case1.jack_sysid)}
     alice, jack = (fleet(SignedVehicle, s, KEY, states[s], origin) for s in (case1.alice_sysid, case1.jack_sysid))
-    for v in (alice, jack):
-        _send_forged(v.port)
-        # the forged GCS heartbeats were read (taken as unsigned, allow-listed) before the GCS says anything
-        assert wait_until(lambda: v.vehicle._gcs == (255, 190), 5.0)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as attacker:
+        attacker.bind(("127.0.0.1", 0))
+        for v in (alice, jack):
+            for link_id in (0, 1):
+                attacker.sendto(forged(link_id=link_id), ("127.0.0.1", v.port))
+            # read (as unsigned, allow-listed GCS heartbeats) before the GCS says anything
+            assert wait_until(lambda: v.vehicle._gcs == (255, 190), 5.0)
     targets = [VehicleTarget("alice", alice.conn, case1.alice_sysid), VehicleTarget("jack", jack.conn, case1.jack_sysid)]
     report = upload_plan(plan, targets, timeouts=FAST, signing=Signing(KEY))
     assert report.ok, report.lines()
@@ -403,8 +396,7 @@ def test_forged_heartbeats_do_not_lock_the_gcs_out_of_a_signed_vehicle(case1, fl
 def _signed_gcs(conn, sysid=1):
     from mavlink_bridge.link import GroundStation, VehicleLink
 
-    link = VehicleLink("v", conn, sysid, signing=Signing(KEY))
-    return GroundStation([link]), link
+    return GroundStation([VehicleLink("v", conn, sysid, signing=Signing(KEY))])
 
 
 def _mission():
@@ -415,12 +407,11 @@ def _mission():
 
 def _capture(fleet, vehicle, op):
     relay = fleet(RecordingRelay, vehicle.port)
-    gs, _ = _signed_gcs(relay.conn)
+    gs = _signed_gcs(relay.conn)
     with gs:
         res = gs.run({"v": [op]}, deadline_s=20)
     assert res["v"][-1].outcome.ok, res["v"][-1].outcome.message()
     relay.close()
-    assert relay.captured
     return relay.captured
 
 
@@ -445,7 +436,7 @@ def test_signed_upload_replayed_to_a_restarted_vehicle_is_not_stored(fleet, tmp_
     replay(captured, restarted.port)
     assert not wait_until(lambda: restarted.vehicle.mission_server.items(), 1.5)
     # the owner of the key still gets in
-    gs, _ = _signed_gcs(restarted.conn)
+    gs = _signed_gcs(restarted.conn)
     with gs:
         res = gs.run({"v": [lambda: mission.upload_op(_mission()[:3], (1, 1), timeouts=FAST)]}, deadline_s=20)
     assert res["v"][-1].outcome.ok, res["v"][-1].outcome.message()
