@@ -75,7 +75,10 @@ def cmd_upload(args) -> int:
             raise A2GError("--timeout and --item-timeout must be > 0 and --retries >= 0")
         plan = load_plan(args.plan)
         key = resolve_key(args.signing_key, args.signing_passphrase)
-        signing = Signing(key) if key is not None else None
+        # with a key file, the GCS's stream timestamps and signing clock persist beside it (KEYFILE.gcs.state),
+        # so frames captured from an earlier session cannot be replayed to this ground station either
+        state = f"{args.signing_key}.gcs.state" if args.signing_key else None
+        signing = Signing(key, state_file=state) if key is not None else None
         targets = plan_targets(plan, args.alice, args.jack, args.home_at_seq0)
         if plan.jack_m is None and args.jack and not args.quiet:
             print(f"note: plan {plan.scheme!r} is single-UAV; --jack ignored", file=sys.stderr)

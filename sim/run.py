@@ -351,7 +351,9 @@ def fly_mission(args) -> int:
     opts = FlyOptions(control=args.control, clock_rate=args.clock_rate, rate_hz=args.setpoint_rate,
                       drop_fraction=float(getattr(args, "drop_setpoints", 0.0) or 0.0), cut_at_s=cut_at,
                       cut_for_s=cut_for, force=bool(getattr(args, "force", False)))
-    links = open_links(targets, signing=Signing(key) if key is not None else None, name=lambda t: t.name)
+    state = f"{args.signing_key}.gcs.state" if args.signing_key else None  # as `upload` (docs/mavlink.md, Signing)
+    links = open_links(targets, signing=Signing(key, state_file=state) if key is not None else None,
+                       name=lambda t: t.name)
     tlog = out / "gcs.tlog"
     tlog.unlink(missing_ok=True)
     with GroundStation(links, tlog=str(tlog)) as gs:
