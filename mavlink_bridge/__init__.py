@@ -13,9 +13,12 @@ Layering: imports :mod:`planner`, never :mod:`sim`.  Modules:
 - :mod:`.beam_table` -- beamformer-table entries, CRC32 and its transfer service
 - :mod:`.mission`, :mod:`.command` -- GCS-side service results and errors
 - :mod:`.vehicle_side` -- everything an (emulated) vehicle needs, in one object
-- :mod:`.signing` -- MAVLink 2 signing keys and policy
+- :mod:`.signing` -- MAVLink 2 signing keys and policy; :mod:`.signing_check`, :mod:`.signing_state` --
+  the signature-first check and its persisted stream timestamps
 - :mod:`.link` -- the only module with sockets and a clock: UDP/TCP links, the GCS loop
-- :mod:`.files` -- QGroundControl .plan and QGC WPL 110 export / WPL import
-- :mod:`.uploader` -- upload + verify of a whole plan to both vehicles
+- :mod:`.files` -- QGroundControl .plan and QGC WPL 110 export / WPL import; :mod:`.fence` -- the
+  geofence as fence items and parameters
+- :mod:`.preflight` -- the pre-flight gate's home request (the checks are :mod:`planner.safety`)
+- :mod:`.uploader` -- upload + verify of a whole plan to both vehicles (fence, table, mission; pairs)
 - :mod:`.cli` -- the ``upload`` and ``export`` subcommands
 """
