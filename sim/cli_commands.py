@@ -151,6 +151,8 @@ def _params(pairs) -> dict:
 
 
 def cmd_vehicle(args: argparse.Namespace) -> int:
+    import math
+
     from mavlink_bridge import dialect
     from mavlink_bridge.signing import resolve_key
 
@@ -163,8 +165,8 @@ def cmd_vehicle(args: argparse.Namespace) -> int:
     if not 1 <= args.sysid <= 254:
         raise A2GError(f"--sysid: got {args.sysid}; allowed: 1..254")
     check_connect(args.connect)
-    if not args.speedup > 0:
-        raise A2GError(f"--speedup: got {args.speedup}; allowed: > 0")
+    if not (math.isfinite(args.speedup) and args.speedup > 0):
+        raise A2GError(f"--speedup: got {args.speedup}; allowed: a finite number > 0")
     params = _params(args.param)
     if args.telemetry_hz is not None:
         params["SIM_TLM_HZ"] = args.telemetry_hz
@@ -176,7 +178,7 @@ def cmd_vehicle(args: argparse.Namespace) -> int:
     key = resolve_key(args.signing_key, args.signing_passphrase)
     lat, lon, alt = args.home
     cfg = VehicleConfig(sysid=args.sysid, autopilot=args.autopilot, home_lat_deg=lat, home_lon_deg=lon, home_alt_m=alt,
-                        start_enu_m=args.start, home_at_seq0=args.home_at_seq0, params=params)
+                        start_enu_m=args.start, home_at_seq0=args.home_at_seq0, params=params, speedup=args.speedup)
     import time
 
     epoch = time.monotonic() if args.clock_epoch is None else args.clock_epoch

@@ -26,6 +26,11 @@ controller, braking hold).  Changing it mid-flight keeps position and velocity.
 **Offboard** (mode behaviour ``offboard``: PX4 OFFBOARD, ArduPilot GUIDED): setpoints,
 the PX4 stream rule and the loss failsafes are in :mod:`sim.vehicle_offboard`.
 
+**Rate limits** (:mod:`sim.vehicle_messages`): every stream at most 50 Hz of wall time, all
+together at most 200 messages per wall second (shed beyond), stream instants that fell
+behind are dropped; one ``tick``/``receive`` handles at most :data:`MAX_SIM_EVENTS_PER_CALL`
+simulated-time events.  The 1 Hz heartbeat group is never shed and comes first.
+
 **TIMESYNC**: a request (tc1 = 0) is answered with tc1 = the vehicle's own clock (simulated
 time since boot, ns) and ts1 echoed, so a ground station aligns its reference time with the
 clock that ``time_boot_ms`` and the flight use.
@@ -73,12 +78,12 @@ from .local_frame import LocalFrame
 from .modes import CONVENTIONS, HOLD, LOG_FAILSAFE_HOLD, LOG_FENCE_HOLD, LOG_MODE_CODES, MISSION, OFFBOARD
 from .params import ParamServer
 from .vehicle_commands import ARM_FORCE_MAGIC, CommandsMixin
-from .vehicle_messages import STREAMABLE, MessagesMixin, _Stream
+from .vehicle_messages import STREAMABLE, MessagesMixin, TelemetryBudget, _Stream, clamp_interval
 from .vehicle_offboard import OFFBOARD_STREAM_MAX_GAP_S, OFFBOARD_STREAM_MIN_S, OffboardMixin
 from .vehicle_safety import SafetyMixin
 
 __all__ = ["VehicleConfig", "Vehicle", "STREAMABLE", "ARM_FORCE_MAGIC", "OFFBOARD_STREAM_MIN_S",
-           "OFFBOARD_STREAM_MAX_GAP_S", "LOG_PERIOD_S", "LOG_ID", "LOGS_KEPT"]
+           "OFFBOARD_STREAM_MAX_GAP_S", "LOG_PERIOD_S", "LOG_ID", "LOGS_KEPT", "MAX_SIM_EVENTS_PER_CALL"]
 
 log = logging.getLogger(__name__)
 
@@ -87,6 +92,7 @@ HOME_PERIOD_S = 5.0  # wall
 LOG_PERIOD_S = 0.02  # onboard log grid (50 Hz, simulated time)
 LOG_ID = 1  # the boot log; each arming starts log LOG_ID + k
 LOGS_KEPT = 8  # finished logs offered besides the current one (older ones are dropped)
+MAX_SIM_EVENTS_PER_CALL = 5000  # simulated-time events one tick/receive handles; the rest next call
 
 
 @dataclass(frozen=True)
@@ -97,6 +103,8 @@ class VehicleConfig:
     the ellipsoidal height of the ground, the scenario's origin altitude).  ``start_enu_m``:
     where the vehicle is at boot, ENU metres from home (``z > 0``: airborne, hovering).
     ``home_at_seq0``: ArduPilot's mission convention (seq 0 is home, not flown).
+    ``speedup``: simulated seconds per wall second (the endpoint's clock); the stream-rate
+    limits are wall-clock limits (:func:`sim.vehicle_messages.clamp_interval`).
     """
 
     sysid: int
@@ -108,8 +116,11 @@ class VehicleConfig:
     start_enu_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     home_at_seq0: bool = False
     params: dict = field(default_factory=dict)
+    speedup: float = 1.0
 
     def __post_init__(self):
+        if not (math.isfinite(self.speedup) and self.speedup > 0):
+            raise ValueError(f"speedup: got {self.speedup}; allowed: a finite number > 0")
         if not 1 <= int(self.sysid) <= 254:
             raise ValueError(f"sysid: got {self.sysid}; allowed: 1..254")
         if self.autopilot not in CONVENTIONS:
@@ -162,7 +173,8 @@ class Vehicle(OffboardMixin, CommandsMixin, SafetyMixin, MessagesMixin):
         self.current_seq = 0
         self.tables: tuple = ()
         self._table_slots = (0, 0.0)  # (n_slots, slot length s) of the stored table
-        self.stats = {"received": 0, "bad": 0, "ignored": 0, "errors": 0, "setpoints": 0, "setpoints_rejected": 0}
+        self.stats = {"received": 0, "bad": 0, "ignored": 0, "errors": 0, "setpoints": 0, "setpoints_rejected": 0,
+                      "telemetry_dropped": 0, "telemetry_shed": 0, "lagging": 0}
         # offboard
         self.setpoint: mr.Setpoint | None = None  # the target in use (offboard behaviour)
         self._sp_last_t: float | None = None  # arrival of the latest accepted setpoint (simulated)
@@ -178,7 +190,8 @@ class Vehicle(OffboardMixin, CommandsMixin, SafetyMixin, MessagesMixin):
         self.log_server = self.protocols.log
         self._log_start_s = math.ceil(sim_now / LOG_PERIOD_S - 1e-9) * LOG_PERIOD_S
         hz = self.params["SIM_TLM_HZ"]
-        self.streams = {name: _Stream.starting_at(sim_now, 1.0 / hz) for name in STREAMABLE}
+        self.streams = {name: _Stream.starting_at(sim_now, clamp_interval(1.0 / hz, config.speedup)) for name in STREAMABLE}
+        self.budget = TelemetryBudget()  # all streams together, wall time (sim.vehicle_messages)
         self._next_wall = {"heartbeat": wall_now, "home": wall_now}
         self._sim_now = sim_now
         self._gcs: tuple[int, int] | None = None
@@ -247,9 +260,14 @@ class Vehicle(OffboardMixin, CommandsMixin, SafetyMixin, MessagesMixin):
         return min(min(self._next_wall.values()), self.next_server_deadline())
 
     def tick(self, sim_now: float, wall_now: float) -> list:
-        """Advance to ``sim_now``: fly, emit the telemetry that fell due, run the periodic wall-clock messages."""
+        """Advance to ``sim_now``: fly, emit the telemetry that fell due, run the periodic wall-clock messages.
+
+        The 1 Hz heartbeat group comes first in the list; the work is bounded
+        (:data:`MAX_SIM_EVENTS_PER_CALL`; stream instants too far behind are dropped).
+        """
+        flown: list = []
+        self._run_until(sim_now, wall_now, flown)
         out: list = []
-        self._run_until(sim_now, out)
         if wall_now >= self._next_wall["heartbeat"]:
             self._next_wall["heartbeat"] = wall_now + HEARTBEAT_PERIOD_S
             out += [self._heartbeat(), self._sys_status(), self._extended_sys_state(), self._mission_current()]
@@ -258,13 +276,29 @@ class Vehicle(OffboardMixin, CommandsMixin, SafetyMixin, MessagesMixin):
         if wall_now >= self._next_wall["home"]:
             self._next_wall["home"] = wall_now + HOME_PERIOD_S
             out.append(self._home_position())
+        out += flown
         for srv in self._servers():
             out += self._server_output(srv.tick(wall_now))
         return out
 
-    def _run_until(self, sim_now: float, out: list) -> None:
-        """Fly to ``sim_now``, stopping exactly at every simulated-time event on the way (in time order)."""
-        for _ in range(10_000_000):  # bounded: each pass handles the events due at one time
+    def advance(self, sim_now: float, wall_now: float) -> list:
+        """Fly to ``sim_now`` and return what fell due on the way (telemetry, mission events); no wall-clock work.
+
+        The endpoint calls it before :meth:`receive`, so that the replies ``receive`` returns
+        are replies only (they go to the requester, the rest to every live peer).
+        """
+        out: list = []
+        self._run_until(sim_now, wall_now, out)
+        return out
+
+    def _run_until(self, sim_now: float, wall_now: float, out: list) -> None:
+        """Fly to ``sim_now``, stopping exactly at every simulated-time event on the way (in time order).
+
+        At most :data:`MAX_SIM_EVENTS_PER_CALL` events: after a stall the vehicle's clock
+        lags and catches up over the next calls (the flight and the onboard log stay exact).
+        """
+        self._drop_missed_telemetry(sim_now)
+        for _ in range(MAX_SIM_EVENTS_PER_CALL):
             t = self.next_sim_event()
             if t > sim_now:
                 break
@@ -278,8 +312,14 @@ class Vehicle(OffboardMixin, CommandsMixin, SafetyMixin, MessagesMixin):
                 self._record(t)
             for name, s in self.streams.items():
                 if s.next_t <= t + 1e-9:
-                    out.append(self._telemetry(name))
+                    if self.budget.take(wall_now):
+                        out.append(self._telemetry(name))
+                    else:
+                        self.stats["telemetry_shed"] += 1
                     s.k += 1
+        else:  # the event cap: the rest next call
+            self.stats["lagging"] += 1
+            return
         self._advance_to(sim_now, out)
 
     def _servers(self):
@@ -393,7 +433,7 @@ class Vehicle(OffboardMixin, CommandsMixin, SafetyMixin, MessagesMixin):
     def receive(self, msg, sim_now: float, wall_now: float) -> list:
         """Handle one decoded message at ``sim_now``; returns the replies.  Never raises."""
         out: list = []
-        self._run_until(sim_now, out)
+        self._run_until(sim_now, wall_now, out)
         self.stats["received"] += 1
         try:
             out += self._dispatch(msg, wall_now)
@@ -441,10 +481,7 @@ class Vehicle(OffboardMixin, CommandsMixin, SafetyMixin, MessagesMixin):
                 self._set_mode(mode, extra)
             return extra
         if t == "REQUEST_DATA_STREAM":  # legacy (ArduPilot GCSs): position streams on at the requested rate
-            if msg.start_stop and msg.req_message_rate > 0:
-                for name in STREAMABLE:
-                    self._set_interval(name, 1.0 / msg.req_message_rate)
-            return []
+            return self._on_request_data_stream(msg)
         if t == "TIMESYNC" and msg.tc1 == 0:  # reply with the vehicle's own clock (simulated ns since boot)
             return [self.m.MAVLink_timesync_message(int(round(self._sim_now * 1e9)), msg.ts1)]
         self.stats["ignored"] += 1

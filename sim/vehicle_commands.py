@@ -23,7 +23,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from . import multirotor as mr
 from .kinematics import FlightState, compile_route
 from .modes import HOLD, MISSION, OFFBOARD
-from .vehicle_messages import _REQUESTABLE, STREAMABLE, _Stream
+from .vehicle_messages import _REQUESTABLE, STREAMABLE, _Stream, clamp_interval
 
 __all__ = ["CommandsMixin", "ARM_FORCE_MAGIC", "PARAM_RULES"]
 
@@ -184,6 +184,9 @@ class CommandsMixin:
         return self.m.MAV_RESULT_ACCEPTED
 
     def _cmd_set_interval(self, p, extra) -> int:
+        """PX4's answer: any interval > 0 is ACCEPTED and served as fast as the limits allow
+        (:func:`sim.vehicle_messages.clamp_interval`); a MESSAGE_INTERVAL after the ACK then says
+        what is in effect.  -1 = off, 0 = SIM_TLM_HZ; any other negative value is DENIED."""
         msg_id, interval_us = int(p[0]), p[1]
         name = next((n for n, i in STREAMABLE.items() if i == msg_id), None)
         if name is None:
@@ -193,10 +196,20 @@ class CommandsMixin:
         elif interval_us == 0:
             self._set_interval(name, 1.0 / self.params["SIM_TLM_HZ"], custom=False)
         elif interval_us > 0:
-            self._set_interval(name, max(interval_us * 1e-6, 1e-3))
+            got = self._set_interval(name, interval_us * 1e-6)
+            if abs(got * 1e6 - interval_us) >= 0.5:  # clamped: say so
+                extra.append(self.m.MAVLink_message_interval_message(msg_id, _interval_us(got)))
         else:
             return self.m.MAV_RESULT_DENIED
         return self.m.MAV_RESULT_ACCEPTED
+
+    def _on_request_data_stream(self, msg) -> list:
+        """REQUEST_DATA_STREAM (legacy, no reply): start_stop 1 turns both position streams on at
+        ``req_message_rate`` Hz of simulated time, clamped like SET_MESSAGE_INTERVAL."""
+        if msg.start_stop and msg.req_message_rate > 0:
+            for name in STREAMABLE:
+                self._set_interval(name, 1.0 / msg.req_message_rate)
+        return []
 
     def _cmd_get_interval(self, p, extra) -> int:
         msg_id = int(p[0])
@@ -204,11 +217,23 @@ class CommandsMixin:
         if name is None:
             return self.m.MAV_RESULT_UNSUPPORTED
         s = self.streams[name]
-        extra.append(self.m.MAVLink_message_interval_message(msg_id, -1 if s.interval_s is None else int(round(s.interval_s * 1e6))))
+        extra.append(self.m.MAVLink_message_interval_message(msg_id, -1 if s.interval_s is None else _interval_us(s.interval_s)))
         return self.m.MAV_RESULT_ACCEPTED
 
-    def _set_interval(self, name: str, interval_s: float | None, custom: bool = True) -> None:
+    def _set_interval(self, name: str, interval_s: float | None, custom: bool = True) -> float | None:
+        """Set a stream's interval (None = off), clamped to the rate limits; returns the interval in effect."""
+        if interval_s is not None:
+            interval_s = clamp_interval(interval_s, self.cfg.speedup)
         self.streams[name] = _Stream.starting_at(self._sim_now + 1e-9, interval_s, custom)
+        return interval_s
+
+    def set_speedup(self, speedup: float) -> None:
+        """The clock runs at ``speedup`` (the endpoint's): re-apply the wall-clock stream limits."""
+        self.cfg = replace(self.cfg, speedup=float(speedup))
+        for name, s in list(self.streams.items()):
+            if s.custom and s.interval_s is not None:
+                self._set_interval(name, s.interval_s)
+        self._params_changed()
 
     def _params_changed(self) -> None:
         self._mrp = mr.MultirotorParams.from_params(self.params)
@@ -225,10 +250,10 @@ class CommandsMixin:
             else:
                 self.flight = replace(mr.RotorState.from_flight(fl), active=fl.active, hold_left_s=fl.hold_left_s)
             self._dynamics = dyn
-        hz = self.params["SIM_TLM_HZ"]
+        interval_s = clamp_interval(1.0 / self.params["SIM_TLM_HZ"], self.cfg.speedup)
         for name, s in self.streams.items():
-            if not s.custom and s.interval_s != 1.0 / hz:
-                self._set_interval(name, 1.0 / hz, custom=False)
+            if not s.custom and s.interval_s != interval_s:
+                self._set_interval(name, interval_s, custom=False)
 
     # ------------------------------------------------------------------ mission storage (called by sim.services)
     def store_mission(self, items) -> None:
@@ -289,6 +314,11 @@ class _Positioned:
         return getattr(self.item, name)
 
 
+
+
+def _interval_us(interval_s: float) -> int:
+    """MESSAGE_INTERVAL's int32 microseconds (simulated time)."""
+    return int(min(round(interval_s * 1e6), 2 ** 31 - 1))
 
 
 def _params_ok(cmd: int, p) -> bool:

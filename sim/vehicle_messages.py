@@ -3,10 +3,24 @@
 :class:`MessagesMixin` is mixed into :class:`sim.vehicle.Vehicle` and reads its state
 (mode, armed, flight, items, origin, clocks); it never changes it.  ``STREAMABLE`` and
 ``_Stream`` describe the simulated-time position streams (SET_MESSAGE_INTERVAL), and
-``_REQUESTABLE`` the messages REQUEST_MESSAGE can produce.  ``position_global`` converts
+``_REQUESTABLE`` the messages REQUEST_MESSAGE can produce; :func:`clamp_interval` and
+:class:`TelemetryBudget` keep every stream within its wall-clock limits (below).  ``position_global`` converts
 the local-level position to degE7 and altitudes with :class:`sim.local_frame.LocalFrame`
 (scalar pure math, the telemetry hot path).  ``_status`` sends a STATUSTEXT, in MAVLink 2
 chunks (``id``/``chunk_seq``) when the text is longer than one message's 50 characters.
+
+**Rate limits, in wall-clock terms** (a stream's simulated rate x the speedup is what the
+machine and the link carry; docs/sim.md "Rate limits"):
+
+* each stream at most :data:`STREAM_MAX_WALL_HZ` (50 Hz, ArduPilot's SRn_POSITION range)
+  and never faster than 1 ms of simulated time: whatever asks for a rate (SET_MESSAGE_INTERVAL,
+  REQUEST_DATA_STREAM, SIM_TLM_HZ) gets the smallest whole multiple of the interval it asked
+  for that meets both (:func:`clamp_interval`; a stream on slot times stays on them);
+* all streams together at most :data:`TLM_BUDGET_WALL_HZ` (200) messages per wall second, a
+  token bucket with :data:`TLM_BURST` tokens (:class:`TelemetryBudget`): a stream instant
+  without a token is shed (counted), heartbeats and replies never wait for one;
+* instants more than :data:`TLM_CATCHUP_WALL_S` of wall time behind (a stalled machine, a
+  clock jump) are dropped, not sent late (``_drop_missed_telemetry``).
 """
 
 from __future__ import annotations
@@ -16,7 +30,8 @@ from dataclasses import dataclass
 
 from .modes import MISSION
 
-__all__ = ["MessagesMixin", "STREAMABLE"]
+__all__ = ["MessagesMixin", "STREAMABLE", "STREAM_MAX_WALL_HZ", "TLM_BUDGET_WALL_HZ", "TLM_BURST",
+           "TLM_CATCHUP_WALL_S", "MIN_INTERVAL_SIM_S", "clamp_interval", "TelemetryBudget"]
 
 # messages whose interval SET_MESSAGE_INTERVAL may change (simulated-time streams)
 STREAMABLE = {"GLOBAL_POSITION_INT": 33, "LOCAL_POSITION_NED": 32}
@@ -25,6 +40,50 @@ _REQUESTABLE = {0: "HEARTBEAT", 1: "SYS_STATUS", 32: "LOCAL_POSITION_NED", 33: "
                 42: "MISSION_CURRENT", 148: "AUTOPILOT_VERSION", 162: "FENCE_STATUS", 242: "HOME_POSITION",
                 245: "EXTENDED_SYS_STATE"}
 STATUSTEXT_LEN = 50  # characters in one STATUSTEXT
+STREAM_MAX_WALL_HZ = 50.0  # per stream, messages per wall second
+MIN_INTERVAL_SIM_S = 1e-3  # per stream, simulated time (time_boot_ms resolution)
+TLM_BUDGET_WALL_HZ = 200.0  # all streams together, messages per wall second
+TLM_CATCHUP_WALL_S = 0.25  # stream instants further behind than this (wall time) are dropped
+TLM_BURST = TLM_BUDGET_WALL_HZ * TLM_CATCHUP_WALL_S  # token-bucket depth (messages)
+
+
+def clamp_interval(interval_s: float, speedup: float) -> float:
+    """The stream interval in effect [s, simulated] for a requested ``interval_s`` at ``speedup``.
+
+    The smallest whole multiple of ``interval_s`` that is at least ``speedup /
+    STREAM_MAX_WALL_HZ`` (50 Hz of wall time) and :data:`MIN_INTERVAL_SIM_S`; ``interval_s``
+    itself when it already is.  A multiple, so samples on a slot-time grid stay on it.
+    """
+    floor = max(MIN_INTERVAL_SIM_S, float(speedup) / STREAM_MAX_WALL_HZ)
+    if interval_s >= floor * (1.0 - 1e-9):
+        return float(interval_s)
+    return interval_s * math.ceil(floor / interval_s - 1e-9)
+
+
+@dataclass
+class TelemetryBudget:
+    """A token bucket over wall time: :data:`TLM_BUDGET_WALL_HZ` tokens per second, at most :data:`TLM_BURST`.
+
+    ``take(wall_now)`` spends one token (True) or sheds (False, counted in ``shed``).  Wall
+    time running backwards (made-up clocks) adds nothing.
+    """
+
+    rate_hz: float = TLM_BUDGET_WALL_HZ
+    burst: float = TLM_BURST
+    tokens: float = TLM_BURST
+    wall_s: float | None = None
+    shed: int = 0
+
+    def take(self, wall_now: float) -> bool:
+        if self.wall_s is None or wall_now > self.wall_s:
+            if self.wall_s is not None:
+                self.tokens = min(self.burst, self.tokens + (wall_now - self.wall_s) * self.rate_hz)
+            self.wall_s = wall_now
+        if self.tokens >= 1.0:
+            self.tokens -= 1.0
+            return True
+        self.shed += 1
+        return False
 
 
 @dataclass
@@ -49,6 +108,15 @@ class _Stream:
 
 class MessagesMixin:
     """The message builders of :class:`sim.vehicle.Vehicle` (module docstring)."""
+
+    def _drop_missed_telemetry(self, sim_now: float) -> None:
+        """Skip stream instants more than TLM_CATCHUP_WALL_S of wall time behind ``sim_now`` (never sent late)."""
+        horizon = sim_now - TLM_CATCHUP_WALL_S * self.cfg.speedup
+        for s in self.streams.values():
+            if s.interval_s is not None and s.next_t < horizon:
+                k = math.ceil(horizon / s.interval_s - 1e-9)
+                self.stats["telemetry_dropped"] += k - s.k
+                s.k = k
 
     def position_global(self):
         """(lat_e7, lon_e7, alt_msl_m, alt_rel_m) of the current position.
