@@ -152,6 +152,8 @@ def _params(pairs) -> dict:
 
 def cmd_vehicle(args: argparse.Namespace) -> int:
     import math
+    import os
+    import signal
 
     from mavlink_bridge import dialect
     from mavlink_bridge.signing import resolve_key
@@ -185,11 +187,20 @@ def cmd_vehicle(args: argparse.Namespace) -> int:
     clock_now = (time.monotonic() - epoch) * args.speedup
     vehicle = Vehicle(cfg, dialect.load(), sim_now=clock_now, wall_now=time.monotonic())
     try:
-        run_endpoint(vehicle, EndpointOptions(args.connect, args.speedup, epoch, key),
-                     ready=lambda conn: print(f"vehicle {args.sysid} ready on {args.connect}", file=sys.stderr, flush=True))
+        def ready(conn):
+            print(f"vehicle {args.sysid} ready on {args.connect}", file=sys.stderr, flush=True)
+
+        counters = run_endpoint(vehicle, EndpointOptions(args.connect, args.speedup, epoch, key), ready=ready)
     except (OSError, ValueError, OverflowError) as e:
         raise A2GError(f"--connect: got {args.connect!r}; allowed: an address this machine can open "
                        f"({getattr(e, 'strerror', None) or e})") from None
+    if counters.get("signal") == signal.SIGTERM:
+        # the loop has stopped and closed its socket: skip the interpreter's teardown (~0.3 s freeing the
+        # generated MAVLink modules, longer on a loaded machine) so a SIGTERM'ed vehicle is gone at once
+        logging.shutdown()
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(0)
     return 0
 
 

@@ -152,14 +152,16 @@ def _is_stream(conn) -> bool:
 def run_endpoint(vehicle, opts: EndpointOptions, stop: threading.Event | None = None, ready=None) -> dict:
     """Serve ``vehicle`` on ``opts.connect`` until ``stop`` is set (or SIGTERM/SIGINT in the main thread).
 
-    Returns the counters (datagrams, messages, bad, send errors, peers).  ``ready(conn)`` is
-    called once the socket is open.  The vehicle's stream limits follow ``opts.speedup``.
+    Returns the counters (datagrams, messages, bad, send errors, peers; ``signal``: the signal
+    that stopped it, if one did).  ``ready(conn)`` is called once the socket is open.  The
+    vehicle's stream limits follow ``opts.speedup`` (:meth:`sim.vehicle.Vehicle.set_speedup`).
     """
     from mavlink_bridge import dialect
     from mavlink_bridge.signing import VEHICLE_ALLOW_UNSIGNED, Signing
 
     stop = stop or threading.Event()
-    restore = _install_stop_signals(stop) if threading.current_thread() is threading.main_thread() else None
+    received: list = []  # signals that stopped the loop
+    restore = _install_stop_signals(stop, received) if threading.current_thread() is threading.main_thread() else None
     cfg = vehicle.cfg
     signing = Signing(opts.signing_key, 0, VEHICLE_ALLOW_UNSIGNED) if opts.signing_key else None
     mav = dialect.codec(cfg.sysid, cfg.compid, signing, None)
@@ -185,6 +187,8 @@ def run_endpoint(vehicle, opts: EndpointOptions, stop: threading.Event | None = 
                 pass
         if restore:
             restore()
+        if received:
+            counters["signal"] = received[0]
         log.info("vehicle sysid %d stopped: %s", cfg.sysid, counters)
     return counters
 
@@ -225,10 +229,11 @@ def _serve(vehicle, link, clock: SimClock, stop: threading.Event, signed: bool) 
                 continue
             if addr is not None and (not signed or any(_signed(m) for m in good)):
                 link.peers.heard(addr, wall)
-            link.broadcast(vehicle.advance(sim, wall), wall)  # what fell due goes to the peers, not the sender
+            if not vehicle.behind:  # catching up is tick's job: one bounded chunk per pass, not one per datagram
+                link.broadcast(vehicle.advance(sim, wall), wall)  # what fell due goes to the peers, not the sender
             for msg in good:
                 counters["messages"] += 1
-                link.reply(vehicle.receive(msg, sim, wall), addr)
+                link.reply(vehicle.receive(msg, vehicle.sim_now, wall), addr)
 
 
 def _signed(msg) -> bool:
@@ -314,12 +319,14 @@ class _Link:
                     log.debug("send %s failed: %s", msg.get_type(), e)
 
 
-def _install_stop_signals(stop: threading.Event):
-    """SIGTERM/SIGINT set ``stop`` and arm a :data:`STOP_GRACE_S` watchdog; returns the restorer."""
+def _install_stop_signals(stop: threading.Event, received: list):
+    """SIGTERM/SIGINT set ``stop``, are appended to ``received`` and arm a :data:`STOP_GRACE_S` watchdog;
+    returns the restorer."""
     timers: list = []
 
     def on_signal(signum, _frame):
         stop.set()
+        received.append(signum)
         if not timers:
             t = threading.Timer(STOP_GRACE_S, _force_exit, args=(signum,))
             t.daemon = True

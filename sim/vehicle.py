@@ -26,10 +26,9 @@ controller, braking hold).  Changing it mid-flight keeps position and velocity.
 **Offboard** (mode behaviour ``offboard``: PX4 OFFBOARD, ArduPilot GUIDED): setpoints,
 the PX4 stream rule and the loss failsafes are in :mod:`sim.vehicle_offboard`.
 
-**Rate limits** (:mod:`sim.vehicle_messages`): every stream at most 50 Hz of wall time, all
-together at most 200 messages per wall second (shed beyond), stream instants that fell
-behind are dropped; one ``tick``/``receive`` handles at most :data:`MAX_SIM_EVENTS_PER_CALL`
-simulated-time events.  The 1 Hz heartbeat group is never shed and comes first.
+**Rate limits** (:mod:`sim.vehicle_messages`): a stream at most 50 Hz of wall time, all at most
+200 messages per wall second, late instants dropped; a call handles at most
+:data:`MAX_SIM_EVENTS_PER_CALL` events.  The 1 Hz heartbeat group is never shed and comes first.
 
 **TIMESYNC**: a request (tc1 = 0) is answered with tc1 = the vehicle's own clock (simulated
 time since boot, ns) and ts1 echoed, so a ground station aligns its reference time with the
@@ -59,9 +58,8 @@ and work on the same attributes (plain methods, no state of their own):
   mission start, stream intervals, parameter changes and mission/table storage;
 * :class:`sim.vehicle_safety.SafetyMixin`: mission feasibility at start (MIS_DIST_1WP, the
   geofence), the ground (never below it; a hard contact is a crash) and the geofence;
-* :class:`sim.vehicle_messages.MessagesMixin`: the messages the vehicle builds
-  (HEARTBEAT, telemetry, MISSION_CURRENT, FENCE_STATUS, chunked STATUSTEXT, ...) and the
-  fast local -> global conversion.
+* :class:`sim.vehicle_messages.MessagesMixin`: the messages the vehicle builds (HEARTBEAT,
+  telemetry, STATUSTEXT, ...), the stream-rate limits and the fast local -> global conversion.
 """
 
 from __future__ import annotations
@@ -92,7 +90,7 @@ HOME_PERIOD_S = 5.0  # wall
 LOG_PERIOD_S = 0.02  # onboard log grid (50 Hz, simulated time)
 LOG_ID = 1  # the boot log; each arming starts log LOG_ID + k
 LOGS_KEPT = 8  # finished logs offered besides the current one (older ones are dropped)
-MAX_SIM_EVENTS_PER_CALL = 5000  # simulated-time events one tick/receive handles; the rest next call
+MAX_SIM_EVENTS_PER_CALL = 2000  # simulated-time events one tick/receive handles; the rest next call
 
 
 @dataclass(frozen=True)
@@ -189,11 +187,11 @@ class Vehicle(OffboardMixin, CommandsMixin, SafetyMixin, MessagesMixin):
         self._old_logs: list[tuple[int, bytes]] = []  # finished logs (id, bytes), oldest first
         self.log_server = self.protocols.log
         self._log_start_s = math.ceil(sim_now / LOG_PERIOD_S - 1e-9) * LOG_PERIOD_S
-        hz = self.params["SIM_TLM_HZ"]
-        self.streams = {name: _Stream.starting_at(sim_now, clamp_interval(1.0 / hz, config.speedup)) for name in STREAMABLE}
+        interval_s = clamp_interval(1.0 / self.params["SIM_TLM_HZ"], config.speedup)
+        self.streams = {name: _Stream.starting_at(sim_now, interval_s) for name in STREAMABLE}
         self.budget = TelemetryBudget()  # all streams together, wall time (sim.vehicle_messages)
         self._next_wall = {"heartbeat": wall_now, "home": wall_now}
-        self._sim_now = sim_now
+        self._sim_now = self._sim_target = sim_now
         self._gcs: tuple[int, int] | None = None
 
     # ------------------------------------------------------------------ state queries
@@ -209,6 +207,11 @@ class Vehicle(OffboardMixin, CommandsMixin, SafetyMixin, MessagesMixin):
     @property
     def sim_now(self) -> float:
         return self._sim_now
+
+    @property
+    def behind(self) -> bool:
+        """The event cap left the vehicle's clock behind the latest time it was given (catching up)."""
+        return self._sim_now < self._sim_target - 1e-9
 
     @property
     def limits(self) -> Limits:
@@ -282,11 +285,8 @@ class Vehicle(OffboardMixin, CommandsMixin, SafetyMixin, MessagesMixin):
         return out
 
     def advance(self, sim_now: float, wall_now: float) -> list:
-        """Fly to ``sim_now`` and return what fell due on the way (telemetry, mission events); no wall-clock work.
-
-        The endpoint calls it before :meth:`receive`, so that the replies ``receive`` returns
-        are replies only (they go to the requester, the rest to every live peer).
-        """
+        """Fly to ``sim_now``; what fell due on the way (telemetry, mission events; no wall-clock work).
+        Before ``receive(msg, self.sim_now, ...)`` it leaves ``receive`` returning the replies only."""
         out: list = []
         self._run_until(sim_now, wall_now, out)
         return out
@@ -295,8 +295,9 @@ class Vehicle(OffboardMixin, CommandsMixin, SafetyMixin, MessagesMixin):
         """Fly to ``sim_now``, stopping exactly at every simulated-time event on the way (in time order).
 
         At most :data:`MAX_SIM_EVENTS_PER_CALL` events: after a stall the vehicle's clock
-        lags and catches up over the next calls (the flight and the onboard log stay exact).
+        lags (:attr:`behind`) and catches up over the next calls (flight and onboard log stay exact).
         """
+        self._sim_target = max(self._sim_target, sim_now)
         self._drop_missed_telemetry(sim_now)
         for _ in range(MAX_SIM_EVENTS_PER_CALL):
             t = self.next_sim_event()

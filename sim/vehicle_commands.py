@@ -217,7 +217,8 @@ class CommandsMixin:
         if name is None:
             return self.m.MAV_RESULT_UNSUPPORTED
         s = self.streams[name]
-        extra.append(self.m.MAVLink_message_interval_message(msg_id, -1 if s.interval_s is None else _interval_us(s.interval_s)))
+        us = -1 if s.interval_s is None else _interval_us(s.interval_s)
+        extra.append(self.m.MAVLink_message_interval_message(msg_id, us))
         return self.m.MAV_RESULT_ACCEPTED
 
     def _set_interval(self, name: str, interval_s: float | None, custom: bool = True) -> float | None:
