@@ -12,7 +12,7 @@ second (so it is a peer), then:
 * ``tlm200``: the vehicle started with ``--telemetry-hz 200 --speedup 50`` (the documented
   maximum SIM_TLM_HZ at the speedup `run` once used);
 * ``senders``: ``--senders`` distinct loopback addresses (127.0.x.y, one socket each, opened,
-  used for one HEARTBEAT and closed) each send one datagram.
+  used for one HEARTBEAT and closed) each send one datagram, paced (250 per 10 ms).
 
 After a 1 s settle it measures, over ``--seconds`` of wall time: the vehicle's CPU seconds per
 second (``/proc/PID/stat`` utime + stime), its resident memory at the end (``VmRSS``), and
@@ -100,7 +100,11 @@ def _drain(sock, m, dialect, counts: dict) -> None:
 
 
 def _senders(n: int, frame: bytes, dest) -> None:
+    """One datagram from each of ``n`` addresses, 250 at a time with 10 ms pauses (so the vehicle's
+    socket buffer, a few hundred datagrams, does not drop most of them)."""
     for i in range(n):
+        if i and i % 250 == 0:
+            time.sleep(0.01)
         s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             s.bind((f"127.0.{1 + i // 250}.{2 + i % 250}", 0))

@@ -79,7 +79,8 @@ PARAMS: tuple[ParamDef, ...] = (
     ParamDef("SIM_START_T", 0.0, 0.0, 1.0e7, "s", "simulated time (since boot) at which MISSION_START takes "
              "effect; 0 or a time already past = at once.  Also t0 of the beam-slot clock in OFFBOARD/GUIDED"),
     ParamDef("SIM_TLM_HZ", 10.0, 0.1, 200.0, "Hz", "rate of the position streams in simulated time "
-             "(GLOBAL_POSITION_INT, LOCAL_POSITION_NED; SET_MESSAGE_INTERVAL overrides per message)"),
+             "(GLOBAL_POSITION_INT, LOCAL_POSITION_NED; SET_MESSAGE_INTERVAL overrides per message); served at most "
+             "at 50 Hz of wall time per stream (every k-th instant, see Rate limits)"),
     ParamDef("MPC_LAND_SPEED", 0.7, 0.1, 10.0, "m/s", "descent speed of a landing (NAV_LAND, NAV_RETURN_TO_LAUNCH): "
              "the ideal model slows its straight leg so the descent is at most this, the multirotor descends at "
              "min(this, MPC_Z_V_AUTO_DN); PX4 default"),
