@@ -155,6 +155,10 @@ def _params(pairs) -> dict:
 
 
 def cmd_vehicle(args: argparse.Namespace) -> int:
+    import math
+    import os
+    import signal
+
     from mavlink_bridge import dialect
     from mavlink_bridge.signing import resolve_key
 
@@ -167,8 +171,8 @@ def cmd_vehicle(args: argparse.Namespace) -> int:
     if not 1 <= args.sysid <= 254:
         raise A2GError(f"--sysid: got {args.sysid}; allowed: 1..254")
     check_connect(args.connect)
-    if not args.speedup > 0:
-        raise A2GError(f"--speedup: got {args.speedup}; allowed: > 0")
+    if not (math.isfinite(args.speedup) and args.speedup > 0):
+        raise A2GError(f"--speedup: got {args.speedup}; allowed: a finite number > 0")
     params = _params(args.param)
     if args.telemetry_hz is not None:
         params["SIM_TLM_HZ"] = args.telemetry_hz
@@ -181,20 +185,29 @@ def cmd_vehicle(args: argparse.Namespace) -> int:
     state = _signing_state(args, key)
     lat, lon, alt = args.home
     cfg = VehicleConfig(sysid=args.sysid, autopilot=args.autopilot, home_lat_deg=lat, home_lon_deg=lon, home_alt_m=alt,
-                        start_enu_m=args.start, home_at_seq0=args.home_at_seq0, params=params)
+                        start_enu_m=args.start, home_at_seq0=args.home_at_seq0, params=params, speedup=args.speedup)
     import time
 
     epoch = time.monotonic() if args.clock_epoch is None else args.clock_epoch
     clock_now = (time.monotonic() - epoch) * args.speedup
     vehicle = Vehicle(cfg, dialect.load(), sim_now=clock_now, wall_now=time.monotonic())
     try:
-        run_endpoint(vehicle, EndpointOptions(args.connect, args.speedup, epoch, key, state),
-                     ready=lambda conn: print(f"vehicle {args.sysid} ready on {args.connect}", file=sys.stderr, flush=True))
+        def ready(conn):
+            print(f"vehicle {args.sysid} ready on {args.connect}", file=sys.stderr, flush=True)
+
+        counters = run_endpoint(vehicle, EndpointOptions(args.connect, args.speedup, epoch, key, state), ready=ready)
     except A2GError:  # e.g. a signing state file that cannot be written (SigningError is also a ValueError)
         raise
     except (OSError, ValueError, OverflowError) as e:
         raise A2GError(f"--connect: got {args.connect!r}; allowed: an address this machine can open "
                        f"({getattr(e, 'strerror', None) or e})") from None
+    if counters.get("signal") == signal.SIGTERM:
+        # the loop has stopped and closed its socket: skip the interpreter's teardown (~0.3 s freeing the
+        # generated MAVLink modules, longer on a loaded machine) so a SIGTERM'ed vehicle is gone at once
+        logging.shutdown()
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(0)
     return 0
 
 
