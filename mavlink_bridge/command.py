@@ -7,17 +7,25 @@ transfers.  A lost command or ACK is repeated after ``timeouts.default_s`` with 
 ``confirmation`` field incremented, at most ``timeouts.retries`` times; MAV_RESULT_IN_PROGRESS
 keeps waiting.  Helpers build the usual commands (arm, mission start, set mode).
 :class:`ParamSetOp` is the same request/reply pattern for PARAM_SET -> PARAM_VALUE.
+
+On a measured link (an :class:`~mavlink_bridge.transfer_results.RttEstimator` bound by
+:class:`~mavlink_bridge.link.GroundStation`) a :class:`RequestOp` repeats its request after the
+estimator's RTO (at most ``default_s``) instead of ``default_s``, gives up only after
+``retries`` retries *and* the spec's budget, (retries + 1) x ``default_s``, and times the
+first reply to a request sent once (Karn's rule); before the first sample it runs the spec's
+timers exactly.
 """
 
 from __future__ import annotations
 
 import enum
+import functools
 import struct
 
 from planner.errors import A2GError
 
 from . import dialect
-from .transfer_results import GCS_COMPID, GCS_SYSID, NOTHING, Outcome, Output, Result, Timeouts
+from .transfer_results import GCS_COMPID, GCS_SYSID, NOTHING, Outcome, Output, Result, RttEstimator, Timeouts
 
 __all__ = ["CommandResult", "CommandError", "RequestOp", "CommandClient", "ParamSetOp", "convert_result", "arm_op", "mission_start_op",
            "MAV_RESULT_NAMES"]
@@ -65,6 +73,11 @@ class RequestOp:
     Subclasses give ``_msg()`` (the request, rebuilt on every repeat), ``label``, ``step``
     (what is awaited, for the error message) and ``receive``; the request is repeated after
     ``timeouts.default_s`` at most ``timeouts.retries`` times, then the op ends with TIMEOUT.
+
+    RTT (see the module doc): :meth:`bind_rtt` attaches the link's estimator to ops that use this
+    class's retry loop (subclasses with their own ``tick``, the log transfers, keep their timers).
+    The first message a subclass's ``receive`` marks as heard is the reply to the request: it is
+    timed when the request went out once (``receive`` is wrapped for that, see ``__init_subclass__``).
     """
 
     step = "waiting for a reply"
@@ -76,21 +89,63 @@ class RequestOp:
         self.retries = 0
         self.heard = False
         self.outcome: Outcome | None = None
+        self.rtt: RttEstimator | None = None
         self._started = False
+        self._sent_at = 0.0  # first send of the request
+        self._since = 0.0  # start of the spec's budget: the first send, or the last MAV_RESULT_IN_PROGRESS
+        self._timed = False  # the reply has been timed (or could not be)
         self._m = dialect.load()
+
+    def __init_subclass__(cls, **kw):
+        super().__init_subclass__(**kw)
+        inner = cls.__dict__.get("receive")
+        if inner is None or getattr(inner, "_times_reply", False):
+            return
+
+        @functools.wraps(inner)
+        def receive(self, msg, now):
+            out = inner(self, msg, now)
+            self._time_reply(now)
+            return out
+
+        receive._times_reply = True
+        cls.receive = receive
 
     @property
     def done(self) -> bool:
         return self.outcome is not None
 
+    def bind_rtt(self, rtt: RttEstimator | None) -> None:
+        """Time this op with the link's estimator (only ops that use RequestOp's own retry loop)."""
+        if type(self).tick is RequestOp.tick:
+            self.rtt = rtt
+
     def _msg(self):  # pragma: no cover - abstract
         raise NotImplementedError
+
+    # --- timing ---------------------------------------------------------------------------------
+    @property
+    def _measured(self) -> bool:
+        return self.rtt is not None and self.rtt.known
+
+    def _request_wait_s(self) -> float:
+        if not self._measured:
+            return self.timeouts.default_s
+        return self.rtt.rto(self.timeouts.default_s, self.retries - self.timeouts.retries)
+
+    def _time_reply(self, now: float) -> None:
+        """Karn's rule: the first reply is a sample only if the request went out once."""
+        if self.heard and not self._timed and self._started:
+            self._timed = True
+            if self.retries == 0 and self.rtt is not None:
+                self.rtt.sample(now - self._sent_at)
 
     def start(self, now: float) -> Output:
         if self._started:
             return NOTHING
         self._started = True
-        self.deadline = now + self.timeouts.default_s
+        self._sent_at = self._since = now
+        self.deadline = now + self._request_wait_s()
         return Output(send=(self._msg(),))
 
     def tick(self, now: float) -> Output:
@@ -98,11 +153,20 @@ class RequestOp:
             return self.start(now)
         if self.done or now < self.deadline:
             return NOTHING
-        if self.retries >= self.timeouts.retries:
-            return self._finish(Result.TIMEOUT, f"gave up after {self.timeouts.retries} retries, "
-                                                f"{self.timeouts.default_s:g} s each")
+        budget = (self.timeouts.retries + 1) * self.timeouts.default_s
+        if self.retries >= self.timeouts.retries and (not self._measured or now >= self._since + budget - 1e-9):
+            if not self._measured:
+                return self._finish(Result.TIMEOUT, f"gave up after {self.timeouts.retries} retries, "
+                                                    f"{self.timeouts.default_s:g} s each")
+            return self._finish(Result.TIMEOUT, f"gave up after {self.retries} retries in {now - self._since:.1f} s "
+                                                f"(timeouts adapted to the link's round trip, the spec's budget "
+                                                f"{budget:g} s)")
         self.retries += 1
-        self.deadline = now + self.timeouts.default_s
+        if self.rtt is not None:
+            self.rtt.retransmitted()
+        self.deadline = now + self._request_wait_s()
+        if self._measured and self.retries >= self.timeouts.retries and now < self._since + budget < self.deadline:
+            self.deadline = self._since + budget  # the last wait ends at the spec's budget
         return Output(send=(self._msg(),))
 
     def _finish(self, result, detail) -> Output:
@@ -139,8 +203,9 @@ class CommandClient(RequestOp):
             return NOTHING
         self.heard = True
         r = int(msg.result)
-        if r == 5:  # in progress
+        if r == 5:  # in progress: the vehicle is working on it, wait the spec's time (and its budget) again
             self.deadline = now + self.timeouts.default_s
+            self._since = now
             return Output(handled=True)
         return self._finish(_FROM_MAV_RESULT.get(r, Result.ERROR), "" if r == 0 else MAV_RESULT_NAMES.get(r, str(r)))
 

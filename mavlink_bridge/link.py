@@ -16,6 +16,12 @@ signs its traffic and we have no key) up to ``attempts`` times in all.  An opera
 vehicle was never heard fails after the spec's budget, (retries + 1) x 1.5 s, with no
 repeat, and the error says what the link saw (nothing at all, rejected signatures, a
 vehicle that signs while we do not).
+
+Each :class:`VehicleLink` measures its round trip (``link.rtt``, an
+:class:`~mavlink_bridge.transfer_results.RttEstimator`; ``None`` = the spec's fixed timers
+always): the station binds it to every operation it starts that can use it (``bind_rtt``),
+so the operations' waits follow the link once it has been measured -- see
+:mod:`.transfer_client` and :mod:`.command`.  It lives as long as the link, across runs.
 """
 
 from __future__ import annotations
@@ -34,6 +40,7 @@ from planner.errors import A2GError
 
 from . import dialect
 from .mission_protocol import GCS_COMPID, GCS_SYSID, Outcome, Result
+from .transfer_results import RttEstimator
 from .signing import timestamp_from_unix
 
 __all__ = ["LinkError", "Endpoint", "parse_connection", "VehicleLink", "JobResult", "GroundStation"]
@@ -207,6 +214,7 @@ class VehicleLink:
         self.transport = _Tcp(self.endpoint) if self.endpoint.kind == "tcp" else _Udp(self.endpoint)
         self.signing = signing
         self.stats = {"sent": 0, "received": 0, "bad": 0, "rejected_signature": 0, "other_source": 0}
+        self.rtt: RttEstimator | None = RttEstimator()  # None: the spec's fixed timers for every operation
         self.heard_target = False  # any valid message from the target system/component so far
         self.target_signs = False  # the target's frames carry signatures
 
@@ -443,10 +451,18 @@ class GroundStation:
         if not st.queue:
             return
         st.factory = st.queue.pop(0)
-        st.op = st.factory()
+        st.op = self._bound(st.factory(), st.link)
         st.attempt = 1
         st.started_at = now
         st.waiting_since = now
+
+    @staticmethod
+    def _bound(op, link: VehicleLink):
+        """``op`` timed by ``link``'s round-trip estimator, if both have one."""
+        bind = getattr(op, "bind_rtt", None)
+        if bind is not None and link.rtt is not None:
+            bind(link.rtt)
+        return op
 
     def _maybe_start(self, st: _LinkState, now: float, handle) -> None:
         if st.link.ready:
@@ -466,7 +482,7 @@ class GroundStation:
         alive = outcome.heard or (link.heard_target and not (link.target_signs and link.signing is None))
         if not outcome.ok and outcome.result in RETRYABLE and alive and st.attempt < attempts:
             st.attempt += 1
-            st.op = st.factory()
+            st.op = self._bound(st.factory(), link)
             st.waiting_since = now
             return
         if outcome.result is Result.TIMEOUT and not outcome.heard:

@@ -26,6 +26,20 @@ so while items are being requested the client only waits; a step times out after
 MISSION_ACK codes map to :class:`~mavlink_bridge.transfer_results.Result`.  When the final
 ACK of an upload is lost, the client repeats the last item, which the vehicle answers with
 that ACK again.
+
+Timing on a measured link (beyond the spec).  Given the link's
+:class:`~mavlink_bridge.transfer_results.RttEstimator` (``rtt=``, or :meth:`bind_rtt`, which
+:class:`~mavlink_bridge.link.GroundStation` calls), every wait is the estimator's RTO, capped
+at the spec's value for that wait (``default_s``; ``item_s`` for item waits and, while items
+are being requested, for the wait for the next request), and the replies to requests sent
+exactly once feed the estimator (Karn's rule).  Before the first sample -- and without an
+estimator -- the machine runs the spec's fixed timers exactly as above.  With a measured
+link two things change: (1) while items are being requested and the next request does not
+come within the RTO, the client repeats the item last requested (the vehicle then either
+gets it or, already holding it, repeats its request at once: :mod:`.transfer_server`); (2)
+a step gives up only after ``retries`` retries *and* the spec's budget for it,
+(retries + 1) x the spec's wait, without progress -- short timeouts retransmit sooner, they
+never give up sooner.
 """
 
 from __future__ import annotations
@@ -35,8 +49,8 @@ import enum
 from . import dialect
 from .transfer_kinds import MISSION, Kind, MissionKind, addressed_to, source_of
 from .transfer_results import (ACCEPTED, CANCELLED, GCS_COMPID, GCS_SYSID, INVALID_SEQUENCE,
-                               MAV_MISSION_RESULT_NAMES, NOTHING, UINT16_MAX, Outcome, Output, Progress, Result,
-                               Timeouts, result_from_ack)
+                               MAV_MISSION_RESULT_NAMES, NOTHING, UINT16_MAX, Exchanges, Outcome, Output, Progress,
+                               Result, RttEstimator, Timeouts, result_from_ack)
 
 __all__ = ["TransferClient"]
 
@@ -64,6 +78,12 @@ _CLIENT_TRANSITIONS = {
     ("set_current", _Step.WAIT_CURRENT): {"command_ack": "_cur_ack", "current": "_cur_current"},
 }
 
+# which of the spec's waits each step uses: "default" (default_s), "item" (item_s), "serve" (waiting for the
+# vehicle's next request: default_s with the spec's timers, the RTO capped at item_s on a measured link)
+_WAIT_KIND = {_Step.SEND_COUNT: "default", _Step.SERVE_ITEMS: "serve", _Step.WAIT_ACK: "default",
+              _Step.WAIT_COUNT: "default", _Step.REQUEST_ITEMS: "item", _Step.WAIT_CLEAR: "default",
+              _Step.WAIT_CURRENT: "default"}
+
 
 class TransferClient:
     """One GCS operation (upload, download, clear, set-current) against one vehicle.
@@ -74,7 +94,7 @@ class TransferClient:
 
     def __init__(self, kind: Kind, operation: str, target: tuple, *, items=(), seq: int = 0, meta=None,
                  source: tuple = (GCS_SYSID, GCS_COMPID), timeouts: Timeouts = Timeouts(),
-                 tolerate_interim_nack: bool = True):
+                 tolerate_interim_nack: bool = True, rtt: RttEstimator | None = None):
         self.kind = kind
         self.operation = operation
         self.target = (int(target[0]), int(target[1]))
@@ -90,6 +110,9 @@ class TransferClient:
         self.retries = 0
         self.heard = False
         self.outcome: Outcome | None = None
+        self.rtt = rtt
+        self._x = Exchanges()
+        self._since = 0.0  # when the current step started or last made progress
         self._m = dialect.load()
         # upload
         self._served: set[int] = set()
@@ -124,6 +147,10 @@ class TransferClient:
     def done(self) -> bool:
         return self.outcome is not None
 
+    def bind_rtt(self, rtt: RttEstimator | None) -> None:
+        """Time this operation with the link's estimator (GroundStation does this for every op it runs)."""
+        self.rtt = rtt
+
     def step_text(self) -> str:
         if self.step is _Step.SERVE_ITEMS:
             return f"serving items ({self._highest + 1}/{len(self.items)} requested)"
@@ -140,14 +167,17 @@ class TransferClient:
             return self._finish(Result.INVALID_INPUT, problem, step="checking the input")
         k, m, t = self.kind, self._m, self.target
         if self.operation == "upload":
-            return self._enter(_Step.SEND_COUNT, now, self.timeouts.default_s,
-                               k.count(m, t, len(self.items), self._checksum, self.meta))
+            self._x.sent("count", now)
+            return self._enter(_Step.SEND_COUNT, now, k.count(m, t, len(self.items), self._checksum, self.meta))
         if self.operation == "download":
-            return self._enter(_Step.WAIT_COUNT, now, self.timeouts.default_s, k.request_list(m, t))
+            self._x.sent("list", now)
+            return self._enter(_Step.WAIT_COUNT, now, k.request_list(m, t))
         if self.operation == "clear":
-            return self._enter(_Step.WAIT_CLEAR, now, self.timeouts.default_s, k.clear(m, t))
+            self._x.sent("clear", now)
+            return self._enter(_Step.WAIT_CLEAR, now, k.clear(m, t))
         if self.operation == "set_current":
-            return self._enter(_Step.WAIT_CURRENT, now, self.timeouts.default_s, self._set_current_msg())
+            self._x.sent("current", now)
+            return self._enter(_Step.WAIT_CURRENT, now, self._set_current_msg())
         raise ValueError(f"unknown operation {self.operation!r}")
 
     def receive(self, msg, now: float) -> Output:
@@ -170,26 +200,36 @@ class TransferClient:
             return self.start(now)
         if self.done or self.deadline is None or now < self.deadline:
             return NOTHING
-        if self.retries >= self.timeouts.retries:
-            wait = self.timeouts.item_s if self.step is _Step.REQUEST_ITEMS else self.timeouts.default_s
-            return self._finish(Result.TIMEOUT, f"gave up after {self.timeouts.retries} retries, "
-                                                f"{wait:g} s each")
+        if self._exhausted(now):
+            return self._finish(Result.TIMEOUT, self._gave_up_text(now))
         self.retries += 1
+        if self.rtt is not None:
+            self.rtt.retransmitted()
         k, m, t = self.kind, self._m, self.target
         if self.step is _Step.SEND_COUNT:
-            return self._rearm(now, self.timeouts.default_s, k.count(m, t, len(self.items), self._checksum, self.meta))
+            self._x.sent("count", now)
+            return self._rearm(now, k.count(m, t, len(self.items), self._checksum, self.meta))
         if self.step is _Step.WAIT_ACK:  # the final ACK may be lost: repeat the last item to get it again
-            return self._rearm(now, self.timeouts.default_s, k.item(m, t, self.items[-1]))
-        if self.step is _Step.SERVE_ITEMS:  # the vehicle drives: only wait
-            return self._rearm(now, self.timeouts.default_s)
+            self._x.sent(("item", len(self.items) - 1), now)
+            return self._rearm(now, k.item(m, t, self.items[-1]))
+        if self.step is _Step.SERVE_ITEMS:
+            if not self._measured:  # the spec: the vehicle drives, only wait
+                return self._rearm(now)
+            # a measured link: repeat the item last requested -- lost, or the vehicle's next request was
+            self._x.sent(("item", self._highest), now)
+            return self._rearm(now, k.item(m, t, self.items[self._highest]))
         if self.step is _Step.WAIT_COUNT:
-            return self._rearm(now, self.timeouts.default_s, k.request_list(m, t))
+            self._x.sent("list", now)
+            return self._rearm(now, k.request_list(m, t))
         if self.step is _Step.REQUEST_ITEMS:
-            return self._rearm(now, self.timeouts.item_s, k.request(m, t, self._next))
+            self._x.sent(("request", self._next), now)
+            return self._rearm(now, k.request(m, t, self._next))
         if self.step is _Step.WAIT_CLEAR:
-            return self._rearm(now, self.timeouts.default_s, k.clear(m, t))
+            self._x.sent("clear", now)
+            return self._rearm(now, k.clear(m, t))
         if self.step is _Step.WAIT_CURRENT:
-            return self._rearm(now, self.timeouts.default_s, self._set_current_msg())
+            self._x.sent("current", now)
+            return self._rearm(now, self._set_current_msg())
         return NOTHING  # pragma: no cover
 
     # --- helpers --------------------------------------------------------------------------------
@@ -229,14 +269,67 @@ class TransferClient:
             return f"seq {self.seq} out of range"
         return ""
 
-    def _enter(self, step, now, wait, *msgs) -> Output:
+    # --- timing -------------------------------------------------------------------------------
+    @property
+    def _measured(self) -> bool:
+        """The link's round trip is known: adaptive waits (else the spec's fixed timers)."""
+        return self.rtt is not None and self.rtt.known
+
+    def _spec_wait(self, step=None) -> float:
+        kind = _WAIT_KIND.get(step or self.step, "default")
+        return self.timeouts.item_s if kind == "item" else self.timeouts.default_s
+
+    def _wait_s(self) -> float:
+        """How long the current step waits for an answer before repeating itself."""
+        if not self._measured:
+            return self._spec_wait()
+        kind = _WAIT_KIND.get(self.step, "default")
+        beyond = self.retries - self.timeouts.retries  # past the spec's count the waits double (a vehicle gone)
+        return self.rtt.rto(self.timeouts.default_s if kind == "default" else self.timeouts.item_s, beyond)
+
+    def _budget_s(self) -> float:
+        return (self.timeouts.retries + 1) * self._spec_wait()
+
+    def _exhausted(self, now: float, retries: int | None = None) -> bool:
+        """Give up?  The spec: after ``retries`` retries.  A measured link: also not before the spec's budget."""
+        r = self.retries if retries is None else retries
+        if r < self.timeouts.retries:
+            return False
+        return not self._measured or now >= self._since + self._budget_s() - 1e-9
+
+    def _gave_up_text(self, now: float) -> str:
+        if not self._measured:
+            return f"gave up after {self.timeouts.retries} retries, {self._spec_wait():g} s each"
+        return (f"gave up after {self.retries} retries in {now - self._since:.1f} s without progress "
+                f"(timeouts adapted to the link's round trip, the spec's budget {self._budget_s():g} s)")
+
+    def _arm(self, now: float) -> None:
+        self.deadline = now + self._wait_s()
+        if self._measured and self.retries >= self.timeouts.retries:  # the last wait ends at the spec's budget
+            end = self._since + self._budget_s()
+            if now < end < self.deadline:
+                self.deadline = end
+
+    def _sampled(self, key, now: float, below_s: float | None = None) -> None:
+        """Time the reply to ``key`` (Karn's rule); ``below_s``: longer round trips are ambiguous too."""
+        rtt = self._x.answered(key, now)
+        if rtt is not None and self.rtt is not None and (below_s is None or rtt < below_s):
+            self.rtt.sample(rtt)
+
+    def _again(self, key) -> None:
+        """A further reply to ``key``: if we had repeated that request, the repeat was spurious."""
+        if self._x.again(key) and self.rtt is not None:
+            self.rtt.spurious()
+
+    def _enter(self, step, now, *msgs) -> Output:
         self.step = step
         self.retries = 0
-        self.deadline = now + wait
+        self._since = now
+        self._arm(now)
         return Output(send=tuple(msgs))
 
-    def _rearm(self, now, wait, *msgs) -> Output:
-        self.deadline = now + wait
+    def _rearm(self, now, *msgs) -> Output:
+        self._arm(now)
         return Output(send=tuple(msgs))
 
     def _finish(self, result: Result, detail: str = "", items=(), checksum=0, step: str | None = None,
@@ -258,16 +351,22 @@ class TransferClient:
                                 send=(cancel,))
         progress = ()
         if seq > self._highest:
+            # the vehicle repeats its request after its own item wait (item_s): a request that comes that late
+            # may be that repeat, not the answer to our message, so it is not timed
+            self._sampled("count" if self._highest < 0 else ("item", self._highest), now, self.timeouts.item_s)
             self._highest = seq
             self.retries = 0
+            self._since = now
             progress = (Progress(self.label, seq + 1, n),)
         else:  # a repeated request counts as a retry (the vehicle lost our item)
+            self._again("count" if seq == 0 else ("item", seq - 1))
             self.retries += 1
-            if self.retries > self.timeouts.retries:
+            if self._exhausted(now, self.retries - 1):
                 return self._finish(Result.TIMEOUT, f"item {seq} requested {self.retries} times")
         self._served.add(seq)
         self.step = _Step.WAIT_ACK if len(self._served) == n else _Step.SERVE_ITEMS
-        self.deadline = now + self.timeouts.default_s
+        self._arm(now)
+        self._x.sent(("item", seq), now)
         # a legacy MISSION_REQUEST is answered with MISSION_ITEM_INT too (spec recommendation)
         return Output(send=(self.kind.item(self._m, self.target, self.items[seq]),), progress=progress)
 
@@ -276,6 +375,7 @@ class TransferClient:
         n = len(self.items)
         if code == ACCEPTED:
             if n == 0 or len(self._served) == n:
+                self._sampled(("item", n - 1) if n else "count", now)
                 bad = self._check_upload_ack(msg)
                 if bad:
                     return self._finish(Result.CRC_MISMATCH, bad)
@@ -294,27 +394,34 @@ class TransferClient:
     # --- download ---------------------------------------------------------------------------
     def _down_count(self, msg, now) -> Output:
         n, checksum, meta = self.kind.count_of(msg)
+        self._sampled("list", now)
         self._count, self._remote_checksum, self.meta = n, checksum, meta
         if n == 0:
             ack = self.kind.ack(self._m, self.target, ACCEPTED, 0, 0)
             return self._finish(Result.SUCCESS, send=(ack,))
         self._next = 0
         self._got = []
-        return self._enter(_Step.REQUEST_ITEMS, now, self.timeouts.item_s, self.kind.request(self._m, self.target, 0))
+        self._x.sent(("request", 0), now)
+        return self._enter(_Step.REQUEST_ITEMS, now, self.kind.request(self._m, self.target, 0))
 
     def _down_item(self, msg, now) -> Output:
         item = self.kind.parse_item(msg)
         seq = self.kind.item_seq(item)
         if seq != self._next:
             if seq > self._next:  # out of order: ask again for the one we need
+                self._x.sent(("request", self._next), now)
                 return Output(send=(self.kind.request(self._m, self.target, self._next),))
+            self._again(("request", seq))
             return NOTHING  # a duplicate of one we already have
+        self._sampled(("request", seq), now)
         self._got.append(item)
         self._next += 1
         self.retries = 0
+        self._since = now
         progress = (Progress(self.label, self._next, self._count),)
         if self._next < self._count:
-            self.deadline = now + self.timeouts.item_s
+            self._arm(now)
+            self._x.sent(("request", self._next), now)
             return Output(send=(self.kind.request(self._m, self.target, self._next),), progress=progress)
         checksum = self.kind.checksum(self._got)
         ack = self.kind.ack(self._m, self.target, ACCEPTED, self._count, checksum)
@@ -335,6 +442,7 @@ class TransferClient:
     # --- clear ------------------------------------------------------------------------------
     def _clear_ack(self, msg, now) -> Output:
         code = self.kind.ack_code(msg)
+        self._sampled("clear", now)
         if code == ACCEPTED:
             return self._finish(Result.SUCCESS)
         return self._finish(result_from_ack(code), f"{self.kind.names['ack']} {MAV_MISSION_RESULT_NAMES.get(code, code)}")
@@ -348,13 +456,15 @@ class TransferClient:
 
     def _cur_ack(self, msg, now) -> Output:
         r = int(msg.result)
+        self._sampled("current", now)  # (not MISSION_CURRENT: the vehicle streams it anyway)
         if r == 0:
             return self._finish(Result.SUCCESS)
         if r == 5:  # MAV_RESULT_IN_PROGRESS
             return NOTHING
         if r == 3 and not self._legacy_current:  # UNSUPPORTED: fall back to MISSION_SET_CURRENT
             self._legacy_current = True
-            return self._rearm(now, self.timeouts.default_s, self._set_current_msg())
+            self._x.sent("current legacy", now)
+            return self._rearm(now, self._set_current_msg())
         result = {1: Result.BUSY, 2: Result.DENIED, 3: Result.UNSUPPORTED, 6: Result.CANCELLED}.get(r, Result.ERROR)
         return self._finish(result, f"COMMAND_ACK result {r}")
 

@@ -19,12 +19,17 @@ The states and the messages each state accepts are a table (``_SERVER_TRANSITION
 Spec rules (mavlink.io/en/services/mission.html): the vehicle drives uploads by
 MISSION_REQUEST_INT; timeouts 1.5 s (0.25 s for item waits) and at most 5 retries per
 step, then the server goes idle and the old plan stays (uploads are atomic); repeated
-requests are answered again; out-of-order items are dropped and the expected one
+requests are answered again, at once; out-of-order items are dropped and the expected one
 re-requested; a request for a seq out of range ends the transfer; a partner other than
 the one in a transfer is answered DENIED; MISSION_REQUEST (legacy) is answered in kind.
 Beyond the spec: after a completed upload the server answers a repeat of the last item
 with the final ACK again (the GCS sends it when that ACK is lost), so a lost final ACK
-does not fail an upload that succeeded.
+does not fail an upload that succeeded.  During an upload, a repeat of the item it received
+last is answered at once with its request for the next one (the GCS repeats that item when
+the request did not reach it) -- unless the repeat comes within ``Timeouts.repeat_guard_s``
+of that request: then it crossed the request or is a copy the link made, and answering it
+would only keep a second request/item pair circulating.  The server's own timers stay the
+spec's (a repeat answered re-arms the item wait, like any request sent; it is no retry).
 """
 
 from __future__ import annotations
@@ -58,6 +63,7 @@ class _Session:
     expected: int = 0
     retries: int = 0
     deadline: float = 0.0
+    requested_at: float = 0.0  # when the request for ``expected`` last went out (uploads)
     buffer: list = field(default_factory=list)
     items: tuple = ()
     checksum: int = 0
@@ -159,6 +165,7 @@ class TransferServer:
                 return self._abort("upload", Result.TIMEOUT, f"no item {s.expected} after {self.timeouts.retries} "
                                                              "retries", send=(ack,))
             s.deadline = now + self.timeouts.item_s
+            s.requested_at = now
             return Output(send=(self.kind.request(self._m, s.partner, s.expected, s.mission_type, s.legacy),))
         if self.state is _S.SENDING:  # the GCS drives a download; give up quietly when it goes silent
             return self._abort("download", Result.TIMEOUT, "the GCS stopped requesting items")
@@ -189,6 +196,7 @@ class TransferServer:
         s = self._s
         if (self.state is _S.RECEIVING and s.count == n and s.mission_type == mtype and s.expected == 0):
             s.deadline = now + self.timeouts.item_s  # our first request was lost: ask again
+            s.requested_at = now
             return Output(send=(self.kind.request(self._m, partner, 0, mtype, s.legacy),))
         self._idle()  # a new upload replaces any transfer in progress with this partner
         if n == 0:
@@ -199,7 +207,7 @@ class TransferServer:
                                                        f"{n} items, at most {self.max_items}", partner),))
         self.state = _S.RECEIVING
         self._s = _Session(partner, mtype, n, legacy=False, deadline=now + self.timeouts.item_s, checksum=checksum,
-                           meta=meta)
+                           meta=meta, requested_at=now)
         self._last_upload = None
         return Output(send=(self.kind.request(self._m, partner, 0, mtype),))
 
@@ -214,8 +222,14 @@ class TransferServer:
         if seq != s.expected:
             if seq > s.expected:  # out of order: drop it, ask again for the one we need
                 s.deadline = now + self.timeouts.item_s
+                s.requested_at = now
                 return Output(send=(self.kind.request(self._m, partner, s.expected, mtype, s.legacy),))
-            return NOTHING  # duplicate of an item we already have
+            if seq == s.expected - 1 and now - s.requested_at >= self.timeouts.repeat_guard_s:
+                # the GCS repeats the item we have: our request for the next one was lost, ask again at once
+                s.deadline = now + self.timeouts.item_s
+                s.requested_at = now
+                return Output(send=(self.kind.request(self._m, partner, s.expected, mtype, s.legacy),))
+            return NOTHING  # a copy, or an older duplicate of an item we already have
         code = self.validate(item)
         if code:
             ack = self.kind.ack(self._m, partner, code, mission_type=mtype)
@@ -226,6 +240,7 @@ class TransferServer:
         s.expected += 1
         s.retries = 0
         s.deadline = now + self.timeouts.item_s
+        s.requested_at = now
         if s.expected < s.count:
             return Output(send=(self.kind.request(self._m, partner, s.expected, mtype, s.legacy),))
         return self._commit(partner, mtype, now)

@@ -201,7 +201,7 @@ def _item(i, items=ITEMS, gcs=(255, 190)):
     return from_gcs(items[i].to_message(M, 1, 1), *gcs)
 
 
-def test_server_drops_out_of_order_items_ignores_duplicates_and_stores_atomically():
+def test_server_drops_out_of_order_items_answers_repeats_and_stores_atomically():
     srv = MissionServer(1, 1)
     srv.replace_items(ITEMS[:2])
     _begin_upload(srv)
@@ -209,10 +209,16 @@ def test_server_drops_out_of_order_items_ignores_duplicates_and_stores_atomicall
     assert out.send[0].seq == 0
     out = srv.receive(_item(0), 0.2)
     assert out.send[0].seq == 1
-    assert srv.receive(_item(0), 0.3).send == ()  # duplicate
+    # a copy within the repeat guard (25 ms) crossed our request: ignored; a later repeat of the item we have
+    # means the GCS did not get our request: asked again at once
+    assert srv.receive(_item(0), 0.2 + 0.5 * T.repeat_guard_s).send == ()
+    (again,) = srv.receive(_item(0), 0.3).send
+    assert again.get_type() == "MISSION_REQUEST_INT" and again.seq == 1
+    srv.receive(_item(1), 0.4)
+    assert srv.receive(_item(0), 0.6).send == ()  # an older duplicate: ignored
     assert srv.items() == ITEMS[:2]  # old plan until the last item arrives
-    for i in range(1, len(ITEMS)):
-        out = srv.receive(_item(i), 0.4 + i * 0.01)
+    for i in range(2, len(ITEMS)):
+        out = srv.receive(_item(i), 0.6 + i * 0.01)
     assert types(out.send) == ["MISSION_ACK"] and out.send[0].type == 0
     (ev,) = out.events
     assert isinstance(ev, Stored) and ev.items == ITEMS and ev.partner == (255, 190)
