@@ -32,10 +32,14 @@ def register(sub) -> None:
     p.add_argument("--home-at-seq0", action=argparse.BooleanOptionalAction, default=None,
                    help="put home at mission seq 0 (ArduPilot) or not (PX4); default: the plan's "
                         "mavlink.home_at_seq0")
-    p.add_argument("--timeout", type=float, default=1.5, metavar="S", help="per-step timeout (default 1.5 s, spec)")
+    p.add_argument("--timeout", type=float, default=1.5, metavar="S",
+                   help="per-step timeout (default 1.5 s, spec): the wait until the link's round trip has been "
+                        "measured, then the upper bound of the adaptive waits (see docs/mavlink.md, 'Lossy links')")
     p.add_argument("--item-timeout", type=float, default=0.25, metavar="S",
-                   help="timeout of item waits (default 0.25 s, spec)")
-    p.add_argument("--retries", type=int, default=5, metavar="N", help="retries per step (default 5, spec)")
+                   help="timeout of item waits (default 0.25 s, spec): the same, for item requests")
+    p.add_argument("--retries", type=int, default=5, metavar="N",
+                   help="retries per step (default 5, spec); on a measured link a step also waits out the spec's "
+                        "budget, (N + 1) x the timeout without progress, before it gives up")
     p.add_argument("--tlog", metavar="FILE", help="append the GCS traffic to this .tlog")
     p.add_argument("--force", action="store_true",
                    help="send a plan the pre-flight gate refuses (separation, speed, acceleration, jerk, geofence, "

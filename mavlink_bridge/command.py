@@ -9,7 +9,9 @@ keeps waiting.  Helpers build the usual commands (arm, mission start, set mode).
 :class:`ParamSetOp` is the same request/reply pattern for PARAM_SET -> PARAM_VALUE.
 
 On a measured link (an :class:`~mavlink_bridge.transfer_results.RttEstimator` bound by
-:class:`~mavlink_bridge.link.GroundStation`) a :class:`RequestOp` repeats its request after the
+:class:`~mavlink_bridge.link.GroundStation`) a :class:`RequestOp` whose reply is immediate
+(:class:`ParamSetOp`, the pre-flight home request; not :class:`CommandClient`, whose ACK
+follows the command's execution) repeats its request after the
 estimator's RTO (at most ``default_s``) instead of ``default_s``, gives up only after
 ``retries`` retries *and* the spec's budget, (retries + 1) x ``default_s``, and times the
 first reply to a request sent once (Karn's rule); before the first sample it runs the spec's
@@ -81,6 +83,7 @@ class RequestOp:
     """
 
     step = "waiting for a reply"
+    times_by_rtt = True  # False: the reply's delay is not the link's (a COMMAND_ACK comes after the command ran)
 
     def __init__(self, target, timeouts: Timeouts):
         self.target = (int(target[0]), int(target[1]))
@@ -91,8 +94,7 @@ class RequestOp:
         self.outcome: Outcome | None = None
         self.rtt: RttEstimator | None = None
         self._started = False
-        self._sent_at = 0.0  # first send of the request
-        self._since = 0.0  # start of the spec's budget: the first send, or the last MAV_RESULT_IN_PROGRESS
+        self._sent_at = 0.0  # first send of the request (also where the spec's budget starts)
         self._timed = False  # the reply has been timed (or could not be)
         self._m = dialect.load()
 
@@ -116,8 +118,9 @@ class RequestOp:
         return self.outcome is not None
 
     def bind_rtt(self, rtt: RttEstimator | None) -> None:
-        """Time this op with the link's estimator (only ops that use RequestOp's own retry loop)."""
-        if type(self).tick is RequestOp.tick:
+        """Time this op with the link's estimator (only ops that use RequestOp's own retry loop and whose
+        reply comes as soon as the request arrives)."""
+        if self.times_by_rtt and type(self).tick is RequestOp.tick:
             self.rtt = rtt
 
     def _msg(self):  # pragma: no cover - abstract
@@ -144,7 +147,7 @@ class RequestOp:
         if self._started:
             return NOTHING
         self._started = True
-        self._sent_at = self._since = now
+        self._sent_at = now
         self.deadline = now + self._request_wait_s()
         return Output(send=(self._msg(),))
 
@@ -154,19 +157,19 @@ class RequestOp:
         if self.done or now < self.deadline:
             return NOTHING
         budget = (self.timeouts.retries + 1) * self.timeouts.default_s
-        if self.retries >= self.timeouts.retries and (not self._measured or now >= self._since + budget - 1e-9):
+        if self.retries >= self.timeouts.retries and (not self._measured or now >= self._sent_at + budget - 1e-9):
             if not self._measured:
                 return self._finish(Result.TIMEOUT, f"gave up after {self.timeouts.retries} retries, "
                                                     f"{self.timeouts.default_s:g} s each")
-            return self._finish(Result.TIMEOUT, f"gave up after {self.retries} retries in {now - self._since:.1f} s "
+            return self._finish(Result.TIMEOUT, f"gave up after {self.retries} retries in {now - self._sent_at:.1f} s "
                                                 f"(timeouts adapted to the link's round trip, the spec's budget "
                                                 f"{budget:g} s)")
         self.retries += 1
         if self.rtt is not None:
             self.rtt.retransmitted()
         self.deadline = now + self._request_wait_s()
-        if self._measured and self.retries >= self.timeouts.retries and now < self._since + budget < self.deadline:
-            self.deadline = self._since + budget  # the last wait ends at the spec's budget
+        if self._measured and self.retries >= self.timeouts.retries and now < self._sent_at + budget < self.deadline:
+            self.deadline = self._sent_at + budget  # the last wait ends at the spec's budget
         return Output(send=(self._msg(),))
 
     def _finish(self, result, detail) -> Output:
@@ -176,9 +179,14 @@ class RequestOp:
 
 
 class CommandClient(RequestOp):
-    """One COMMAND_LONG to one vehicle, until its COMMAND_ACK."""
+    """One COMMAND_LONG to one vehicle, until its COMMAND_ACK.
+
+    Keeps the spec's fixed timers on any link: the ACK comes once the command has been carried
+    out (arming checks, a mode change), which the link's round trip does not predict, and a
+    repeated action command is not always harmless on a real autopilot."""
 
     step = "waiting for COMMAND_ACK"
+    times_by_rtt = False
 
     def __init__(self, command: int, params=(), target=(1, 1), *, name: str | None = None,
                  source=(GCS_SYSID, GCS_COMPID), timeouts: Timeouts = Timeouts()):
@@ -203,9 +211,8 @@ class CommandClient(RequestOp):
             return NOTHING
         self.heard = True
         r = int(msg.result)
-        if r == 5:  # in progress: the vehicle is working on it, wait the spec's time (and its budget) again
+        if r == 5:  # in progress
             self.deadline = now + self.timeouts.default_s
-            self._since = now
             return Output(handled=True)
         return self._finish(_FROM_MAV_RESULT.get(r, Result.ERROR), "" if r == 0 else MAV_RESULT_NAMES.get(r, str(r)))
 

@@ -39,7 +39,11 @@ come within the RTO, the client repeats the item last requested (the vehicle the
 gets it or, already holding it, repeats its request at once: :mod:`.transfer_server`); (2)
 a step gives up only after ``retries`` retries *and* the spec's budget for it,
 (retries + 1) x the spec's wait, without progress -- short timeouts retransmit sooner, they
-never give up sooner.
+never give up sooner.  The first retries + 1 waits of a step are the RTO; later ones double,
+up to ``default_s`` (a vehicle that is gone sees about as many repeats as with the spec's
+timers).  A reply to a request that went out more than once is not timed, nor is a vehicle's
+request later than its own item wait (``item_s``: it may be the vehicle's repeat); a second
+reply to a repeated request tells the estimator its RTO was too short (``spurious``).
 """
 
 from __future__ import annotations
@@ -284,8 +288,9 @@ class TransferClient:
         if not self._measured:
             return self._spec_wait()
         kind = _WAIT_KIND.get(self.step, "default")
-        beyond = self.retries - self.timeouts.retries  # past the spec's count the waits double (a vehicle gone)
-        return self.rtt.rto(self.timeouts.default_s if kind == "default" else self.timeouts.item_s, beyond)
+        beyond = self.retries - self.timeouts.retries  # past the spec's count the waits double (a vehicle gone?)
+        cap = self.timeouts.item_s if kind == "item" or (kind == "serve" and beyond < 0) else self.timeouts.default_s
+        return self.rtt.rto(cap, beyond)
 
     def _budget_s(self) -> float:
         return (self.timeouts.retries + 1) * self._spec_wait()
