@@ -162,8 +162,8 @@ class RequestOp:
                 return self._finish(Result.TIMEOUT, f"gave up after {self.timeouts.retries} retries, "
                                                     f"{self.timeouts.default_s:g} s each")
             return self._finish(Result.TIMEOUT, f"gave up after {self.retries} retries in {now - self._sent_at:.1f} s "
-                                                f"(timeouts adapted to the link's round trip, the spec's budget "
-                                                f"{budget:g} s)")
+                                                f"with timeouts adapted to the link's round trip; the spec's budget is "
+                                                f"{budget:g} s")
         self.retries += 1
         if self.rtt is not None:
             self.rtt.retransmitted()

@@ -306,7 +306,7 @@ class TransferClient:
         if not self._measured:
             return f"gave up after {self.timeouts.retries} retries, {self._spec_wait():g} s each"
         return (f"gave up after {self.retries} retries in {now - self._since:.1f} s without progress "
-                f"(timeouts adapted to the link's round trip, the spec's budget {self._budget_s():g} s)")
+                f"with timeouts adapted to the link's round trip; the spec's budget is {self._budget_s():g} s")
 
     def _arm(self, now: float) -> None:
         self.deadline = now + self._wait_s()
