@@ -138,10 +138,11 @@ class RequestOp:
 
     def _time_reply(self, now: float) -> None:
         """Karn's rule: the first reply is a sample only if the request went out once."""
-        if self.heard and not self._timed and self._started:
-            self._timed = True
-            if self.retries == 0 and self.rtt is not None:
-                self.rtt.sample(now - self._sent_at)
+        if getattr(self, "rtt", None) is None or self._timed or not (self.heard and self._started):
+            return
+        self._timed = True
+        if self.retries == 0:
+            self.rtt.sample(now - self._sent_at)
 
     def start(self, now: float) -> Output:
         if self._started:

@@ -40,8 +40,8 @@ from planner.errors import A2GError
 
 from . import dialect
 from .mission_protocol import GCS_COMPID, GCS_SYSID, Outcome, Result
-from .transfer_results import RttEstimator
 from .signing import timestamp_from_unix
+from .transfer_results import RttEstimator
 
 __all__ = ["LinkError", "Endpoint", "parse_connection", "VehicleLink", "JobResult", "GroundStation"]
 
