@@ -7,17 +7,27 @@ transfers.  A lost command or ACK is repeated after ``timeouts.default_s`` with 
 ``confirmation`` field incremented, at most ``timeouts.retries`` times; MAV_RESULT_IN_PROGRESS
 keeps waiting.  Helpers build the usual commands (arm, mission start, set mode).
 :class:`ParamSetOp` is the same request/reply pattern for PARAM_SET -> PARAM_VALUE.
+
+On a measured link (an :class:`~mavlink_bridge.transfer_results.RttEstimator` bound by
+:class:`~mavlink_bridge.link.GroundStation`) a :class:`RequestOp` whose reply is immediate
+(:class:`ParamSetOp`, the pre-flight home request; not :class:`CommandClient`, whose ACK
+follows the command's execution) repeats its request after the
+estimator's RTO (at most ``default_s``) instead of ``default_s``, gives up only after
+``retries`` retries *and* the spec's budget, (retries + 1) x ``default_s``, and times the
+first reply to a request sent once (Karn's rule); before the first sample it runs the spec's
+timers exactly.
 """
 
 from __future__ import annotations
 
 import enum
+import functools
 import struct
 
 from planner.errors import A2GError
 
 from . import dialect
-from .transfer_results import GCS_COMPID, GCS_SYSID, NOTHING, Outcome, Output, Result, Timeouts
+from .transfer_results import GCS_COMPID, GCS_SYSID, NOTHING, Outcome, Output, Result, RttEstimator, Timeouts
 
 __all__ = ["CommandResult", "CommandError", "RequestOp", "CommandClient", "ParamSetOp", "convert_result", "arm_op", "mission_start_op",
            "MAV_RESULT_NAMES"]
@@ -65,9 +75,15 @@ class RequestOp:
     Subclasses give ``_msg()`` (the request, rebuilt on every repeat), ``label``, ``step``
     (what is awaited, for the error message) and ``receive``; the request is repeated after
     ``timeouts.default_s`` at most ``timeouts.retries`` times, then the op ends with TIMEOUT.
+
+    RTT (see the module doc): :meth:`bind_rtt` attaches the link's estimator to ops that use this
+    class's retry loop (subclasses with their own ``tick``, the log transfers, keep their timers).
+    The first message a subclass's ``receive`` marks as heard is the reply to the request: it is
+    timed when the request went out once (``receive`` is wrapped for that, see ``__init_subclass__``).
     """
 
     step = "waiting for a reply"
+    times_by_rtt = True  # False: the reply's delay is not the link's (a COMMAND_ACK comes after the command ran)
 
     def __init__(self, target, timeouts: Timeouts):
         self.target = (int(target[0]), int(target[1]))
@@ -76,21 +92,64 @@ class RequestOp:
         self.retries = 0
         self.heard = False
         self.outcome: Outcome | None = None
+        self.rtt: RttEstimator | None = None
         self._started = False
+        self._sent_at = 0.0  # first send of the request (also where the spec's budget starts)
+        self._timed = False  # the reply has been timed (or could not be)
         self._m = dialect.load()
+
+    def __init_subclass__(cls, **kw):
+        super().__init_subclass__(**kw)
+        inner = cls.__dict__.get("receive")
+        if inner is None or getattr(inner, "_times_reply", False):
+            return
+
+        @functools.wraps(inner)
+        def receive(self, msg, now):
+            out = inner(self, msg, now)
+            self._time_reply(now)
+            return out
+
+        receive._times_reply = True
+        cls.receive = receive
 
     @property
     def done(self) -> bool:
         return self.outcome is not None
 
+    def bind_rtt(self, rtt: RttEstimator | None) -> None:
+        """Time this op with the link's estimator (only ops that use RequestOp's own retry loop and whose
+        reply comes as soon as the request arrives)."""
+        if self.times_by_rtt and type(self).tick is RequestOp.tick:
+            self.rtt = rtt
+
     def _msg(self):  # pragma: no cover - abstract
         raise NotImplementedError
+
+    # --- timing ---------------------------------------------------------------------------------
+    @property
+    def _measured(self) -> bool:
+        return self.rtt is not None and self.rtt.known
+
+    def _request_wait_s(self) -> float:
+        if not self._measured:
+            return self.timeouts.default_s
+        return self.rtt.rto(self.timeouts.default_s, self.retries - self.timeouts.retries)
+
+    def _time_reply(self, now: float) -> None:
+        """Karn's rule: the first reply is a sample only if the request went out once."""
+        if getattr(self, "rtt", None) is None or self._timed or not (self.heard and self._started):
+            return
+        self._timed = True
+        if self.retries == 0:
+            self.rtt.sample(now - self._sent_at)
 
     def start(self, now: float) -> Output:
         if self._started:
             return NOTHING
         self._started = True
-        self.deadline = now + self.timeouts.default_s
+        self._sent_at = now
+        self.deadline = now + self._request_wait_s()
         return Output(send=(self._msg(),))
 
     def tick(self, now: float) -> Output:
@@ -98,11 +157,20 @@ class RequestOp:
             return self.start(now)
         if self.done or now < self.deadline:
             return NOTHING
-        if self.retries >= self.timeouts.retries:
-            return self._finish(Result.TIMEOUT, f"gave up after {self.timeouts.retries} retries, "
-                                                f"{self.timeouts.default_s:g} s each")
+        budget = (self.timeouts.retries + 1) * self.timeouts.default_s
+        if self.retries >= self.timeouts.retries and (not self._measured or now >= self._sent_at + budget - 1e-9):
+            if not self._measured:
+                return self._finish(Result.TIMEOUT, f"gave up after {self.timeouts.retries} retries, "
+                                                    f"{self.timeouts.default_s:g} s each")
+            return self._finish(Result.TIMEOUT, f"gave up after {self.retries} retries in {now - self._sent_at:.1f} s "
+                                                f"with timeouts adapted to the link's round trip; the spec's budget is "
+                                                f"{budget:g} s")
         self.retries += 1
-        self.deadline = now + self.timeouts.default_s
+        if self.rtt is not None:
+            self.rtt.retransmitted()
+        self.deadline = now + self._request_wait_s()
+        if self._measured and self.retries >= self.timeouts.retries and now < self._sent_at + budget < self.deadline:
+            self.deadline = self._sent_at + budget  # the last wait ends at the spec's budget
         return Output(send=(self._msg(),))
 
     def _finish(self, result, detail) -> Output:
@@ -112,9 +180,14 @@ class RequestOp:
 
 
 class CommandClient(RequestOp):
-    """One COMMAND_LONG to one vehicle, until its COMMAND_ACK."""
+    """One COMMAND_LONG to one vehicle, until its COMMAND_ACK.
+
+    Keeps the spec's fixed timers on any link: the ACK comes once the command has been carried
+    out (arming checks, a mode change), which the link's round trip does not predict, and a
+    repeated action command is not always harmless on a real autopilot."""
 
     step = "waiting for COMMAND_ACK"
+    times_by_rtt = False
 
     def __init__(self, command: int, params=(), target=(1, 1), *, name: str | None = None,
                  source=(GCS_SYSID, GCS_COMPID), timeouts: Timeouts = Timeouts()):
