@@ -9,11 +9,105 @@ line and exits with code 2.  Solver trouble that survives the fallbacks is a
 
 from __future__ import annotations
 
-__all__ = ["A2GError", "ScenarioError", "InfeasibleSensingError", "SolverError", "PlanFormatError"]
+import re
+
+__all__ = ["A2GError", "ScenarioError", "InfeasibleSensingError", "SolverError", "PlanFormatError", "one_line",
+           "short_repr", "MAX_MESSAGE_CHARS", "MAX_VALUE_CHARS"]
+
+# "a2g-isac <command>: error: <message>" stays within 300 characters (the longest prefix is 25)
+MAX_MESSAGE_CHARS = 275
+MAX_VALUE_CHARS = 80  # the offending value as shown in a message
+_SOURCE_CHARS = 80  # a file name in a message (cut in the middle)
+_PATH_CHARS = 80  # a key path in a message
+# control characters, line/paragraph separators, bidirectional overrides and lone surrogates
+_UNPRINTABLE = re.compile("[\x00-\x1f\x7f-\x9f\u2028\u2029\u200e\u200f\u202a-\u202e\u2066-\u2069"
+                          "\ud800-\udfff]")
+_NAMED = {"\n": "\\n", "\r": "\\r", "\t": "\\t"}
+
+
+def _escape(m: re.Match) -> str:
+    c = m.group()
+    o = ord(c)
+    return _NAMED.get(c) or (f"\\x{o:02x}" if o < 0x100 else f"\\u{o:04x}")
+
+
+def one_line(text: str, limit: int | None = MAX_MESSAGE_CHARS) -> str:
+    """``text`` as one printable line: control characters, newlines, bidirectional overrides and lone
+    surrogates escaped (``\\n``, ``\\x1b``, ``\\ud800``); longer than ``limit`` it is cut, ending in
+    ``... (N chars)`` with its full length."""
+    s = _UNPRINTABLE.sub(_escape, str(text))
+    if limit is not None and len(s) > limit:
+        tail = f"... ({len(s)} chars)"
+        s = s[: max(limit - len(tail), 0)] + tail
+    return s
+
+
+def _elide(text: str, limit: int) -> str:
+    """One line, cut in the middle if longer than ``limit`` (keeps a file name's end)."""
+    s = one_line(text, None)
+    if len(s) <= limit:
+        return s
+    half = (limit - 3) // 2
+    return s[:half] + "..." + s[-half:]
+
+
+def _small(value, budget: int = 200) -> bool:
+    """True if ``value`` has at most ``budget`` parts and no long string or huge integer (repr is cheap)."""
+    stack = [value]
+    while stack:
+        x = stack.pop()
+        budget -= 1
+        if budget < 0:
+            return False
+        if isinstance(x, str) and len(x) > 10 * MAX_VALUE_CHARS:
+            return False
+        if isinstance(x, int) and x.bit_length() > 1000:
+            return False
+        if isinstance(x, dict):
+            stack.extend(x.keys())
+            stack.extend(x.values())
+        elif isinstance(x, (list, tuple, set, frozenset)):
+            stack.extend(x)
+    return True
+
+
+def short_repr(value, limit: int = MAX_VALUE_CHARS) -> str:
+    """``repr(value)`` for a message, at most about ``limit`` characters: a longer one is cut with ``...`` and
+    its length (``'xxxx...' (1048576 chars)``, ``[1, 2, ... (5000 items)``, ``1000...0 (400 digits)``)."""
+    if isinstance(value, str) and len(value) > limit:
+        r = repr(value[:limit])
+        return f"{r[:-1]}...{r[-1]} ({len(value)} chars)"
+    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 3 * limit:
+        if value.bit_length() > 14000:  # beyond int's str() limit of 4300 digits
+            return f"<an integer of about {int(value.bit_length() * 0.30103) + 1} digits>"
+        s = str(value)
+        return f"{s[:limit // 2]}... ({len(s.lstrip('-'))} digits)"
+    if _small(value):
+        r = repr(value)
+    else:
+        import reprlib
+
+        bounded = reprlib.Repr()
+        bounded.maxlevel, bounded.maxstring, bounded.maxother, bounded.maxlong = 3, limit, limit, limit
+        bounded.repr_int = lambda x, level: short_repr(x, limit)
+        r = bounded.repr(value)
+        if isinstance(value, (list, tuple, dict, set, frozenset)):
+            r += f" ({len(value)} items)"
+    r = one_line(r, None)
+    if len(r) > limit:
+        n = f"{len(value)} items" if isinstance(value, (list, tuple, dict, set, frozenset)) else f"{len(r)} chars"
+        r = f"{r[:limit]}... ({n})"
+    return r
 
 
 class A2GError(Exception):
-    """Base class of every error this project reports to a user."""
+    """Base class of every error this project reports to a user.
+
+    Its text is always one line of at most :data:`MAX_MESSAGE_CHARS` characters (:func:`one_line`), so
+    the CLI's ``a2g-isac <command>: error: <message>`` fits 300 characters whatever a file contained."""
+
+    def __str__(self) -> str:
+        return one_line(super().__str__())
 
 
 class ScenarioError(A2GError, ValueError):
@@ -25,8 +119,9 @@ class ScenarioError(A2GError, ValueError):
 
     def __init__(self, path: str, value, allowed: str, source: str | None = None):
         self.path, self.value, self.allowed, self.source = path, value, allowed, source
-        where = f"{source}: " if source else ""
-        super().__init__(f"{where}{path}: got {value!r}; allowed: {allowed}")
+        # the value, the file name and the key path are cut first (the culprits), the whole line last
+        where = f"{_elide(source, _SOURCE_CHARS)}: " if source else ""
+        super().__init__(f"{where}{one_line(path, _PATH_CHARS)}: got {short_repr(value)}; allowed: {one_line(allowed, None)}")
 
 
 class InfeasibleSensingError(A2GError):

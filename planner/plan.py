@@ -24,6 +24,7 @@ import numpy as np
 from .beams import covariance
 from .errors import PlanFormatError
 from .reference import CUBIC, LINEAR, Reference
+from .safe_load import MAX_PLAN_BYTES, InputError, parse_json, read_text
 from .dynamics import dynamics_report, dynamics_violations, limits_for
 from .model import SlotMetrics, TrajectoryReport, constraint_violations, evaluate_slots, trajectory_report
 from .scenario import Scenario, scenario_from_dict
@@ -285,21 +286,30 @@ class Plan:
 
     @classmethod
     def from_json(cls, text: str) -> "Plan":
+        """Parse with :func:`planner.safe_load.parse_json` (nesting, huge integers, duplicate keys, strings)."""
         try:
-            doc = json.loads(text)
+            doc = parse_json(text)
         except json.JSONDecodeError as e:
             raise PlanFormatError(f"not JSON: {e.msg} at line {e.lineno}") from None
+        except InputError as e:
+            raise PlanFormatError(str(e)) from None
         return cls.from_dict(doc)
 
 
 def load_plan(path: str | Path) -> Plan:
-    """Read a plan.json file (raises :class:`PlanFormatError` on a malformed file)."""
+    """Read a plan.json file (raises :class:`PlanFormatError` on a malformed file).
+
+    At most :data:`planner.safe_load.MAX_PLAN_BYTES` are read, as UTF-8 (:func:`planner.safe_load.read_text`)."""
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        doc = parse_json(read_text(p, MAX_PLAN_BYTES, "plan file"))
     except OSError as e:
         raise PlanFormatError(f"{p}: cannot read ({e.strerror})") from None
-    return Plan.from_json(text)
+    except InputError as e:  # size, encoding, nesting, huge integers, duplicate keys, strings
+        raise PlanFormatError(f"{p}: {e}") from None
+    except json.JSONDecodeError as e:
+        raise PlanFormatError(f"not JSON: {e.msg} at line {e.lineno}") from None
+    return Plan.from_dict(doc)
 
 
 def _check_doc(doc) -> None:

@@ -18,7 +18,8 @@ import numpy as np
 import yaml
 
 from .errors import ScenarioError
-from .scenario_schema import FIELDS, SECTIONS, Field
+from .safe_load import MAX_YAML_BYTES, InputError, parse_yaml, read_text, yaml_error_where
+from .scenario_schema import FIELDS, MAX_SLOTS, SECTIONS, Field
 from .units import w_to_dbm
 
 __all__ = ["Scenario", "load_scenario", "scenario_from_dict"]
@@ -162,33 +163,37 @@ _FIELD_BY_KEY: dict[tuple[str, str], Field] = {(f.section, k): f for f in FIELDS
 
 
 def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a mission YAML file."""
+    """Read and validate a mission YAML file (read by :mod:`planner.safe_load`: YAML 1.2 core schema, at most
+    1 MiB, duplicate keys refused, ...)."""
     p = Path(path)
     src = str(p)
     try:
-        text = p.read_text(encoding="utf-8")
+        text = read_text(p, MAX_YAML_BYTES, "mission file")
+        data = parse_yaml(text)
     except FileNotFoundError:
         raise ScenarioError("<file>", src, "an existing mission YAML file") from None
     except OSError as e:
         raise ScenarioError("<file>", src, f"a readable file ({e.strerror})") from None
-    try:
-        data = yaml.safe_load(text)
+    except InputError as e:  # planner.safe_load: size, encoding, nesting, aliases, duplicate keys, numbers
+        raise ScenarioError(e.path, e.value, e.allowed, source=src) from None
     except yaml.YAMLError as e:
-        mark = getattr(e, "problem_mark", None)
-        where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else "somewhere"
-        raise ScenarioError("<yaml>", f"syntax error at {where}", "valid YAML", source=src) from None
-    return scenario_from_dict(data, source=src)
+        raise ScenarioError("<yaml>", f"syntax error at {yaml_error_where(e, text)}", "valid YAML", source=src) from None
+    return scenario_from_dict(data, source=src, from_file=True)
 
 
-def scenario_from_dict(data, source: str | None = None, check_reachability: bool = True) -> Scenario:
+def scenario_from_dict(data, source: str | None = None, check_reachability: bool = True,
+                       from_file: bool = False) -> Scenario:
     """Validate a mission dict (as parsed from YAML) and build the :class:`Scenario`.
 
     ``check_reachability=False`` skips the one check that needs a solver (the end points
     under the dynamics limits): a plan file carries its own tracks, checked by
     ``Plan.violations()`` instead, and reading one should not cost a conic solve.
+    ``from_file=True`` (:func:`load_scenario`) also requires the keys a mission file must
+    give (``Field.required_in_file``: the origin), which dicts built in code may leave to
+    their defaults.
     """
     try:
-        return _build(data, source, check_reachability)
+        return _build(data, source, check_reachability, from_file)
     except ScenarioError as e:
         if e.source is None and source is not None:
             raise ScenarioError(e.path, e.value, e.allowed, source=source) from None
@@ -202,8 +207,16 @@ def _is_number(x) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool)
 
 
+def _float(value) -> float:
+    """float(value), NaN for an integer beyond the float range (out of range, never OverflowError)."""
+    try:
+        return float(value)
+    except OverflowError:
+        return math.nan
+
+
 def _parse_float(path, value, spelling):
-    if not _is_number(value) or not math.isfinite(float(value)):
+    if not _is_number(value) or not math.isfinite(_float(value)):
         raise ScenarioError(path, value, spelling.allowed())
     v = float(value)
     lo, hi = spelling.lo, spelling.hi
@@ -216,19 +229,19 @@ def _parse_xy(path, value):
     allowed = "[x, y]: two finite numbers in metres, |x|, |y| <= 100 km"
     if not isinstance(value, (list, tuple)) or len(value) != 2 or not all(_is_number(c) for c in value):
         raise ScenarioError(path, value, allowed)
-    xy = np.array([float(c) for c in value])
+    xy = np.array([_float(c) for c in value])
     if not np.all(np.isfinite(xy)) or np.any(np.abs(xy) > _XY_LIMIT_M):
         raise ScenarioError(path, value, allowed)
     return xy
 
 
-def _parse_field(f: Field, sec_dict: dict, path_prefix: str):
+def _parse_field(f: Field, sec_dict: dict, path_prefix: str, from_file: bool = False):
     present = [k for k in f.keys if k in sec_dict]
     if len(present) > 1:
         raise ScenarioError(path_prefix + present[1], sec_dict[present[1]],
                             f"only one of {', '.join(f.keys)} (both {present[0]!r} and {present[1]!r} given)")
     if not present:
-        if f.required:
+        if f.required or (from_file and f.required_in_file):
             raise ScenarioError(path_prefix + f.primary, "<missing>", f"a value ({f.doc})")
         if f.optional:  # absent stays absent (the paper's missions keep their normalised dict)
             return None if f.default is None else (np.array(f.default, dtype=float) if f.kind == "xy" else f.default)
@@ -281,7 +294,7 @@ def _parse_field(f: Field, sec_dict: dict, path_prefix: str):
     raise AssertionError(f.kind)  # pragma: no cover
 
 
-def _build(data, source, check_reachability: bool = True) -> Scenario:
+def _build(data, source, check_reachability: bool = True, from_file: bool = False) -> Scenario:
     if not isinstance(data, dict):
         raise ScenarioError("<top level>", type(data).__name__, "a mapping with the sections " + ", ".join(s for s in SECTIONS if s))
     d = copy.deepcopy(data)
@@ -301,9 +314,9 @@ def _build(data, source, check_reachability: bool = True) -> Scenario:
     for f in FIELDS:
         if f.section:
             sec = d.setdefault(f.section, {})
-            values[f.attr] = _parse_field(f, sec, f.section + ".")
+            values[f.attr] = _parse_field(f, sec, f.section + ".", from_file)
         else:
-            values[f.attr] = _parse_field(f, d, "")
+            values[f.attr] = _parse_field(f, d, "", from_file)
     sc = Scenario(**values, raw=d, source=source)
     _check_cross_fields(sc, check_reachability)
     return sc
@@ -367,6 +380,10 @@ def _check_dynamics(sc: Scenario, check_reachability: bool = True) -> None:
 
 def _check_cross_fields(sc: Scenario, check_reachability: bool = True) -> None:
     ratio = sc.t_s / sc.dt_s
+    if not ratio <= MAX_SLOTS * (1 + 1e-9):  # also inf (dt = 5e-324)
+        raise ScenarioError("timing.dt_s", sc.raw["timing"]["dt_s"],
+                            f"at least timing.t_s / {MAX_SLOTS} = {sc.t_s / MAX_SLOTS:g} s: N = T/dt is at most "
+                            f"{MAX_SLOTS} slots (here T/dt = {ratio:g}; docs/scenario.md)")
     if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio) or round(ratio) < 1:
         raise ScenarioError("timing.t_s", sc.raw["timing"]["t_s"],
                             f"a whole multiple of timing.dt_s = {sc.dt_s:g} s (T/dt = {ratio:g} is not an integer >= 1)")

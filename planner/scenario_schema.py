@@ -13,9 +13,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from .safe_load import MAX_DEPTH, MAX_NODES, MAX_STRING_CHARS, MAX_YAML_BYTES
 from .units import db_to_ratio, dbm_to_w
 
-__all__ = ["Spelling", "Field", "FIELDS", "SECTIONS", "render_markdown"]
+__all__ = ["Spelling", "Field", "FIELDS", "SECTIONS", "MAX_SLOTS", "render_markdown"]
+
+# N = T / dt is at most this: one hour of 1 s slots.  Planning time grows linearly in N (`plan --scheme fhf`
+# about 30 ms per slot on one core, mostly the certificate: about 2 minutes at the cap; the optimising
+# schemes far more), and a plan file grows with N * M^2 (about 220 MB at the cap with M = 16).
+MAX_SLOTS = 3600
 
 
 @dataclass(frozen=True)
@@ -50,6 +56,7 @@ class Field:
     choices: tuple[str, ...] = ()
     int_range: tuple[int, int] | None = None
     optional: bool = False  # absent -> attribute ``default`` (or None), nothing filled into the normalised dict
+    required_in_file: bool = False  # a mission file must give it; ``default`` serves dicts built in code
 
     @property
     def keys(self) -> tuple[str, ...]:
@@ -60,8 +67,14 @@ class Field:
         return self.keys[0]
 
 
-def _f(attr, section, doc, *spellings, default=None, required=False, optional=False):
-    return Field(attr, section, "float", doc, tuple(spellings), default, required, optional=optional)
+def _f(attr, section, doc, *spellings, default=None, required=False, optional=False, required_in_file=False):
+    return Field(attr, section, "float", doc, tuple(spellings), default, required, optional=optional,
+                 required_in_file=required_in_file)
+
+
+# why the origin has no default in a file: a mission cut short (or with its origin forgotten) would
+# otherwise plan, upload and fly it somewhere else on Earth without a word
+_IN_FILE = "Required in a mission file: where the mission flies has no default."
 
 
 _LIMIT_SOURCES = ("Typical multirotor values (defaults of the autopilots' parameter definitions): PX4 "
@@ -133,8 +146,8 @@ FIELDS: tuple[Field, ...] = (
           "Seed of the uniform draw that produced `targets_m` (record only; null if hand-placed).", default=None,
           int_range=(0, 2**32 - 1)),
     # --- timing --------------------------------------------------------------------
-    _f("t_s", "timing", "Mission duration T; N = T / dt must be an integer.", Spelling("t_s", "s", 0.0, 3600.0, lo_open=True), default=10.0),
-    _f("dt_s", "timing", "Slot length dt.", Spelling("dt_s", "s", 0.0, 60.0, lo_open=True), default=0.5),
+    _f("t_s", "timing", f"Mission duration T; N = T / dt must be an integer, at most {MAX_SLOTS}.", Spelling("t_s", "s", 0.0, 3600.0, lo_open=True), default=10.0),
+    _f("dt_s", "timing", f"Slot length dt; at least T / {MAX_SLOTS} (N <= {MAX_SLOTS} slots).", Spelling("dt_s", "s", 0.0, 60.0, lo_open=True), default=0.5),
     # --- radio ---------------------------------------------------------------------
     Field("antennas", "radio", "int", "Elements M of each UAV's uniform linear array.", default=4, int_range=(1, 16)),
     _f("spacing_wavelengths", "radio", "Element spacing d/lambda of the arrays (8).",
@@ -183,12 +196,12 @@ FIELDS: tuple[Field, ...] = (
           "(P6 always starts from the incoming beams, full-power MRT at the first BCD iteration).",
           default="fixed_paths", choices=("fixed_paths", "always", "never")),
     # --- origin --------------------------------------------------------------------
-    _f("origin_lat_deg", "origin", "Latitude of the local ENU origin (WGS-84).",
-       Spelling("lat_deg", "deg", -90.0, 90.0), default=36.6),
-    _f("origin_lon_deg", "origin", "Longitude of the local ENU origin (WGS-84).",
-       Spelling("lon_deg", "deg", -180.0, 180.0), default=117.0),
-    _f("origin_alt_m", "origin", "Ellipsoidal altitude of the origin; vehicle altitudes are relative to it.",
-       Spelling("alt_m", "m", -1000.0, 10000.0), default=50.0),
+    _f("origin_lat_deg", "origin", "Latitude of the local ENU origin (WGS-84). " + _IN_FILE,
+       Spelling("lat_deg", "deg", -90.0, 90.0), default=36.6, required_in_file=True),
+    _f("origin_lon_deg", "origin", "Longitude of the local ENU origin (WGS-84). " + _IN_FILE,
+       Spelling("lon_deg", "deg", -180.0, 180.0), default=117.0, required_in_file=True),
+    _f("origin_alt_m", "origin", "Ellipsoidal altitude of the origin; vehicle altitudes are relative to it. " + _IN_FILE,
+       Spelling("alt_m", "m", -1000.0, 10000.0), default=50.0, required_in_file=True),
     # --- mavlink -------------------------------------------------------------------
     Field("alice_sysid", "mavlink", "int", "MAVLink system id of Alice.", default=1, int_range=(1, 254)),
     Field("jack_sysid", "mavlink", "int", "MAVLink system id of Jack.", default=2, int_range=(1, 254)),
@@ -209,7 +222,7 @@ FIELDS: tuple[Field, ...] = (
 
 
 def _fmt_default(f: Field) -> str:
-    if f.required:
+    if f.required or f.required_in_file:
         return "required"
     d = f.default
     if isinstance(d, float):
@@ -255,9 +268,23 @@ def render_markdown() -> str:
         "A mission is a YAML file with the sections below. Every key is optional unless marked",
         "*required*; unknown keys are rejected. Positions are local ENU metres (x east, y north)",
         "around the geodetic `origin`. Where a field has two spellings (e.g. `p_a_max_dbm` or",
-        "`p_a_max_w`), use one. Defaults are Table I of the paper (case 1 end points).",
+        "`p_a_max_w`), use one. Defaults are Table I of the paper (case 1 end points). The `origin`",
+        "has no default in a file: a mission that does not say where it flies (or a file cut short",
+        "before its `origin`) is refused instead of being flown at the defaults' place.",
         "",
-        "Checks across fields: `timing.t_s / timing.dt_s` is an integer N; `K * sensing.delta_ns <= N`;",
+        "Reading the file (`planner/safe_load.py`, the same for figure files and, with a larger size",
+        f"cap, plan files): at most {MAX_YAML_BYTES >> 20} MiB of UTF-8; at most {MAX_DEPTH} nested mappings/lists;",
+        f"at most {MAX_NODES:,} values after expanding aliases (`&a`/`*a` are allowed, an alias counts its",
+        "whole value at every use; an alias inside its own anchor is refused); strings of at most",
+        f"{MAX_STRING_CHARS:,} characters and no lone surrogate escapes; integers within +-1e308; a key given",
+        "twice in one mapping is an error naming both lines. Values are read with the YAML 1.2 core",
+        "schema: only `true`/`false` are booleans (`yes`, `no`, `on`, `off` are strings), `1:00` is a",
+        "string, `0170` is 170, `0o17`/`0x1f` are octal/hex, `1e3` is a number, `1_000` a string; no",
+        "timestamps, merge keys (`<<`) or other tags (`!!binary`, `!!set`, ...).",
+        "",
+        f"Checks across fields: `timing.t_s / timing.dt_s` is an integer N with 1 <= N <= {MAX_SLOTS} (planning",
+        "time grows linearly in N: `plan --scheme fhf` takes about 30 ms per slot, about 2 minutes at the",
+        "cap, the optimising schemes far longer); `K * sensing.delta_ns <= N`;",
         "each UAV's end point is reachable, `|end - start| <= N * v_max_mps * dt_s`; the end points",
         "keep `d_min_m` (3) at slot N; with `a_max_mps2`/`j_max_mps3` set, each end point is reachable",
         "from its start under the speed, acceleration and jerk limits and the boundary velocities (the",
@@ -278,7 +305,7 @@ def render_markdown() -> str:
                 continue
             keys = " / ".join(f"`{k}`" for k in f.keys)
             default = _fmt_default(f)
-            if f.kind == "float" and not f.required and f.spellings and f.default is not None:
+            if f.kind == "float" and not f.required and not f.required_in_file and f.spellings and f.default is not None:
                 default = f"`{f.primary}: {f.default:g}`"
             elif f.optional and f.default is None:
                 default = "absent"

@@ -22,6 +22,7 @@ from pathlib import Path
 import yaml
 
 from ..errors import A2GError, ScenarioError
+from ..safe_load import InputError, load_yaml
 from ..scenario import load_scenario
 
 __all__ = ["FigureSpecError", "FigureSpec", "Point", "load_figure", "figure_files", "KINDS", "METRICS"]
@@ -126,9 +127,11 @@ def load_figure(path: str | Path, known_schemes=None) -> FigureSpec:
     p = Path(path)
     src = str(p)
     try:
-        d = yaml.safe_load(p.read_text(encoding="utf-8"))
+        d = load_yaml(p, what="figure file")  # YAML 1.2 core schema with caps (planner.safe_load)
     except OSError:
         raise FigureSpecError(src, "<file>", src, "an existing figure YAML file") from None
+    except InputError as e:
+        raise FigureSpecError(src, e.path, e.value, e.allowed) from None
     except yaml.YAMLError:
         raise FigureSpecError(src, "<yaml>", "syntax error", "valid YAML") from None
     if not isinstance(d, dict):
