@@ -1,16 +1,22 @@
 """The `a2g-isac` command: the one place that wires planner, mavlink_bridge and sim.
 
 Each package contributes its subcommands through a ``register(subparsers)`` function.
-User mistakes (:class:`planner.errors.A2GError`) print one line on stderr and exit 2.
+User mistakes (:class:`planner.errors.A2GError`) print one line on stderr and exit 2: at most
+300 characters, control characters and newlines escaped (:func:`planner.errors.one_line`),
+whatever a file or an argument contained.  A number argument must be finite (``--timeout nan``,
+``--speedup 1e309`` are user errors of every command).
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import math
 import sys
 
-from planner.errors import A2GError
+from planner.errors import A2GError, one_line
+
+MAX_LINE_CHARS = 300  # an error line on stderr, "a2g-isac <command>: error: " included
 
 # modules with a register(subparsers) function, in the order their commands are listed
 COMMAND_MODULES = ("planner.cli", "planner.figures.cli", "mavlink_bridge.cli", "sim.cli_commands")
@@ -44,11 +50,12 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser(FAST_COMMANDS.get(argv[0], COMMAND_MODULES) if argv else COMMAND_MODULES)
     args = parser.parse_args(argv)
     try:
+        _check_finite(args)
         return int(args.func(args) or 0)
     except A2GError as e:
         # user mistakes exit 2; an operation that failed at run time (a vehicle that does not
         # answer, an upload that fails) carries exit_code = 1
-        print(f"a2g-isac {args.command}: error: {e}", file=sys.stderr)
+        print(one_line(f"a2g-isac {args.command}: error: {e}", MAX_LINE_CHARS), file=sys.stderr)
         return int(getattr(e, "exit_code", 2))
     except KeyboardInterrupt:
         print(f"a2g-isac {args.command}: interrupted", file=sys.stderr)
@@ -58,6 +65,15 @@ def main(argv: list[str] | None = None) -> int:
 
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error at exit
         return 141
+
+
+def _check_finite(args: argparse.Namespace) -> None:
+    """Every float argument (and each number of a triple such as --home) is finite: no command has a use
+    for NaN or infinity, and they reach clocks and integer conversions that would fail far from here."""
+    for dest, value in vars(args).items():
+        parts = value if isinstance(value, tuple) else (value,)
+        if any(isinstance(x, float) and not math.isfinite(x) for x in parts):
+            raise A2GError(f"--{dest.replace('_', '-')}: got {value}; allowed: finite numbers")
 
 
 if __name__ == "__main__":  # pragma: no cover

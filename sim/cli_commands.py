@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import sys
 
 from planner.errors import A2GError
@@ -88,6 +89,9 @@ def register(sub) -> None:
 
 
 CONTROL_CHOICES = ("offboard", "mission")
+# an emulated vehicle's clock at most this many times real time (faster, its catch-up steps pile up without bound)
+MAX_SPEEDUP = 1000.0
+MAX_START_M = 1.0e5
 DYNAMICS_CHOICES = ("multirotor", "ideal")
 
 
@@ -113,8 +117,8 @@ def parse_triple(text: str) -> tuple[float, float, float]:
         vals = tuple(float(x) for x in text.split(","))
     except ValueError:
         vals = ()
-    if len(vals) != 3:
-        raise argparse.ArgumentTypeError(f"got {text!r}; allowed: three comma-separated numbers")
+    if len(vals) != 3 or not all(math.isfinite(v) for v in vals):
+        raise argparse.ArgumentTypeError(f"got {text!r}; allowed: three comma-separated finite numbers")
     return vals
 
 
@@ -163,8 +167,15 @@ def cmd_vehicle(args: argparse.Namespace) -> int:
     if not 1 <= args.sysid <= 254:
         raise A2GError(f"--sysid: got {args.sysid}; allowed: 1..254")
     check_connect(args.connect)
-    if not args.speedup > 0:
-        raise A2GError(f"--speedup: got {args.speedup}; allowed: > 0")
+    if not 0 < args.speedup <= MAX_SPEEDUP:
+        raise A2GError(f"--speedup: got {args.speedup}; allowed: > 0 and <= {MAX_SPEEDUP:g}")
+    lat, lon, alt = args.home
+    if not (-90 <= lat <= 90 and -180 <= lon <= 180 and -1000 <= alt <= 10000):
+        raise A2GError(f"--home: got {lat:g},{lon:g},{alt:g}; allowed: latitude in [-90, 90] deg, longitude in "
+                       "[-180, 180] deg, altitude in [-1000, 10000] m")
+    if not all(abs(v) <= MAX_START_M for v in args.start):
+        raise A2GError(f"--start: got {','.join(f'{v:g}' for v in args.start)}; allowed: metres within "
+                       f"+-{MAX_START_M:g} of home")
     params = _params(args.param)
     if args.telemetry_hz is not None:
         params["SIM_TLM_HZ"] = args.telemetry_hz

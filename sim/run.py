@@ -35,6 +35,8 @@ from planner.errors import A2GError
 from .fly import TIMESYNC_LIMIT_S, FlyOptions, _offboard_log_code, fly_plan, telemetry_rate
 from .procs import RunError  # a step of `run` failed at run time: exit code 1
 
+MAX_SPEEDUP = 1000.0  # as sim.cli_commands: the emulated vehicles' clock at most this many times real time
+
 __all__ = ["run_mission", "fly_mission", "fly_plan", "FlyOptions", "RunError", "CONTROLS", "DYNAMICS",
            "DEFAULT_SPEEDUP", "other_mode_cost", "TIMESYNC_LIMIT_S"]
 
@@ -130,8 +132,8 @@ def run_mission(args) -> int:
     if args.dynamics not in DYNAMICS:
         raise A2GError(f"--dynamics: got {args.dynamics!r}; allowed: {', '.join(DYNAMICS)}")
     speedup = DEFAULT_SPEEDUP[args.control] if args.speedup is None else args.speedup
-    if not (speedup > 0 and math.isfinite(speedup)):
-        raise A2GError(f"--speedup: got {args.speedup}; allowed: > 0")
+    if not 0 < speedup <= MAX_SPEEDUP:
+        raise A2GError(f"--speedup: got {args.speedup}; allowed: > 0 and <= {MAX_SPEEDUP:g}")
     v = args.accel_limit
     if v is not None and not (v >= 0 and math.isfinite(v)):
         raise A2GError(f"--accel-limit: got {v}; allowed: a finite number >= 0 (m/s^2)")
@@ -148,13 +150,15 @@ def run_mission(args) -> int:
         key = load_key(args.signing_key)
     t_wall = time.monotonic()
     (plan,) = run_schemes(sc, [args.scheme], stderr_logger(args.quiet))
-    write_outputs([plan], out)
-    log(f"[run] planned {plan.scheme}: ASR {plan.asr_bps_hz:.4f} bps/Hz; wrote {out}/plan-{plan.scheme}.json")
     from planner.safety import check_plan_safe
 
     force = bool(getattr(args, "force", False))
-    for p in check_plan_safe(plan, force=force):  # before any vehicle starts (upload_plan checks again, with homes)
+    # before any vehicle starts (upload_plan checks again, with homes) and before anything is written:
+    # a refused plan (exit 2) leaves nothing in OUT/
+    for p in check_plan_safe(plan, force=force):
         log(f"[run] warning: flying despite (--force): {p.line()}")
+    write_outputs([plan], out)
+    log(f"[run] planned {plan.scheme}: ASR {plan.asr_bps_hz:.4f} bps/Hz; wrote {out}/plan-{plan.scheme}.json")
 
     opts = FlyOptions(control=args.control, clock_rate=speedup, dynamics=args.dynamics, rate_hz=args.setpoint_rate,
                       require_logs=True, force=force,
@@ -331,8 +335,8 @@ def fly_mission(args) -> int:
 
     log = _log(args.quiet)
     _check_common(args)
-    if not (args.clock_rate > 0 and math.isfinite(args.clock_rate)):
-        raise A2GError(f"--clock-rate: got {args.clock_rate}; allowed: > 0")
+    if not 0 < args.clock_rate <= MAX_SPEEDUP:
+        raise A2GError(f"--clock-rate: got {args.clock_rate}; allowed: > 0 and <= {MAX_SPEEDUP:g}")
     cut_at, cut_for = _parse_cut(getattr(args, "cut_stream", None))
     plan = load_plan(args.plan)
     sc = plan.scenario

@@ -14,6 +14,7 @@ from .spec import figure_files, load_figure
 __all__ = ["register", "run_figures", "FIGURES_DIR"]
 
 FIGURES_DIR = Path(__file__).resolve().parents[2] / "missions" / "figures"
+MAX_JOBS = 256
 
 
 def register(sub) -> None:
@@ -57,6 +58,8 @@ def run_figures(names, out, jobs=1, quick=False, scheduler=None, schemes=None, c
     """Run and write the figures; returns (written paths, RunStats)."""
     if jobs < 1:
         raise A2GError(f"--jobs: got {jobs}; allowed: an integer >= 1")
+    if jobs > MAX_JOBS:  # a process pool's queue is sized by it (OverflowError beyond a C int)
+        raise A2GError(f"--jobs: got {jobs}; allowed: an integer in [1, {MAX_JOBS}]")
     if schemes:
         bad = [s for s in schemes if s not in SCHEMES]
         if bad:
