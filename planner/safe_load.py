@@ -53,7 +53,7 @@ __all__ = ["InputError", "read_text", "parse_yaml", "yaml_error_where", "load_ya
 MAX_YAML_BYTES = 1 << 20  # 1 MiB: mission and figure files
 MAX_PLAN_BYTES = 256 << 20  # 256 MiB: plan files (N = 3600, M = 16 writes about 220 MB)
 MAX_DEPTH = 32  # nested mappings/lists (a mission uses 5, a plan file 6)
-MAX_NODES = 100_000  # values in a YAML document after expanding aliases
+MAX_NODES = 10_000  # values in a YAML document after expanding aliases (a mission has about 100)
 MAX_STRING_CHARS = 10_000
 MAX_ABS_NUMBER = 1e308  # integers beyond this have no float: out of range
 _INT_LIMIT = 10**308
@@ -225,40 +225,37 @@ class _Composer(Composer):
     """Counts nesting and the values of the expanded document while composing, and stops at the caps."""
 
     def compose_document(self):
-        self._depth, self._total, self._count = 0, 0, {}
+        self._depth, self._total, self._count, self._labels = 0, 0, {}, []
         return super().compose_document()
 
     def compose_node(self, parent, index):
+        # where the node is (for messages): the key or index it is under
+        label = index.value if isinstance(index, ScalarNode) else f"[{index}]" if isinstance(index, int) else None
         if self.check_event(yaml.AliasEvent):
             mark = self.peek_event().start_mark
             node = super().compose_node(parent, index)
             n = self._count.get(id(node))
             if n is None:
-                raise InputError(_where(parent) or "<yaml>", f"an alias at line {mark.line + 1} inside its own anchor",
+                raise InputError(self._here(label), f"an alias at line {mark.line + 1} inside its own anchor",
                                  "aliases of complete, earlier values (no recursive structures)")
-            self._add(n, mark)
+            self._add(n, mark, label)
             if self._depth + node._a2g_depth > MAX_DEPTH:
-                self._too_deep(mark)
+                self._too_deep(mark, label)
             return node
         event = self.peek_event()
         nested = isinstance(event, (yaml.SequenceStartEvent, yaml.MappingStartEvent))
         if nested:
             self._depth += 1
             if self._depth > MAX_DEPTH:
-                self._too_deep(event.start_mark)
-        self._add(1, event.start_mark)
+                self._too_deep(event.start_mark, label)
+        self._add(1, event.start_mark, label)
+        self._labels.append(label)
         node = super().compose_node(parent, index)
+        self._labels.pop()
         if nested:
             self._depth -= 1
-        # where the node is (for messages): its parent and its key, index or own key text
-        if isinstance(index, ScalarNode):
-            label = index.value
-        elif isinstance(index, int):
-            label = f"[{index}]"
-        elif isinstance(parent, MappingNode) and isinstance(node, ScalarNode):
-            label = node.value  # a key
-        else:
-            label = None
+        if label is None and isinstance(parent, MappingNode) and isinstance(node, ScalarNode):
+            label = node.value  # a key: its own text
         node._a2g_at = (parent, label)
         if isinstance(node, SequenceNode):
             children = node.value
@@ -270,14 +267,22 @@ class _Composer(Composer):
         node._a2g_depth = (1 + max((c._a2g_depth for c in children), default=0)) if nested else 0
         return node
 
-    def _add(self, n: int, mark) -> None:
+    def _here(self, label) -> str:
+        parts = [p for p in self._labels + [label] if p is not None]
+        out = ""
+        for p in parts:
+            out += p if (p.startswith("[") or not out) else "." + p
+        return out or "<yaml>"
+
+    def _add(self, n: int, mark, label) -> None:
         self._total += n
         if self._total > MAX_NODES:
-            raise InputError("<yaml>", f"more than {MAX_NODES} values by line {mark.line + 1} (aliases expanded)",
-                             f"at most {MAX_NODES} values, an alias counting its whole value at every use")
+            raise InputError(self._here(label), f"more than {MAX_NODES} values by line {mark.line + 1} (aliases "
+                             "expanded)", f"at most {MAX_NODES} values, an alias counting its whole value at every use")
 
-    def _too_deep(self, mark) -> None:
-        raise InputError("<yaml>", f"nesting deeper than {MAX_DEPTH} levels at line {mark.line + 1}",
+    def _too_deep(self, mark, label) -> None:
+        where = re.sub(r"(?:\[\d+\]){2,}", "[...]", self._here(label))  # ground.bob_m[...]
+        raise InputError(where, f"nesting deeper than {MAX_DEPTH} levels at line {mark.line + 1}",
                          f"at most {MAX_DEPTH} nested mappings or lists")
 
 
