@@ -24,6 +24,7 @@ def _shipped_figures() -> Path:
 
 
 FIGURES_DIR = _shipped_figures()
+MAX_JOBS = 256
 
 
 def register(sub) -> None:
@@ -69,6 +70,8 @@ def run_figures(names, out, jobs=1, quick=False, scheduler=None, schemes=None, c
     """Run and write the figures; returns (written paths, RunStats)."""
     if jobs < 1:
         raise A2GError(f"--jobs: got {jobs}; allowed: an integer >= 1")
+    if jobs > MAX_JOBS:  # a process pool's queue is sized by it (OverflowError beyond a C int)
+        raise A2GError(f"--jobs: got {jobs}; allowed: an integer in [1, {MAX_JOBS}]")
     if schemes:
         bad = [s for s in schemes if s not in SCHEMES]
         if bad:
