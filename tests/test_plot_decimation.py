@@ -10,11 +10,11 @@ from planner.plots import LONG_SLOTS, MAX_MARKERS, MAX_POINTS, minmax_decimate
 
 @pytest.fixture(scope="module")
 def long_plans(case2):
-    """case2 stretched to an hour: N = 7,200 slots, FHF (hovers for most of it) and single-UAV."""
+    """case2 stretched to half an hour: N = 3,600 slots (the scenario's cap), FHF (hovers for most of it) and single-UAV."""
     from planner.schemes import get_scheme
 
-    sc = case2.with_overrides({"timing.t_s": 3600})
-    assert sc.n_slots == 7200
+    sc = case2.with_overrides({"timing.t_s": 1800})
+    assert sc.n_slots == 3600
     return [get_scheme(s).plan(sc) for s in ("fhf", "single_uav")]
 
 
@@ -51,7 +51,7 @@ def test_long_mission_draws_a_bounded_number_of_points(long_plans, figures, tmp_
         assert c["longest_line"] <= MAX_POINTS + 1
         assert c["patches"] == 0 and c["collection_points"] == 0  # no per-slot bars
         assert c["xticks"] < 30  # not one tick per slot
-    # a few thousand points per curve at most, whatever N is (7,200 slots; 16 N samples before)
+    # a few thousand points per curve at most, whatever N is (3,600 slots; 16 N samples before)
     assert traj["points"] + rates["points"] <= n_lines * (MAX_POINTS + 1)
     assert rates["points"] <= 2 * (MAX_POINTS + MAX_MARKERS) + 10
 
