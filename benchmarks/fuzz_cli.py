@@ -62,10 +62,24 @@ def run_one(job: tuple) -> dict:
         problems.add("not one line")
     if rc not in (0, None) and out.exists():
         problems.add("left behind")
+    example = (lines[-1] if lines else "")[:200]
+    if rc is None and command == "plan":  # a valid mission that plans long, or a hang?
+        example = _what_it_is(f) + (f"; last line: {example}" if example else "")
     f.unlink()
     shutil.rmtree(out, ignore_errors=True)
     return {"i": i, "command": command, "kind": kind, "rc": rc, "wall_s": wall, "problems": problems,
-            "example": (lines[-1] if lines else "")[:200], "size": len(data)}
+            "example": example, "size": len(data)}
+
+
+def _what_it_is(f: Path) -> str:
+    from planner.errors import A2GError
+    from planner.scenario import load_scenario
+
+    try:
+        sc = load_scenario(f)
+    except A2GError as e:
+        return f"an invalid mission ({e})"
+    return f"a valid mission with N = {sc.n_slots} slots, K = {sc.n_targets} targets, M = {sc.antennas}"
 
 
 def table(results: list[dict], title: str) -> str:

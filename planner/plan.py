@@ -293,7 +293,8 @@ class Plan:
             raise PlanFormatError(f"not JSON: {e.msg} at line {e.lineno}") from None
         except InputError as e:
             raise PlanFormatError(str(e)) from None
-        return cls.from_dict(doc)
+        with np.errstate(all="ignore"):  # inf * 1j in a bad beam is reported by the checks, not as a warning
+            return cls.from_dict(doc)
 
 
 def load_plan(path: str | Path) -> Plan:
@@ -309,7 +310,8 @@ def load_plan(path: str | Path) -> Plan:
         raise PlanFormatError(f"{p}: {e}") from None
     except json.JSONDecodeError as e:
         raise PlanFormatError(f"not JSON: {e.msg} at line {e.lineno}") from None
-    return Plan.from_dict(doc)
+    with np.errstate(all="ignore"):  # inf * 1j in a bad beam is reported by the checks, not as a warning
+        return Plan.from_dict(doc)
 
 
 def _check_doc(doc) -> None:
@@ -327,6 +329,10 @@ def _check_doc(doc) -> None:
     for i, s in enumerate(doc["slots"]):
         if not isinstance(s, dict) or s.get("n") != i + 1:
             raise PlanFormatError(f"slots[{i}].n: expected {i + 1}")
+        t = s.get("target")  # an index (numpy int64) or null: not 2.5, inf or 1e300
+        if t is not None and (isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t)
+                              or t != int(t) or abs(t) > 2**62):
+            raise PlanFormatError(f"slots[{i}].target: expected an integer or null, got {t!r}")
 
 
 def _check_scheme(scheme, has_jack: bool) -> None:

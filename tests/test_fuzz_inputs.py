@@ -232,7 +232,7 @@ def _check_outcome(kind, data, rc, err, out: Path, exc):
     what = f"{kind} mutation {data[:120]!r}... ({len(data)} bytes)"
     assert exc is None, f"{what}: {type(exc).__name__} escaped main: {exc!s:.300}"
     assert rc in (0, 1, 2), f"{what}: exit code {rc}"
-    lines = err.splitlines()
+    lines = err.splitlines()  # a warning printed on stderr would show here as extra lines
     assert all(len(ln) <= MAX_LINE for ln in lines), f"{what}: a stderr line of {max(map(len, lines))} chars"
     if rc == 0:
         assert out.is_dir(), what
@@ -267,6 +267,8 @@ def stub_planning(monkeypatch):
     monkeypatch.setattr(planner.cli, "format_summary", lambda plans: "")
 
 
+# a warning would reach the user's stderr as extra lines: here it is an exception escaping main
+@pytest.mark.filterwarnings("error")
 def test_mutated_missions_never_crash(tmp_path, capsys, stub_planning):
     outcomes = {}
     # the kinds that make large documents (PyYAML: up to a second each) come less often, and smaller, here
@@ -283,6 +285,7 @@ def test_mutated_missions_never_crash(tmp_path, capsys, stub_planning):
     assert all(2 in rcs for k, rcs in outcomes.items() if k != "flip"), outcomes
 
 
+@pytest.mark.filterwarnings("error")
 def test_mutated_plan_files_never_crash(tmp_path, capsys):
     base = small_plan_json().encode()
     assert len(base) < 40000
@@ -579,6 +582,14 @@ def test_plan_duplicate_key_names_both_lines(tmp_path, plan_text):
 def test_plan_lone_surrogate(tmp_path, plan_text):
     msg = _plan_error(tmp_path, plan_text.replace('"name": "case1"', '"name": "\\ud800"', 1))
     assert msg == "PLAN: scenario.name: got 'a lone UTF-16 surrogate escape'; allowed: valid Unicode characters"
+
+
+@pytest.mark.parametrize("target", ["Infinity", "1e300", "2.5", "true", "100000000000000000000"])
+def test_plan_target_that_is_no_index(tmp_path, plan_text, target):
+    doc = json.loads(plan_text)
+    text = json.dumps(doc).replace('"target": 1,', '"target": ' + target + ',', 1)
+    msg = _plan_error(tmp_path, text)
+    assert msg.startswith("slots[0].target: expected an integer or null, got "), msg
 
 
 def test_plan_with_one_slot_too_many_keeps_its_message(tmp_path, plan_text):
