@@ -192,9 +192,9 @@ def verify_downloads(target: VehicleTarget, payload: Payload, mission_items, tab
         out.append(f"{target.label}: beam table verify: CRC32 {table_crc:08x} != uploaded {payload.table.crc32:08x}")
     elif tuple(table_entries) != tuple(payload.table.entries):
         out.append(f"{target.label}: beam table verify: entries differ although the CRC32 matches")
-    if plan_id is not None and plan_id != payload.table.plan_id:
-        out.append(f"{target.label}: pair verify: the vehicle's mission and table are plan {plan_id:08x}, not this plan "
-                   f"{payload.table.plan_id:08x}" + (" (a mission without its table)" if plan_id == 0 else ""))
+    if plan_id is not None and plan_id != payload.table.plan_id:  # first: it says what the details below mean
+        out.insert(0, f"{target.label}: pair verify: the vehicle's mission and table are plan {plan_id:08x}, not this "
+                      f"plan {payload.table.plan_id:08x}" + (" (a mission without its table)" if plan_id == 0 else ""))
     return out
 
 
