@@ -9,8 +9,8 @@ which the callers turn into their own error types (``ScenarioError``,
 The limits (:data:`MAX_YAML_BYTES` and the others below, documented in docs/scenario.md):
 
 - **Size**: a mission or figure file is at most 1 MiB (a real one is about 2 KB); a plan
-  file at most :data:`MAX_PLAN_BYTES` (the largest plan the planner writes, N = 3600 slots
-  with M = 16 antennas, is about 220 MB).  Only that many bytes are ever read.
+  file at most :data:`MAX_PLAN_BYTES` (512 MiB: a plan of N = 7200 slots with M = 16
+  antennas, the largest N and M, is about 340 MB).  Only that many bytes are ever read.
 - **Encoding**: UTF-8.  Any other byte sequence is reported with its line and column.
 - **Nesting**: at most :data:`MAX_DEPTH` nested mappings/lists (a mission needs 5).
 - **Aliases** (YAML ``&a`` / ``*a``) are allowed -- ``jack_end_m: *end`` is a fair use --
@@ -51,7 +51,7 @@ __all__ = ["InputError", "read_text", "parse_yaml", "yaml_error_where", "load_ya
            "MAX_DEPTH", "MAX_NODES", "MAX_STRING_CHARS", "MAX_ABS_NUMBER"]
 
 MAX_YAML_BYTES = 1 << 20  # 1 MiB: mission and figure files
-MAX_PLAN_BYTES = 256 << 20  # 256 MiB: plan files (N = 3600, M = 16 writes about 220 MB)
+MAX_PLAN_BYTES = 512 << 20  # 512 MiB: plan files (N = 7200 slots with M = 16 antennas write about 340 MB)
 MAX_DEPTH = 32  # nested mappings/lists (a mission uses 5, a plan file 6)
 MAX_NODES = 10_000  # values in a YAML document after expanding aliases (a mission has about 100)
 MAX_STRING_CHARS = 10_000

@@ -17,9 +17,9 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from .errors import ScenarioError
+from .errors import ScenarioError, one_line
 from .safe_load import MAX_YAML_BYTES, InputError, parse_yaml, read_text, yaml_error_where
-from .scenario_schema import FIELDS, MAX_SLOTS, SECTIONS, Field
+from .scenario_schema import FIELDS, MAX_LINE_CHARS, MAX_SLOTS, SECTIONS, Field
 from .units import w_to_dbm
 
 __all__ = ["Scenario", "load_scenario", "scenario_from_dict"]
@@ -270,6 +270,13 @@ def _parse_field(f: Field, sec_dict: dict, path_prefix: str, from_file: bool = F
     if f.kind == "str":
         if not isinstance(value, str):
             raise ScenarioError(path, value, "a string")
+        return value
+    if f.kind == "line":
+        if not isinstance(value, str):
+            raise ScenarioError(path, value, "a string")
+        if len(value) > MAX_LINE_CHARS or one_line(value, None) != value:
+            raise ScenarioError(path, value, f"a string of at most {MAX_LINE_CHARS} characters without control "
+                                "characters (one line)")
         return value
     if f.kind == "choice":
         if value not in f.choices:

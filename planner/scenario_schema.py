@@ -16,12 +16,16 @@ from dataclasses import dataclass
 from .safe_load import MAX_DEPTH, MAX_NODES, MAX_STRING_CHARS, MAX_YAML_BYTES
 from .units import db_to_ratio, dbm_to_w
 
-__all__ = ["Spelling", "Field", "FIELDS", "SECTIONS", "MAX_SLOTS", "render_markdown"]
+__all__ = ["Spelling", "Field", "FIELDS", "SECTIONS", "MAX_SLOTS", "MAX_LINE_CHARS", "render_markdown"]
 
-# N = T / dt is at most this: one hour of 1 s slots.  Planning time grows linearly in N (`plan --scheme fhf`
-# about 30 ms per slot on one core, mostly the certificate: about 2 minutes at the cap; the optimising
-# schemes far more), and a plan file grows with N * M^2 (about 220 MB at the cap with M = 16).
-MAX_SLOTS = 3600
+# N = T / dt is at most this: an hour of the paper's 0.5 s slots.  Planning time grows linearly in N
+# (`plan --scheme fhf` about 30 ms per slot on one core, mostly the certificate: about 4 minutes at the
+# cap; the optimising schemes far more), and a plan file grows with N * M^2 (about 340 MB at the cap
+# with M = 16).
+MAX_SLOTS = 7200
+# a "line" (the mission name): printed in progress lines and plot titles, so no control characters
+# (an ESC would reach the terminal) and short
+MAX_LINE_CHARS = 200
 
 
 @dataclass(frozen=True)
@@ -48,7 +52,7 @@ class Field:
 
     attr: str
     section: str
-    kind: str  # float | int | bool | str | choice | xy | xy_list | choice_list | int_or_null | geofence
+    kind: str  # float | int | bool | str | line | choice | xy | xy_list | choice_list | int_or_null | geofence
     doc: str
     spellings: tuple[Spelling, ...] = ()
     default: object = None
@@ -111,7 +115,7 @@ SECTIONS = {
 }
 
 FIELDS: tuple[Field, ...] = (
-    Field("name", "", "str", "Short mission name (used in file names and reports).", required=True),
+    Field("name", "", "line", "Short mission name (used in file names, plot titles and progress lines).", required=True),
     Field("description", "", "str", "Free text.", default=""),
     # --- uav -----------------------------------------------------------------------
     _f("h_a_m", "uav", "Alice's fixed altitude H_a.", Spelling("h_a_m", "m", 0.0, 10000.0, lo_open=True), default=120.0),
@@ -255,6 +259,8 @@ def _fmt_allowed(f: Field) -> str:
         return "true or false"
     if f.kind == "geofence":
         return "mapping: `polygon_m` and/or `circle`, optional `min_alt_m`, `max_alt_m`, `margin_m`"
+    if f.kind == "line":
+        return f"string of at most {MAX_LINE_CHARS} characters, no control characters"
     return "string"
 
 
@@ -282,9 +288,9 @@ def render_markdown() -> str:
         "string, `0170` is 170, `0o17`/`0x1f` are octal/hex, `1e3` is a number, `1_000` a string; no",
         "timestamps, merge keys (`<<`) or other tags (`!!binary`, `!!set`, ...).",
         "",
-        f"Checks across fields: `timing.t_s / timing.dt_s` is an integer N with 1 <= N <= {MAX_SLOTS} (planning",
-        "time grows linearly in N: `plan --scheme fhf` takes about 30 ms per slot, about 2 minutes at the",
-        "cap, the optimising schemes far longer); `K * sensing.delta_ns <= N`;",
+        f"Checks across fields: `timing.t_s / timing.dt_s` is an integer N with 1 <= N <= {MAX_SLOTS} (an hour",
+        "of 0.5 s slots; planning time grows linearly in N: `plan --scheme fhf` takes about 30 ms per slot,",
+        "about 4 minutes at the cap, the optimising schemes far longer); `K * sensing.delta_ns <= N`;",
         "each UAV's end point is reachable, `|end - start| <= N * v_max_mps * dt_s`; the end points",
         "keep `d_min_m` (3) at slot N; with `a_max_mps2`/`j_max_mps3` set, each end point is reachable",
         "from its start under the speed, acceleration and jerk limits and the boundary velocities (the",

@@ -370,6 +370,14 @@ def test_lone_surrogate_in_name_is_refused(tmp_path):
     assert msg.endswith("name: got 'a lone UTF-16 surrogate escape at line 2'; allowed: valid Unicode characters"), msg
 
 
+@pytest.mark.parametrize("name", ['"a\\x1b[31mred"', '"two\\nlines"', '"nul\\0"', '"\\u202eevil"', "'" + "n" * 201 + "'"])
+def test_name_is_one_short_printable_line(tmp_path, name):
+    """The name reaches progress lines and plot titles: an ESC would reach the terminal."""
+    msg = _error(tmp_path, _sub("name: case1", f"name: {name}"))
+    assert ": name: got " in msg and msg.endswith("allowed: a string of at most 200 characters without control "
+                                                  "characters (one line)"), msg
+
+
 def test_surrogate_pair_escape_is_one_character(tmp_path):
     sc = load_scenario(_mission(tmp_path, _sub("name: case1", 'name: "\\ud83d\\ude00"')))
     assert sc.name == "\U0001f600"
@@ -378,15 +386,15 @@ def test_surrogate_pair_escape_is_one_character(tmp_path):
 @pytest.mark.parametrize("dt", ["1e-300", "5e-324", "0.001"])
 def test_tiny_slot_length_is_the_slot_cap(tmp_path, dt):
     msg = _error(tmp_path, _sub("dt_s: 0.5", f"dt_s: {dt}"))
-    assert f"timing.dt_s: got {float(dt)!r}; allowed: at least timing.t_s / 3600 = 0.00277778 s: N = T/dt is at " \
-           "most 3600 slots (here T/dt = " in msg, msg
+    assert f"timing.dt_s: got {float(dt)!r}; allowed: at least timing.t_s / 7200 = 0.00138889 s: N = T/dt is at " \
+           "most 7200 slots (here T/dt = " in msg, msg
 
 
 def test_slot_cap_holds_exactly(tmp_path):
-    ok = load_scenario(_mission(tmp_path, _sub("t_s: 10", "t_s: 1800")))
-    assert ok.n_slots == 3600
-    msg = _error(tmp_path, _sub("t_s: 10", "t_s: 1800", "dt_s: 0.5", "dt_s: 0.4995"))
-    assert "N = T/dt is at most 3600 slots (here T/dt = 3603.6" in msg
+    ok = load_scenario(_mission(tmp_path, _sub("t_s: 10", "t_s: 3600")))
+    assert ok.n_slots == 7200  # an hour of the paper's 0.5 s slots
+    msg = _error(tmp_path, _sub("t_s: 10", "t_s: 3600", "dt_s: 0.5", "dt_s: 0.4995"))
+    assert "N = T/dt is at most 7200 slots (here T/dt = 7207.21" in msg
 
 
 def test_alias_bomb_stops_at_the_node_cap(tmp_path):
