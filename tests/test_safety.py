@@ -229,6 +229,7 @@ uav: {h_a_m: 120, h_j_m: 120, alice_start_m: [0, 0], alice_end_m: [100, 0], jack
       jack_end_m: [100, 30], v_max_mps: 20, d_min_m: 20}
 ground: {bob_m: [50, 40], eve_m: [55, 45], targets_m: [[20, 10], [70, -10]]}
 timing: {t_s: 10, dt_s: 0.5}
+origin: {lat_deg: -35.363261, lon_deg: 149.165230, alt_m: 584}
 """)
     assert main(["plan", str(mission), "-o", str(tmp_path / "out"), "--scheme", "fhf", "single_uav", "--quiet"]) == 0
     out = capsys.readouterr().out
