@@ -63,7 +63,10 @@ def register(sub) -> None:
 
 
 def _err(cmd: str, e: Exception) -> int:
-    print(f"a2g-isac {cmd}: error: {e}", file=sys.stderr)
+    from planner.errors import error_lines
+
+    for line in error_lines(cmd, e):
+        print(line, file=sys.stderr)
     return 2
 
 

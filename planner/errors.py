@@ -12,11 +12,13 @@ from __future__ import annotations
 import re
 
 __all__ = ["A2GError", "ScenarioError", "InfeasibleSensingError", "SolverError", "PlanFormatError", "one_line",
-           "short_repr", "MAX_MESSAGE_CHARS", "MAX_VALUE_CHARS"]
+           "short_repr", "error_lines", "MAX_MESSAGE_CHARS", "MAX_VALUE_CHARS", "MAX_DETAIL_LINES"]
 
 # "a2g-isac <command>: error: <message>" stays within 300 characters (the longest prefix is 25)
 MAX_MESSAGE_CHARS = 275
 MAX_VALUE_CHARS = 80  # the offending value as shown in a message
+MAX_DETAIL_LINES = 40  # lines of a report below the error line (the safety gate's problems)
+_LINE_CHARS = 300  # any line printed for an error
 _SOURCE_CHARS = 80  # a file name in a message (cut in the middle)
 _PATH_CHARS = 80  # a key path in a message
 # control characters, line/paragraph separators, bidirectional overrides and lone surrogates
@@ -104,10 +106,27 @@ class A2GError(Exception):
     """Base class of every error this project reports to a user.
 
     Its text is always one line of at most :data:`MAX_MESSAGE_CHARS` characters (:func:`one_line`), so
-    the CLI's ``a2g-isac <command>: error: <message>`` fits 300 characters whatever a file contained."""
+    the CLI's ``a2g-isac <command>: error: <message>`` fits 300 characters whatever a file contained.
+    ``details``: further lines of a report that one line cannot hold (the pre-flight gate lists every
+    problem), printed below it by :func:`error_lines`."""
+
+    details: tuple = ()
 
     def __str__(self) -> str:
         return one_line(super().__str__())
+
+
+def error_lines(command: str, e: Exception) -> list[str]:
+    """What the CLI prints on stderr for ``e``: ``a2g-isac <command>: error: <message>``, then each of
+    ``e.details`` indented (at most :data:`MAX_DETAIL_LINES`, then how many more); every line is one
+    printable line of at most 300 characters."""
+    lines = [one_line(f"a2g-isac {command}: error: {e}", _LINE_CHARS)]
+    details = list(getattr(e, "details", ()) or ())
+    shown = details[:MAX_DETAIL_LINES]
+    lines += [one_line(f"  {d}", _LINE_CHARS) for d in shown]
+    if len(details) > len(shown):
+        lines.append(f"  ... and {len(details) - len(shown)} more")
+    return lines
 
 
 class ScenarioError(A2GError, ValueError):

@@ -90,7 +90,11 @@ class SafetyRefusal(A2GError):
                 + ("; --force does not override the hard ones" if forced and hard else
                    "; --force sends it anyway (except a separation below "
                    f"{HARD_FLOOR_M:g} m)" if not forced else ""))
-        super().__init__("\n".join([head] + ["  " + p.line() for p in self.problems]))
+        # one line (the first problem, which a log or a one-line reader still sees), every problem below it
+        first = self.problems[0].line() if self.problems else ""
+        more = f" (+{len(self.problems) - 1} more below)" if len(self.problems) > 1 else ""
+        super().__init__(f"{head}: {first}{more}")
+        self.details = tuple(p.line() for p in self.problems)
 
 
 def _where(slot: int, t_s: float, dt_s: float = 0.0) -> str:

@@ -3,7 +3,8 @@
 Each package contributes its subcommands through a ``register(subparsers)`` function.
 User mistakes (:class:`planner.errors.A2GError`) print one line on stderr and exit 2: at most
 300 characters, control characters and newlines escaped (:func:`planner.errors.one_line`),
-whatever a file or an argument contained.  A number argument must be finite (``--timeout nan``,
+whatever a file or an argument contained; a report that one line cannot hold (the pre-flight
+gate's list of problems) follows it, one indented line per item (:func:`planner.errors.error_lines`).  A number argument must be finite (``--timeout nan``,
 ``--speedup 1e309`` are user errors of every command).
 """
 
@@ -14,9 +15,8 @@ import importlib
 import math
 import sys
 
-from planner.errors import A2GError, one_line
+from planner.errors import A2GError, error_lines
 
-MAX_LINE_CHARS = 300  # an error line on stderr, "a2g-isac <command>: error: " included
 
 # modules with a register(subparsers) function, in the order their commands are listed
 COMMAND_MODULES = ("planner.cli", "planner.figures.cli", "mavlink_bridge.cli", "sim.cli_commands")
@@ -55,7 +55,8 @@ def main(argv: list[str] | None = None) -> int:
     except A2GError as e:
         # user mistakes exit 2; an operation that failed at run time (a vehicle that does not
         # answer, an upload that fails) carries exit_code = 1
-        print(one_line(f"a2g-isac {args.command}: error: {e}", MAX_LINE_CHARS), file=sys.stderr)
+        for line in error_lines(args.command, e):  # one line, then a report's details (the gate's problems)
+            print(line, file=sys.stderr)
         return int(getattr(e, "exit_code", 2))
     except KeyboardInterrupt:
         print(f"a2g-isac {args.command}: interrupted", file=sys.stderr)

@@ -48,6 +48,32 @@ def test_separation_between_slot_points_is_found_exactly():
     assert check_plan_safe(plan, force=True) == [p]  # forced through, reported
 
 
+def test_a_refusal_prints_its_head_line_then_every_problem_on_its_own_line():
+    """The error line stays one line of <= 300 characters; the gate's problems follow, one per line
+    (a report of more than MAX_DETAIL_LINES lines says how many more)."""
+    from planner.errors import MAX_DETAIL_LINES, A2GError, error_lines
+
+    fence = {"polygon_m": [[-30, -10], [45, -10], [45, 20], [-30, 20]], "margin_m": 1}
+    sc = _scenario(**{"mavlink.geofence": fence})
+    plan = _plan(sc, [[0, 0], [-5, -40], [20, 0]], [[-16, 12], [-20, 12], [40, 12]])
+    with pytest.raises(SafetyRefusal) as e:
+        check_plan_safe(plan, homes={"alice": (-1000.0, 0.0), "jack": (0.0, 0.0)})
+    problems = e.value.problems
+    lines = error_lines("upload", e.value)
+    assert len(problems) == 3 and len(lines) == 4
+    assert lines[0] == ("a2g-isac upload: error: refused: 3 safety problem(s), nothing was sent; --force sends it "
+                        f"anyway (except a separation below 5 m): {problems[0].line()} (+2 more below)")[:300]
+    assert lines[1:] == ["  " + p.line() for p in problems]
+    assert {"Alice: outside the geofence by 30.00 m at slot 1 (t = 1.00 s)"} <= {p.line() for p in problems}
+
+    many = A2GError("a report")
+    many.details = tuple(f"line {i}\x1b" for i in range(MAX_DETAIL_LINES + 7))
+    out = error_lines("upload", many)
+    assert out[0] == "a2g-isac upload: error: a report" and out[1] == "  line 0\\x1b"
+    assert len(out) == MAX_DETAIL_LINES + 2 and out[-1] == "  ... and 7 more"
+    assert all(len(ln) <= 300 for ln in lines + out)
+
+
 def test_separation_below_the_hard_floor_cannot_be_forced():
     sc = _scenario(**{"uav.jack_start_m": [-20, 3]})
     plan = _plan(sc, [[0, 0], [10, 0], [20, 0]], [[-20, 3], [30, 3], [40, 12]])  # 3 m half-way through leg 1
