@@ -156,9 +156,9 @@ def _jack_pairs(sc, n_pairs: int, grid: int = 20, t_steps: int = 48) -> np.ndarr
     x_b of every candidate with at least its smallest x_e."""
     M, s, beta = sc.antennas, sc.spacing_wavelengths, sc.beta
     start, end = np.asarray(sc.jack_start_m, float), np.asarray(sc.jack_end_m, float)
-    d = sc.v_max_mps * sc.dt_s
-    lo, hi, r1, r2 = _lens_boxes(start, end, sc.n_slots, d, grid)
+    lo, hi, r1, r2 = _lens_boxes(start, end, _group_radii(sc), grid)
     out = _outside(lo, hi, start, r1) | _outside(lo, hi, end, r2)
+    n_rows = len(r1)
     djb_lo, djb_hi = _box_distances(lo, hi, np.asarray(sc.bob_m, float), sc.h_j_m)
     dje_lo, dje_hi = _box_distances(lo, hi, np.asarray(sc.eve_m, float), sc.h_j_m)
     je_hi = sc.phi_je * sc.p_j_max_w * M * beta / (sc.noise_eve_w * dje_lo**2)
@@ -169,10 +169,10 @@ def _jack_pairs(sc, n_pairs: int, grid: int = 20, t_steps: int = 48) -> np.ndarr
     t = np.linspace(0.0, np.pi / 2, t_steps + 1)
     x_e = 1.0 + je_hi[..., None] * np.cos(t[:-1]) ** 2  # (N, B, T)
     x_b = 1.0 + jb_lo[..., None] * np.sin(np.clip(tz_lo[..., None] - t[1:], 0.0, None)) ** 2
-    x_e = np.where(out[..., None], 1.0, x_e).reshape(sc.n_slots, -1)  # outside the lens: dominated
-    x_b = np.where(out[..., None], np.inf, x_b).reshape(sc.n_slots, -1)
-    pairs = np.empty((sc.n_slots, n_pairs, 2))
-    for i in range(sc.n_slots):  # per slot: sort, running minimum, bins (N rows of a few thousand)
+    x_e = np.where(out[..., None], 1.0, x_e).reshape(n_rows, -1)  # outside the lens: dominated
+    x_b = np.where(out[..., None], np.inf, x_b).reshape(n_rows, -1)
+    pairs = np.empty((n_rows, n_pairs, 2))
+    for i in range(n_rows):  # per slot (group): sort, running minimum, bins (rows of a few thousand)
         order = np.argsort(-x_e[i], kind="stable")
         xe, xb = x_e[i][order], np.minimum.accumulate(x_b[i][order])  # xb[k]: least x_b with x_e >= xe[k]
         edges = np.geomspace(xe[-1], xe[0], n_pairs + 1)
@@ -192,10 +192,38 @@ def _merge_pairs(pairs: np.ndarray, k: int) -> np.ndarray:
     return np.stack([g[..., 0].min(axis=2), g[..., 1].max(axis=2)], axis=-1)
 
 
-def _lens_boxes(start, end, n_slots, d, grid):
-    """Per slot n = 1..N the bounding box of its lens, cut into grid x grid boxes: (lo, hi) (N, G^2, 2)."""
-    n = np.arange(1, n_slots + 1, dtype=float)
-    r1, r2 = n * d, (n_slots - n) * d
+# Slots bounded one by one up to this many; a longer mission is bounded over groups of consecutive
+# slots (each group's value bounds each of its slots), so its cost stops growing with N.
+MAX_BOUND_ROWS = 240
+
+
+def _slot_groups(n_slots: int) -> np.ndarray:
+    """(G,) the first slot (1-based) of each group of consecutive slots: every slot alone up to
+    :data:`MAX_BOUND_ROWS`, else G = MAX_BOUND_ROWS groups of (nearly) equal size."""
+    if n_slots <= MAX_BOUND_ROWS:
+        return np.arange(1, n_slots + 1)
+    return 1 + (np.arange(MAX_BOUND_ROWS) * n_slots) // MAX_BOUND_ROWS
+
+
+def _group_radii(sc) -> tuple:
+    """(r1, r2) per group: a UAV at any slot n of the group is within r1 = n_last V dt of its start
+    and r2 = (N - n_first) V dt of its end (one slot each: the slot's own lens)."""
+    first = _slot_groups(sc.n_slots)
+    last = np.append(first[1:] - 1, sc.n_slots)
+    d = sc.v_max_mps * sc.dt_s
+    return last * d, (sc.n_slots - first) * d
+
+
+def _per_slot(values: np.ndarray, n_slots: int) -> np.ndarray:
+    """A group's value for each of its slots."""
+    first = _slot_groups(n_slots)
+    return np.repeat(values, np.diff(np.append(first, n_slots + 1)))
+
+
+def _lens_boxes(start, end, radii, grid):
+    """Per slot (group) the bounding box of its lens (the points within r1 of the start and r2 of
+    the end), cut into grid x grid boxes: (lo, hi) (G, grid^2, 2), r1, r2."""
+    r1, r2 = (np.asarray(r, float) for r in radii)
     lo = np.maximum(start - r1[:, None], end - r2[:, None])
     hi = np.minimum(start + r1[:, None], end + r2[:, None])
     e = np.arange(grid) / grid
@@ -214,9 +242,8 @@ def _outside(lo, hi, centre, radius):
 def _lens_bound(sc, pairs, p_grid: int, grid: int = 16, keep: int = 48, rounds: int = 8) -> np.ndarray:
     """(N,) bound of Alice's rate over her lens per slot (branch and bound on boxes)."""
     start, end = np.asarray(sc.alice_start_m, float), np.asarray(sc.alice_end_m, float)
-    d = sc.v_max_mps * sc.dt_s
-    lo, hi, r1, r2 = _lens_boxes(start, end, sc.n_slots, d, grid)
-    settled = np.full(sc.n_slots, -np.inf)
+    lo, hi, r1, r2 = _lens_boxes(start, end, _group_radii(sc), grid)
+    settled = np.full(len(r1), -np.inf)
     for r in range(rounds + 1):
         b = _alice_box_bound(sc, lo, hi, pairs, p_grid)
         b = np.where(_outside(lo, hi, start, r1) | _outside(lo, hi, end, r2), -np.inf, b)
@@ -224,7 +251,7 @@ def _lens_bound(sc, pairs, p_grid: int, grid: int = 16, keep: int = 48, rounds: 
             break
         lo, width, settled = keep_and_split(b, lo, hi - lo, keep, _QUARTERS, 0.5, settled, floor=-np.inf)
         hi = lo + width
-    return np.maximum(settled, b.max(axis=1))
+    return _per_slot(np.maximum(settled, b.max(axis=1)), sc.n_slots)
 
 
 _MISSION_CACHE: dict[str, float] = {}  # scenario text -> bound (a pure function of the scenario)

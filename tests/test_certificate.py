@@ -118,3 +118,23 @@ def test_case1_all_schemes_below_the_bounds(case1):
         c = certificate(p)
         assert p.asr_bps_hz <= c["upper_bound_bps_hz"] <= mission
     assert plans[0].asr_bps_hz >= 9.8195  # fast >= the paper's proposed on case 1
+
+
+def test_a_long_mission_is_bounded_over_groups_of_slots_which_only_loosens_the_bound(small, small_plans, monkeypatch):
+    """Beyond MAX_BOUND_ROWS slots the mission bound is taken over groups of consecutive slots (the
+    union of their lenses): never below the slot-by-slot bound, and every scheme stays below it."""
+    import planner.certificate as cert
+
+    per_slot = cert._mission_bound(small)
+    assert small.n_slots <= cert.MAX_BOUND_ROWS and list(cert._slot_groups(small.n_slots)) == list(
+        range(1, small.n_slots + 1))
+    monkeypatch.setattr(cert, "MAX_BOUND_ROWS", 3)
+    monkeypatch.setattr(cert, "_MISSION_CACHE", {})  # the grouped value must not reach later tests
+    first = cert._slot_groups(small.n_slots)
+    assert len(first) == 3 and first[0] == 1 and np.all(np.diff(first) >= 1)
+    assert len(cert._per_slot(np.arange(3.0), small.n_slots)) == small.n_slots
+    grouped = cert._mission_bound(small)
+    assert per_slot <= grouped < per_slot + 3.0
+    for name, plan in small_plans.items():
+        assert plan.asr_bps_hz <= grouped, name
+    assert cert.mission_upper_bound(small) == grouped
