@@ -87,6 +87,20 @@ def _scenario_key(sc) -> str:
 
 
 def _slot_upper_bounds(sc, alice_m, jack_m, targets) -> np.ndarray:
+    """Each distinct (Alice, Jack, target) slot once (a hovering plan repeats its slots; the bound of a
+    slot depends on its own row only, so the copies get the very same value)."""
+    jack = None if jack_m is None else np.asarray(jack_m, float)
+    rows = np.ascontiguousarray(np.column_stack([alice_m, np.zeros_like(alice_m) if jack is None else jack,
+                                                 targets.astype(float)]))
+    keys = rows.view(np.dtype((np.void, rows.dtype.itemsize * rows.shape[1]))).ravel()  # bytes: -0.0 is not 0.0
+    _, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
+    if len(first) == len(rows):
+        return _distinct_slot_bounds(sc, alice_m, jack, targets)
+    ub = _distinct_slot_bounds(sc, alice_m[first], None if jack is None else jack[first], targets[first])
+    return ub[inverse.ravel()]
+
+
+def _distinct_slot_bounds(sc, alice_m, jack_m, targets) -> np.ndarray:
     ch = combine(alice_side(sc, alice_m), jack_side(sc, jack_m, len(alice_m)))
     out = sc_upper_bound(ch)
     sens = np.flatnonzero(targets >= 0)
@@ -194,7 +208,7 @@ def _merge_pairs(pairs: np.ndarray, k: int) -> np.ndarray:
 
 # Slots bounded one by one up to this many; a longer mission is bounded over groups of consecutive
 # slots (each group's value bounds each of its slots), so its cost stops growing with N.
-MAX_BOUND_ROWS = 240
+MAX_BOUND_ROWS = 120
 
 
 def _slot_groups(n_slots: int) -> np.ndarray:

@@ -384,6 +384,8 @@ def _check_json_tree(doc, find=None) -> str | None:
         if depth > MAX_DEPTH:
             raise InputError("<json>", f"nesting deeper than {MAX_DEPTH} levels at {path or 'the top'}",
                              f"at most {MAX_DEPTH} nested arrays or objects")
+        if not isinstance(x, (dict, list)):  # a document that is one number, string or null
+            continue
         items = x.items() if isinstance(x, dict) else enumerate(x)
         for k, v in items:
             sub = f"{path}[{k}]" if isinstance(k, int) else (f"{path}.{k}" if path else k)

@@ -645,3 +645,8 @@ def test_non_finite_triple_is_an_argparse_error(capsys):
         main(["vehicle", "--sysid", "1", "--connect", "udpin:127.0.0.1:9", "--start", "nan,0,0"])
     assert ei.value.code == 2
     assert "three comma-separated finite numbers" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("text", ["null", "1", '"x"', "true", "[]", "[1, 2]"])
+def test_a_plan_file_that_is_not_an_object_is_one_error_line(tmp_path, text):
+    assert _plan_error(tmp_path, text) == "top level: expected a JSON object"
