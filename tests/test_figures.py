@@ -75,6 +75,28 @@ def test_dask_local_cluster_matches_process_pool(tmp_path):
         assert b["sum_rate_bps_hz"] == a["sum_rate_bps_hz"]
 
 
+def test_proposed_points_that_differ_only_in_sensing_run_as_one_group_costliest_first():
+    """A Gamma sweep: each series' `proposed` points share one SC design, so they are one group (one
+    worker runs Algorithm 1 once for them); other schemes' points are groups of one; the groups start
+    costliest first."""
+    from planner.figures.run import _COST_PER_SLOT, _groups
+
+    spec = load_figure(FIGURES_DIR / "asr_vs_gamma.yaml")
+    pts = [p for p in spec.points(schemes=("proposed", "fhf")) if p.invalid is None]  # expanded, not planned
+    args = {str(i): (p.scenario, p.scheme, p.keep_plan, p.invalid) for i, p in enumerate(pts)}
+    groups = _groups(args)
+    assert sorted(k for g in groups for k in g) == sorted(args)
+    by_key = {str(i): p for i, p in enumerate(pts)}
+    proposed = [g for g in groups if by_key[g[0]].scheme == "proposed"]
+    assert len(proposed) == len(spec.series) and _COST_PER_SLOT["proposed"] > 1
+    for g in proposed:
+        series = {by_key[k].series for k in g}
+        assert len(series) == 1 and len(g) == sum(p.scheme == "proposed" and p.series in series for p in pts) > 3
+        assert len({by_key[k].x for k in g}) == len(g)  # every Gamma of the series
+    assert groups[:len(proposed)] == proposed  # the costly groups first
+    assert all(len(g) == 1 and by_key[g[0]].scheme == "fhf" for g in groups[len(proposed):])
+
+
 @pytest.mark.parametrize("text,msg", [
     ("name: f\nbase: ../case1.yaml\nschemes: [fhf]\ncolour: red\n", "colour"),
     ("name: f\nbase: ../case1.yaml\nschemes: [fhf]\nkind: pie\n", "kind"),

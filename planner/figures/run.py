@@ -7,7 +7,9 @@
   whole normalised scenario, the scheme and a fingerprint of the planner's source code,
   so a rerun (or a resumed interrupted run) recomputes nothing that is still valid.
 * :func:`run_points` runs the missing points sequentially, on a process pool, or on a
-  Dask distributed cluster (``scheduler`` address), caching each as it finishes.
+  Dask distributed cluster (``scheduler`` address), caching each as it finishes.  Points run in
+  groups (:func:`run_point_group`): the `proposed` points whose missions differ only in their
+  sensing keys share one SC design (Algorithm 1 once per group), the costliest groups start first.
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ from pathlib import Path
 from ..errors import A2GError, InfeasibleSensingError, SolverError
 from .spec import Point
 
-__all__ = ["run_point", "PointCache", "point_key", "code_fingerprint", "run_points", "RunStats"]
+__all__ = ["run_point", "run_point_group", "PointCache", "point_key", "code_fingerprint", "run_points", "RunStats"]
 
 _PLANNER = Path(__file__).resolve().parents[1]
 _NOT_RESULT_CODE = ("figures", "cli.py", "plots.py")  # source that cannot change a point's numbers
@@ -80,6 +82,49 @@ def run_point(scenario: dict, scheme: str, keep_plan: bool = False, invalid: str
         return {**base, "reason": invalid, "runtime_s": 0.0}
     with _PLANNING, workers_limit(inner_workers):
         return _plan_point(scenario, scheme, keep_plan, base, scenario_from_dict, get_scheme)
+
+
+def run_point_group(items: list, inner_workers: int | None = None) -> list[dict]:
+    """:func:`run_point` of each ``(scenario, scheme, keep_plan, invalid)`` in turn, in one process, with
+    `proposed` SC designs shared between them (:func:`planner.schemes.proposed.shared_sc_designs`): the
+    points of a sweep over Gamma, K or Delta_Ns run Algorithm 1 once.  The same results as one by one."""
+    from ..schemes.proposed import shared_sc_designs
+
+    with shared_sc_designs():
+        return [run_point(*item, inner_workers=inner_workers) for item in items]
+
+
+# relative planning cost per slot, for the order in which point groups start (longest first packs the
+# workers best); a `proposed` point that reuses its group's SC design costs a tenth of the first
+_COST_PER_SLOT = {"proposed": 20.0, "fhf_bf": 1.2, "fast": 1.0}
+
+
+def _groups(args: dict) -> list[list[str]]:
+    """The point keys of ``args`` in groups that run together, the costliest group first: the `proposed`
+    points with the same SC design (:func:`planner.schemes.proposed.sc_design_key`) form one group,
+    every other point is a group of its own."""
+    from ..scenario import scenario_from_dict
+    from ..schemes.proposed import sc_design_key
+
+    groups: dict = {}
+    cost: dict = {}
+    for k, (scenario, scheme, _keep, invalid) in args.items():
+        gid, n_slots = k, 1.0
+        if invalid is None:
+            try:
+                sc = scenario_from_dict(scenario)
+            except A2GError:  # run_point reports it
+                sc = None
+            if sc is not None:
+                n_slots = float(sc.n_slots)
+                if scheme == "proposed":
+                    gid = ("proposed", sc_design_key(sc))
+        first = gid not in groups
+        groups.setdefault(gid, []).append(k)
+        w = _COST_PER_SLOT.get(scheme, 0.02) * n_slots
+        cost[gid] = cost.get(gid, 0.0) + (w if first or scheme != "proposed" else 0.1 * w)
+    order = sorted(groups, key=lambda g: -cost[g])  # stable: equal costs keep the points' order
+    return [groups[g] for g in order]
 
 
 def _plan_point(scenario, scheme, keep_plan, base, scenario_from_dict, get_scheme) -> dict:
@@ -185,17 +230,20 @@ def run_points(points: list[Point], cache: PointCache, jobs: int = 1, scheduler:
 
     args = {k: (points[ix[0]].scenario, points[ix[0]].scheme, points[ix[0]].keep_plan, points[ix[0]].invalid)
             for k, ix in todo.items()}
+    groups = _groups(args) if args else []
     try:
         if scheduler:
-            _run_dask(args, scheduler, finish)
+            _run_dask(args, groups, scheduler, finish)
         elif jobs > 1 and len(args) > 1:
             with ProcessPoolExecutor(max_workers=jobs) as pool:
-                futs = {pool.submit(run_point, *a, inner_workers=1): k for k, a in args.items()}
+                futs = {pool.submit(run_point_group, [args[k] for k in g], inner_workers=1): g for g in groups}
                 for f in as_completed(futs):
-                    finish(futs[f], f.result())
+                    for k, res in zip(futs[f], f.result()):
+                        finish(k, res)
         else:
-            for k, a in args.items():
-                finish(k, run_point(*a))
+            for g in groups:
+                for k, res in zip(g, run_point_group([args[k] for k in g])):
+                    finish(k, res)
     finally:
         if bar is not None:
             bar.close()
@@ -206,7 +254,7 @@ def run_points(points: list[Point], cache: PointCache, jobs: int = 1, scheduler:
     return results, stats
 
 
-def _run_dask(args: dict, scheduler: str, finish) -> None:
+def _run_dask(args: dict, groups: list, scheduler: str, finish) -> None:
     try:
         from distributed import Client, as_completed as dask_completed
     except ImportError:  # pragma: no cover - distributed is a dependency
@@ -216,9 +264,11 @@ def _run_dask(args: dict, scheduler: str, finish) -> None:
     except (OSError, TimeoutError) as e:
         raise A2GError(f"--scheduler: got {scheduler!r}; allowed: the address of a reachable Dask scheduler ({e})") from None
     try:
-        futs = {client.submit(run_point, *a, inner_workers=1, key=f"a2g-point-{k}", pure=True): k
-                for k, a in args.items()}
+        futs = {client.submit(run_point_group, [args[k] for k in g], inner_workers=1,
+                              key=f"a2g-points-{hashlib.sha256(''.join(g).encode()).hexdigest()}", pure=True): g
+                for g in groups}
         for f in dask_completed(list(futs)):
-            finish(futs[f], f.result())
+            for k, res in zip(futs[f], f.result()):
+                finish(k, res)
     finally:
         client.close()

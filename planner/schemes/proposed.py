@@ -18,7 +18,12 @@ per subproblem and iteration counts.
 
 from __future__ import annotations
 
+import copy
+import json
+import threading
 import time
+from collections import OrderedDict
+from contextlib import contextmanager
 
 import numpy as np
 
@@ -36,7 +41,7 @@ from ..optim.rates import secrecy_rates
 from ..optim.solve import SolveStats, single_threaded_blas, solver_record
 from .benchmarks import _flyable_info, fhf_paths
 
-__all__ = ["Proposed", "FhfBeamforming", "initial_tracks"]
+__all__ = ["Proposed", "FhfBeamforming", "initial_tracks", "sc_design_key", "shared_sc_designs"]
 
 
 def initial_tracks(sc, name: str):
@@ -54,7 +59,7 @@ def initial_tracks(sc, name: str):
     raise ValueError(f"unknown initial trajectory {name!r}")  # the schema admits only the two
 
 
-def _finish(scheme, sc, alice, jack, scs, stats, t0, extra) -> Plan:
+def _finish(scheme, sc, alice, jack, scs, stats, t0, extra, sc_design_reused: bool = False) -> Plan:
     """The Plan; its ``solver`` section is a function of the mission only (the wall times are kept
     ``Plan.timing``)."""
     solver = {**extra, **stats.to_dict(), **scs.info,
@@ -63,11 +68,86 @@ def _finish(scheme, sc, alice, jack, scs, stats, t0, extra) -> Plan:
               "numerics": {**solver_record(), "sca_slot_rule": {"own_gain_factor": _SLOT_TOL, "frozen_factor": _SLOT_FROZEN},
                            "trust_growth_ratio": _GROW_RATIO}}
     timing = {**stats.timing(), "wall_time_s": time.perf_counter() - t0}
+    if sc_design_reused:
+        timing["sc_design_reused"] = True
     args = (scheme, sc, alice, jack, scs.W_a, scs.W_j, scs.R_r, scs.w_a, scs.w_j, scs.targets, solver)
     return Plan(*args, timing=timing)  # wall times travel with the plan, never into its file
 
 
+# Scenario keys that Algorithm 1 (the SC design with N_c = N) never reads: those of the sensing phase.
+# Its SC slots carry no sensing signal (R_r = 0, so phi_rb and phi_re multiply zeros) and no sensing
+# constraint.  Missions that differ only in them share one SC design: a figure that sweeps Gamma, K or
+# Delta_Ns runs BCD once per series (tests/test_sc_design_reuse.py checks the bytes are the same).
+# Only inside :func:`shared_sc_designs` (the figure runner's groups): a plain plan() always runs BCD.
+_SENSING_ONLY = {"sensing": None, "ground": ("targets_m", "target_seed"),
+                 "radio": ("phi_rb", "phi_rb_db", "phi_re", "phi_re_db")}
+_SC_DESIGNS: OrderedDict = OrderedDict()  # sc_design_key -> [(BcdResult, SolveStats)], this process only
+_SC_DESIGNS_MAX = 16
+_SC_LOCK = threading.Lock()
+_SHARING = [0]  # depth of shared_sc_designs() blocks
+
+
+@contextmanager
+def shared_sc_designs():
+    """Within the block, `proposed` plans of missions with the same :func:`sc_design_key` share one SC
+    design (computed by the first, copied for the others; their plans are the same bytes as if each
+    had run it).  The designs are forgotten when the outermost block ends."""
+    with _SC_LOCK:
+        _SHARING[0] += 1
+    try:
+        yield
+    finally:
+        with _SC_LOCK:
+            _SHARING[0] -= 1
+            if _SHARING[0] == 0:
+                _SC_DESIGNS.clear()
+
+
+def sc_design_key(sc) -> str:
+    """What the SC design (Algorithm 1) of ``sc`` depends on: the mission without its name, description
+    and the keys of :data:`_SENSING_ONLY`.  Two missions with the same key get the same BCD result."""
+    doc = copy.deepcopy(sc.raw)
+    doc.pop("name", None)
+    doc.pop("description", None)
+    for section, keys in _SENSING_ONLY.items():
+        if keys is None:
+            doc.pop(section, None)
+        elif isinstance(doc.get(section), dict):
+            for k in keys:
+                doc[section].pop(k, None)
+    return json.dumps(doc, sort_keys=True, default=str)
+
+
 def _bcd_runs(sc, name, log):
+    """Algorithm 1 from every initial trajectory, or (inside :func:`shared_sc_designs`) the copy of an
+    earlier result for a mission with the same :func:`sc_design_key` (the same numbers: BCD is a pure
+    function of it).  Returns (runs, reused)."""
+    if not _SHARING[0]:
+        return _run_bcd_all(sc, name, log), False
+    key = sc_design_key(sc)
+    with _SC_LOCK:
+        done = _SC_DESIGNS.get(key)
+        if done is not None:
+            _SC_DESIGNS.move_to_end(key)
+    if done is not None:
+        if log:
+            log(f"[{name}] SC design (Algorithm 1) reused: this process planned it for a mission that differs "
+                "only in its sensing keys")
+        out = []
+        for run, st in copy.deepcopy(done):
+            st.stage_time_s = {k: 0.0 for k in st.stage_time_s}  # no time was spent on it here
+            st.compile_time_s = 0.0
+            out.append((run, st))
+        return out, True
+    runs = _run_bcd_all(sc, name, log)
+    with _SC_LOCK:
+        _SC_DESIGNS[key] = copy.deepcopy(runs)
+        while len(_SC_DESIGNS) > _SC_DESIGNS_MAX:
+            _SC_DESIGNS.popitem(last=False)
+    return runs, False
+
+
+def _run_bcd_all(sc, name, log):
     """Algorithm 1 from every initial trajectory: [(BcdResult, SolveStats)] in the scenario's order.
 
     The runs are independent (each its own tracks, beams and statistics, and no solver state is
@@ -105,7 +185,8 @@ class Proposed:
     def _plan(self, scenario, log=None) -> Plan:
         sc, t0, stats = scenario, time.perf_counter(), SolveStats()
         runs = []
-        for run, st in _bcd_runs(sc, self.name, log):
+        bcd, reused = _bcd_runs(sc, self.name, log)
+        for run, st in bcd:
             stats.merge(st)
             if log and run.skipped:
                 log(f"[{self.name}/{run.initial}] skipped: {run.skipped}")
@@ -130,7 +211,7 @@ class Proposed:
                  "sc_asr_bps_hz": best.asr_bps_hz, "asr_after_block": best.asr_after_block,
                  "bcd_iterations": best.iterations,
                  "bcd_iterations_total": int(sum(r.iterations for r in runs))}
-        plan = _finish(self.name, sc, best.alice_m, best.jack_m, scs, stats, t0, extra)
+        plan = _finish(self.name, sc, best.alice_m, best.jack_m, scs, stats, t0, extra, sc_design_reused=reused)
         if log:
             log(f"[{self.name}] ASR {plan.asr_bps_hz:.4f} bps/Hz with {int(np.sum(scs.targets >= 0))} sensing slots "
                 f"({stats.n_solves} conic solves, {time.perf_counter() - t0:.1f} s)")
