@@ -24,6 +24,7 @@ __all__ = [
     "channel",
     "quad_form",
     "sinr",
+    "eve_sinr",
     "secrecy_rate",
     "average_secrecy_rate",
     "sensing_gain",
@@ -141,17 +142,35 @@ def evaluate_slots(sc, alice_m, W_a, R_r=None, jack_m=None, W_j=None) -> SlotMet
     """
     M, s, beta = sc.antennas, sc.spacing_wavelengths, sc.beta
     h_ab = channel(alice_m, sc.h_a_m, sc.bob_m, M, s, beta)
-    h_ae = channel(alice_m, sc.h_a_m, sc.eve_m, M, s, beta)
     if jack_m is not None:
         h_jb = channel(jack_m, sc.h_j_m, sc.bob_m, M, s, beta)
-        h_je = channel(jack_m, sc.h_j_m, sc.eve_m, M, s, beta)
     else:
-        h_jb = h_je = None
+        h_jb = None
     g_b = sinr(h_ab, W_a, sc.noise_bob_w, h_jb, W_j, sc.phi_jb, R_r, sc.phi_rb)
-    g_e = sinr(h_ae, W_a, sc.noise_eve_w, h_je, W_j, sc.phi_je, R_r, sc.phi_re)
+    g_e = eve_sinr(sc, alice_m, W_a, R_r, jack_m, W_j)
     zeta = sensing_gain(alice_m, sc.h_a_m, sc.targets_m, W_a, R_r, M, s,
                         jack_m, sc.h_j_m, W_j) if sc.n_targets else np.zeros((len(alice_m), 0))
     return SlotMetrics(g_b, g_e, secrecy_rate(g_b, g_e), zeta)
+
+
+def eve_sinr(sc, alice_m, W_a, R_r=None, jack_m=None, W_j=None):
+    """Eve's SINR (15) per slot: at ``ground.eve_m`` (the paper), or -- with several Eves or an
+    uncertainty disk (:attr:`Scenario.robust_eve`) -- the largest over the planners' sample points
+    of every Eve's disk (:func:`planner.eve_region.eve_sample_points`; the verified worst case over
+    the whole disks is :func:`planner.eve_region.worst_leakage`)."""
+    M, s, beta = sc.antennas, sc.spacing_wavelengths, sc.beta
+    if not sc.robust_eve:
+        h_ae = channel(alice_m, sc.h_a_m, sc.eve_m, M, s, beta)
+        h_je = None if jack_m is None else channel(jack_m, sc.h_j_m, sc.eve_m, M, s, beta)
+        return sinr(h_ae, W_a, sc.noise_eve_w, h_je, W_j, sc.phi_je, R_r, sc.phi_re)
+    pts = sc.eve_samples_m  # (S, 2)
+    ua = np.asarray(alice_m, dtype=float)[:, None, :]
+    h_ae = channel(ua, sc.h_a_m, pts, M, s, beta)  # (n, S, M)
+    sl = (slice(None), None)
+    h_je = None if jack_m is None else channel(np.asarray(jack_m, dtype=float)[:, None, :], sc.h_j_m, pts, M, s, beta)
+    g = sinr(h_ae, W_a[sl], sc.noise_eve_w, h_je, None if W_j is None else W_j[sl], sc.phi_je,
+             None if R_r is None else R_r[sl], sc.phi_re)
+    return np.max(g, axis=1)
 
 
 # --- constraints (1)-(3) and power budgets ----------------------------------------------------

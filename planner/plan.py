@@ -121,6 +121,35 @@ class Plan:
         return ("alice",) if self.jack_m is None else ("alice", "jack")
 
     @cached_property
+    def worst_case(self) -> dict | None:
+        """The verified worst case over every Eve's disk (:func:`planner.eve_region.worst_leakage`), or
+        None for the paper's single, exactly known Eve.  Per slot: the secrecy rate at the worst Eve
+        position found (``slot_rate_bps_hz``, attained there), a rate no position of any disk can push
+        the slot below (``slot_rate_lower_bound_bps_hz``), and where that worst Eve sits."""
+        sc = self.scenario
+        if not sc.robust_eve:
+            return None
+        from .beams import covariance
+        from .eve_region import worst_leakage
+        from .model import channel, sinr
+
+        jack = self.jack_slots_m
+        W_a, W_j = covariance(self.w_a), None if jack is None else covariance(self.w_j)
+        wl = worst_leakage(sc, self.alice_slots_m, W_a, self.R_r, jack, W_j)
+        M, s, beta = sc.antennas, sc.spacing_wavelengths, sc.beta
+        h_jb = None if jack is None else channel(jack, sc.h_j_m, sc.bob_m, M, s, beta)
+        g_b = sinr(channel(self.alice_slots_m, sc.h_a_m, sc.bob_m, M, s, beta), W_a, sc.noise_bob_w, h_jb, W_j,
+                   sc.phi_jb, self.R_r, sc.phi_rb)
+        bob = np.log2(1.0 + g_b)
+        rate, low = np.maximum(bob - wl.value_bps_hz, 0.0), np.maximum(bob - wl.bound_bps_hz, 0.0)
+        return {"worst_case_asr_bps_hz": float(np.mean(rate)), "worst_case_asr_lower_bound_bps_hz": float(np.mean(low)),
+                "max_error_bps_hz": float(np.max(rate - low)),
+                "slot_rate_bps_hz": rate.tolist(), "slot_rate_lower_bound_bps_hz": low.tolist(),
+                "worst_eve_m": wl.where_m.tolist(), "worst_eve_index": wl.eve_index.tolist(),
+                "eves_m": sc.all_eves_m.tolist(), "radii_m": sc.eve_radii_m.tolist(),
+                "method": "branch and bound over boxes of each Eve's disk (docs/plan-format.md, worst_case)"}
+
+    @cached_property
     def certificate(self) -> dict:
         """Upper bounds on the ASR at the plan's positions and over every feasible design, and the
         plan's gaps to them (:mod:`planner.certificate`); derived from the plan, never read from a file."""
@@ -232,7 +261,7 @@ class Plan:
                           "interpolant": _INTERPOLANT[refs["alice"].kind],
                           "jerk_mps3": {u: _jsonable(r.jerk_mps3) for u, r in refs.items()}},
             "slots": slots,
-        }
+        } | ({} if self.worst_case is None else {"worst_case": _jsonable(self.worst_case)})
 
     def to_json(self) -> str:
         return plan_text(self.to_dict())

@@ -19,7 +19,7 @@ import yaml
 
 from .errors import ScenarioError, one_line
 from .safe_load import MAX_YAML_BYTES, InputError, parse_yaml, read_text, yaml_error_where
-from .scenario_schema import FIELDS, MAX_LINE_CHARS, MAX_SLOTS, SECTIONS, Field
+from .scenario_schema import FIELDS, MAX_EVE_RADIUS_M, MAX_EVES, MAX_LINE_CHARS, MAX_SLOTS, SECTIONS, Field
 from .units import w_to_dbm
 
 __all__ = ["Scenario", "load_scenario", "scenario_from_dict"]
@@ -56,6 +56,8 @@ class Scenario:
     bob_m: np.ndarray
     eve_m: np.ndarray
     targets_m: np.ndarray
+    eves_m: np.ndarray | None  # further Eves (E - 1, 2), None: the paper's single Eve
+    eve_uncertainty_m: object  # None, a radius, or (E,) radii
     target_seed: int | None
     t_s: float
     dt_s: float
@@ -115,6 +117,32 @@ class Scenario:
     def d_max_m(self) -> float:
         """D_max = V_max * dt, the largest displacement per slot (2)."""
         return self.v_max_mps * self.dt_s
+
+    @property
+    def all_eves_m(self) -> np.ndarray:
+        """(E, 2) every eavesdropper's nominal position: ``eve_m`` first, then ``eves_m``."""
+        if self.eves_m is None:
+            return self.eve_m[None, :]
+        return np.vstack([self.eve_m[None, :], self.eves_m])
+
+    @property
+    def eve_radii_m(self) -> np.ndarray:
+        """(E,) radius of each Eve's uncertainty disk (0: exactly at her position)."""
+        r = self.eve_uncertainty_m
+        e = len(self.all_eves_m)
+        return np.zeros(e) if r is None else np.broadcast_to(np.asarray(r, dtype=float), (e,)).copy()
+
+    @property
+    def eve_samples_m(self) -> np.ndarray:
+        """(S, 2) the Eve positions the planners design against (:func:`planner.eve_region.eve_sample_points`)."""
+        from .eve_region import eve_sample_points
+
+        return eve_sample_points(self.all_eves_m, self.eve_radii_m)
+
+    @property
+    def robust_eve(self) -> bool:
+        """True when the secrecy rate is a worst case: several Eves or an uncertainty disk (beyond the paper)."""
+        return self.eves_m is not None and len(self.eves_m) > 0 or bool(np.any(self.eve_radii_m > 0))
 
     @property
     def has_dynamics_limits(self) -> bool:
@@ -293,6 +321,13 @@ def _parse_field(f: Field, sec_dict: dict, path_prefix: str, from_file: bool = F
         from .geofence import parse_geofence
 
         return parse_geofence(value, path)
+    if f.kind == "radii":
+        allowed = f"a number in [0, {MAX_EVE_RADIUS_M:g}] m, or a list of them with one radius per Eve"
+        vals = value if isinstance(value, list) else [value]
+        if (not vals or not all(_is_number(v) for v in vals)
+                or not all(0.0 <= _float(v) <= MAX_EVE_RADIUS_M for v in vals)):
+            raise ScenarioError(path, value, allowed)
+        return float(value) if not isinstance(value, list) else np.array([float(v) for v in vals])
     if f.kind == "xy_list":
         if not isinstance(value, list):
             raise ScenarioError(path, value, "a list of [x, y] positions (possibly empty)")
@@ -385,6 +420,25 @@ def _check_dynamics(sc: Scenario, check_reachability: bool = True) -> None:
                             f"({binding} binds)")
 
 
+def _check_eves(sc: Scenario) -> None:
+    """At most MAX_EVES Eves in all; a list of radii has one per Eve; no Eve's disk holds Bob."""
+    e = len(sc.all_eves_m)
+    if e > MAX_EVES:
+        raise ScenarioError("ground.eves_m", sc.raw["ground"]["eves_m"],
+                            f"at most {MAX_EVES - 1} further eavesdroppers ({MAX_EVES} with ground.eve_m)")
+    r = sc.eve_uncertainty_m
+    if isinstance(r, np.ndarray) and len(r) != e:
+        raise ScenarioError("ground.eve_uncertainty_m", sc.raw["ground"]["eve_uncertainty_m"],
+                            f"one number, or a list of {e} radii (one per Eve: ground.eve_m, then ground.eves_m)")
+    d = np.linalg.norm(sc.all_eves_m - sc.bob_m, axis=1) - sc.eve_radii_m
+    if np.any(d <= 0):
+        i = int(np.argmin(d))
+        raise ScenarioError("ground.eve_uncertainty_m" if sc.eve_radii_m[i] > 0 else "ground.eves_m",
+                            float(sc.eve_radii_m[i]) if sc.eve_radii_m[i] > 0 else sc.all_eves_m[i].tolist(),
+                            f"an Eve whose disk does not reach Bob at {sc.bob_m.tolist()} m (Eve {i + 1} would be at "
+                            "Bob's place: no positive secrecy rate is possible there)")
+
+
 def _check_cross_fields(sc: Scenario, check_reachability: bool = True) -> None:
     ratio = sc.t_s / sc.dt_s
     if not ratio <= MAX_SLOTS * (1 + 1e-9):  # also inf (dt = 5e-324)
@@ -394,6 +448,7 @@ def _check_cross_fields(sc: Scenario, check_reachability: bool = True) -> None:
     if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio) or round(ratio) < 1:
         raise ScenarioError("timing.t_s", sc.raw["timing"]["t_s"],
                             f"a whole multiple of timing.dt_s = {sc.dt_s:g} s (T/dt = {ratio:g} is not an integer >= 1)")
+    _check_eves(sc)
     n = sc.n_slots
     if sc.n_sensing > n:
         raise ScenarioError("sensing.delta_ns", sc.delta_ns,

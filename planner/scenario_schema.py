@@ -16,7 +16,8 @@ from dataclasses import dataclass
 from .safe_load import MAX_DEPTH, MAX_NODES, MAX_STRING_CHARS, MAX_YAML_BYTES
 from .units import db_to_ratio, dbm_to_w
 
-__all__ = ["Spelling", "Field", "FIELDS", "SECTIONS", "MAX_SLOTS", "MAX_LINE_CHARS", "render_markdown"]
+__all__ = ["Spelling", "Field", "FIELDS", "SECTIONS", "MAX_SLOTS", "MAX_LINE_CHARS", "MAX_EVES", "MAX_EVE_RADIUS_M",
+           "render_markdown"]
 
 # N = T / dt is at most this: an hour of the paper's 0.5 s slots.  Planning time grows linearly in N
 # (`plan --scheme fhf` about 30 ms per slot on one core, mostly the certificate: about 4 minutes at the
@@ -26,6 +27,8 @@ MAX_SLOTS = 7200
 # a "line" (the mission name): printed in progress lines and plot titles, so no control characters
 # (an ESC would reach the terminal) and short
 MAX_LINE_CHARS = 200
+MAX_EVES = 8  # eavesdroppers in all (ground.eve_m and ground.eves_m)
+MAX_EVE_RADIUS_M = 100.0  # ground.eve_uncertainty_m
 
 
 @dataclass(frozen=True)
@@ -52,7 +55,7 @@ class Field:
 
     attr: str
     section: str
-    kind: str  # float | int | bool | str | line | choice | xy | xy_list | choice_list | int_or_null | geofence
+    kind: str  # float | int | bool | str | line | choice | xy | xy_list | choice_list | int_or_null | geofence | radii
     doc: str
     spellings: tuple[Spelling, ...] = ()
     default: object = None
@@ -146,6 +149,13 @@ FIELDS: tuple[Field, ...] = (
     Field("bob_m", "ground", "xy", "Bob's horizontal position v_b.", required=True),
     Field("eve_m", "ground", "xy", "Eve's horizontal position v_e.", required=True),
     Field("targets_m", "ground", "xy_list", "Sensing targets g_k, k = 1..K (list of [x, y]; may be empty).", required=True),
+    Field("eves_m", "ground", "xy_list",
+          "Further eavesdroppers beside `eve_m` (beyond the paper): the secrecy rate is against the strongest "
+          f"of all (list of [x, y], at most {MAX_EVES - 1}). Absent: the paper's single Eve.", optional=True),
+    Field("eve_uncertainty_m", "ground", "radii",
+          "Radius r of the disk around each Eve where she may be (beyond the paper): one number for every Eve, "
+          "or a list with one radius per Eve (`eve_m` first, then `eves_m`). Plans maximise the worst case over "
+          "the disks. Absent or 0: Eve is exactly where `eve_m` says.", optional=True),
     Field("target_seed", "ground", "int_or_null",
           "Seed of the uniform draw that produced `targets_m` (record only; null if hand-placed).", default=None,
           int_range=(0, 2**32 - 1)),
@@ -255,6 +265,8 @@ def _fmt_allowed(f: Field) -> str:
         return "[x, y], finite, |x|,|y| <= 100 km"
     if f.kind == "xy_list":
         return "list of [x, y], finite, |x|,|y| <= 100 km"
+    if f.kind == "radii":
+        return f"a number in [0, {MAX_EVE_RADIUS_M:g}] m, or a list of such numbers (one per Eve)"
     if f.kind == "bool":
         return "true or false"
     if f.kind == "geofence":

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..model import channel, secrecy_rate, sinr
+from ..model import channel, eve_sinr, secrecy_rate, sinr
 
 __all__ = ["slot_sinrs", "secrecy_rates", "raw_secrecy_rate", "asr"]
 
@@ -19,12 +19,9 @@ def slot_sinrs(sc, alice_m, jack_m, W_a, W_j, R_r=None):
     """(gamma_b, gamma_e) per slot for positions (n, 2) and covariances (n, M, M) in watts."""
     M, s, beta = sc.antennas, sc.spacing_wavelengths, sc.beta
     h_ab = channel(alice_m, sc.h_a_m, sc.bob_m, M, s, beta)
-    h_ae = channel(alice_m, sc.h_a_m, sc.eve_m, M, s, beta)
     h_jb = channel(jack_m, sc.h_j_m, sc.bob_m, M, s, beta)
-    h_je = channel(jack_m, sc.h_j_m, sc.eve_m, M, s, beta)
     g_b = sinr(h_ab, W_a, sc.noise_bob_w, h_jb, W_j, sc.phi_jb, R_r, sc.phi_rb)
-    g_e = sinr(h_ae, W_a, sc.noise_eve_w, h_je, W_j, sc.phi_je, R_r, sc.phi_re)
-    return g_b, g_e
+    return g_b, eve_sinr(sc, alice_m, W_a, R_r, jack_m, W_j)  # the strongest sampled Eve when robust
 
 
 def secrecy_rates(sc, alice_m, jack_m, W_a, W_j, R_r=None) -> np.ndarray:
