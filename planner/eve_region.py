@@ -30,7 +30,7 @@ import numpy as np
 
 from .model import channel, quad_form
 
-__all__ = ["eve_sample_points", "WorstLeakage", "worst_leakage", "leakage_bps_hz"]
+__all__ = ["eve_sample_points", "WorstLeakage", "worst_leakage", "leakage_bps_hz", "draw_true_eves", "true_eve_rates"]
 
 _RINGS = ((0.5, 6), (1.0, 12))  # (fraction of r, points) of the planners' sample rings
 
@@ -193,3 +193,28 @@ def worst_leakage(sc, alice_m, W_a, R_r=None, jack_m=None, W_j=None, grid: int =
         where[up], who[up] = found_p[up], k
         best_b = np.maximum(best_b, bound)
     return WorstLeakage(best_v, best_b, where, who)
+
+
+def draw_true_eves(sc, seed: int) -> np.ndarray:
+    """(E, 2) one "true" position per Eve, uniform in her disk (area-uniform: radius r sqrt(U)), seeded."""
+    rng = np.random.default_rng(seed)
+    c, r = sc.all_eves_m, sc.eve_radii_m
+    rho = r * np.sqrt(rng.uniform(size=len(c)))
+    a = rng.uniform(0.0, 2 * np.pi, size=len(c))
+    return c + np.column_stack([rho * np.cos(a), rho * np.sin(a)])
+
+
+def true_eve_rates(sc, plan, eves_m) -> np.ndarray:
+    """(N,) secrecy rate per slot of ``plan``'s beams and positions against the strongest of ``eves_m`` (E, 2)."""
+    from .beams import covariance
+    from .model import sinr
+
+    M, s, beta = sc.antennas, sc.spacing_wavelengths, sc.beta
+    jack = plan.jack_slots_m
+    W_a, W_j = covariance(plan.w_a), None if jack is None else covariance(plan.w_j)
+    h_jb = None if jack is None else channel(jack, sc.h_j_m, sc.bob_m, M, s, beta)
+    g_b = sinr(channel(plan.alice_slots_m, sc.h_a_m, sc.bob_m, M, s, beta), W_a, sc.noise_bob_w, h_jb, W_j,
+               sc.phi_jb, plan.R_r, sc.phi_rb)
+    leak = np.max([leakage_bps_hz(sc, plan.alice_slots_m, W_a, plan.R_r, jack, W_j, e) for e in np.asarray(eves_m)],
+                  axis=0)
+    return np.maximum(np.log2(1.0 + g_b) - leak, 0.0)

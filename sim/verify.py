@@ -241,8 +241,37 @@ def verify(plan: Plan, alice: FlownTrack, jack: FlownTrack | None, t0_s: float, 
     for who, done in (mission_complete or {}).items():
         checks.append(Check(f"mission_complete_{who}", 1.0 if done else 0.0, 1.0, ">=", "", "vehicle reported COMPLETE"))
 
+    worst = None
+    if sc.robust_eve:
+        worst, more = _worst_case(plan, flown, tol)
+        checks += more
     return VerificationReport(plan.scheme, tuple(checks), float(t0_s), float(asr_p), float(asr_f), r_plan.copy(),
-                              r_flown.copy(), m_plan, m_flown, a3, j3, terr)
+                              r_flown.copy(), m_plan, m_flown, a3, j3, terr, worst)
+
+
+def _worst_case(plan: Plan, flown: Plan, tol: Tolerances) -> tuple[dict, list[Check]]:
+    """Several or uncertain Eves: the worst case over the disks of the plan and of the flight (both
+    from :attr:`planner.plan.Plan.worst_case`), and the secrecy rate of the flight at hidden "true" Eve
+    positions drawn (seeded) in the disks, which can never be below the flight's verified worst case."""
+    from planner.eve_region import draw_true_eves, true_eve_rates
+
+    sc = plan.scenario
+    wp, wf = plan.worst_case, flown.worst_case
+    true_m = draw_true_eves(sc, tol.true_eve_seed)
+    rates = true_eve_rates(sc, flown, true_m)
+    out = {"planned_asr_bps_hz": wp["worst_case_asr_bps_hz"], "planned_lower_bound_bps_hz": wp["worst_case_asr_lower_bound_bps_hz"],
+           "flown_asr_bps_hz": wf["worst_case_asr_bps_hz"], "flown_lower_bound_bps_hz": wf["worst_case_asr_lower_bound_bps_hz"],
+           "true_eve_seed": int(tol.true_eve_seed), "true_eves_m": true_m.tolist(),
+           "true_eve_asr_bps_hz": float(np.mean(rates)), "true_eve_slot_rates_bps_hz": rates.tolist(),
+           "flown_worst_eve_m": wf["worst_eve_m"]}
+    p, f = wp["worst_case_asr_bps_hz"], wf["worst_case_asr_bps_hz"]
+    low = np.asarray(wf["slot_rate_lower_bound_bps_hz"])
+    checks = [Check("worst_case_asr_flown", abs(f - p) / max(abs(p), 1e-12), tol.asr_rel, "<=", "rel",
+                    f"planned {p:.4f}, flown {f:.4f} bps/Hz over every Eve's disk"),
+              Check("true_eve_rate_vs_worst_case", float(np.min(rates - low)), -1e-9, ">=", "bps/Hz",
+                    f"hidden Eve(s) seed {tol.true_eve_seed}: flown ASR {np.mean(rates):.4f} bps/Hz; min over slots of "
+                    "(rate at the true Eves - verified worst case)")]
+    return out, checks
 
 
 def _nanmax(x) -> float:

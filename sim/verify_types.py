@@ -97,6 +97,9 @@ class Tolerances:
     # share of V_max (at 2.5 m/s a 0.13 m lag would already be 50 ms; the position check bounds the rest)
     timing_min_speed_frac_vmax: float = 0.25
     telemetry_gap_frac_dt: float = 0.5
+    # uncertain Eves (ground.eve_uncertainty_m): seed of the hidden "true" Eve positions drawn uniformly
+    # in their disks after the flight (planner.eve_region.draw_true_eves)
+    true_eve_seed: int = 0
 
 
 @dataclass(frozen=True)
@@ -138,6 +141,7 @@ class VerificationReport:
     alice_slots_enu_m: np.ndarray  # (N+1, 3) flown at the slot times
     jack_slots_enu_m: np.ndarray | None
     timing_errors_s: dict = field(default_factory=dict)
+    worst_case: dict | None = None  # several or uncertain Eves: planned / flown worst case, hidden true Eves
 
     @property
     def passed(self) -> bool:
@@ -174,7 +178,7 @@ class VerificationReport:
             "flown_slots_enu_m": {"alice": self.alice_slots_enu_m.tolist(),
                                   "jack": None if self.jack_slots_enu_m is None else self.jack_slots_enu_m.tolist()},
             "timing_errors_s": {k: [_num(x) for x in v] for k, v in self.timing_errors_s.items()},
-        }
+        } | ({} if self.worst_case is None else {"worst_case": self.worst_case})
 
     def table(self) -> str:
         head = f"{'check':<28} {'value':>12} {'':>2} {'limit':>12} {'unit':<8} result"
@@ -185,6 +189,14 @@ class VerificationReport:
                         f"{verdict}{'  ' + c.detail if c.detail else ''}")
         rows.append(f"ASR planned {self.planned_asr_bps_hz:.4f} bps/Hz, flown {self.flown_asr_bps_hz:.4f} bps/Hz "
                     f"({100 * self.asr_rel_error:.3f} % apart): {'ALL CHECKS PASS' if self.passed else 'FAILED'}")
+        w = self.worst_case
+        if w is not None:
+            eves = "; ".join(f"[{x:.2f}, {y:.2f}]" for x, y in w["true_eves_m"])
+            rows.append(f"worst case over the Eve disks: planned {w['planned_asr_bps_hz']:.4f} (>= "
+                        f"{w['planned_lower_bound_bps_hz']:.4f}), flown {w['flown_asr_bps_hz']:.4f} (>= "
+                        f"{w['flown_lower_bound_bps_hz']:.4f}) bps/Hz")
+            rows.append(f"hidden true Eve (seed {w['true_eve_seed']}) at {eves} m: flown ASR "
+                        f"{w['true_eve_asr_bps_hz']:.4f} bps/Hz")
         return "\n".join(rows)
 
     def __repr__(self) -> str:
