@@ -18,7 +18,7 @@ PAPER_FIGURES = {"trajectories_case1", "trajectories_case2", "sensing_slots_case
                  "asr_vs_pa", "asr_vs_pj", "asr_vs_antennas"}
 
 
-BEYOND_PAPER = {"asr_vs_accel"}  # figures of our own (docs/results.md, "Beyond the paper")
+BEYOND_PAPER = {"asr_vs_accel", "asr_vs_eve_radius", "asr_vs_eves"}  # figures of our own (docs/results.md, "Beyond the paper")
 
 
 def test_twelve_figure_files_load_and_expand():
@@ -83,7 +83,7 @@ def test_proposed_points_that_differ_only_in_sensing_run_as_one_group_costliest_
 
     spec = load_figure(FIGURES_DIR / "asr_vs_gamma.yaml")
     pts = [p for p in spec.points(schemes=("proposed", "fhf")) if p.invalid is None]  # expanded, not planned
-    args = {str(i): (p.scenario, p.scheme, p.keep_plan, p.invalid) for i, p in enumerate(pts)}
+    args = {str(i): (p.scenario, p.scheme, p.keep_plan, p.invalid, p.design) for i, p in enumerate(pts)}
     groups = _groups(args)
     assert sorted(k for g in groups for k in g) == sorted(args)
     by_key = {str(i): p for i, p in enumerate(pts)}
@@ -146,3 +146,16 @@ def test_the_figure_files_are_package_data_and_every_package_is_listed():
     assert found <= listed, f"packages missing from pyproject.toml: {sorted(found - listed)}"
     assert cfg["package-dir"]["a2g_isac_missions"] == "missions"
     assert {p.name for p in FIGURES_DIR.glob("*.yaml")} == {p.name for p in (root / "missions" / "figures").glob("*.yaml")}
+
+
+def test_eve_figures_expand_robust_and_nominal_series_and_the_eve_count():
+    """asr_vs_eves: x = the first n Eves; each series says whether its plans see the disks (robust) or
+    only the paper's point (nominal); the worst case is the metric and has its own CSV column."""
+    spec = load_figure(FIGURES_DIR / "asr_vs_eves.yaml")
+    pts = spec.points(quick=True, schemes=("fhf",))
+    assert spec.metric == "worst_case_asr" and {p.design for p in pts} == {"robust", "nominal"}
+    n_eves = {p.x: len(p.scenario["ground"].get("eves_m") or []) + 1 for p in pts}
+    assert n_eves == {1: 1, 3: 3}
+    radius = load_figure(FIGURES_DIR / "asr_vs_eve_radius.yaml").points(schemes=("fhf",))
+    assert {p.x for p in radius if p.invalid} == {20, 25, 30}  # the disk would reach Bob, 20 m from Eve
+    assert all("does not reach Bob" in p.invalid for p in radius if p.invalid)

@@ -54,16 +54,20 @@ def write_figure(spec: FigureSpec, points: list[Point], results: list[dict], out
 def _sweep_csv(spec, points, results, path):
     with path.open("w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["figure", "series", "x_key", "x", "scheme", "asr_bps_hz", "sum_rate_bps_hz", "feasible",
-                    "reason", "runtime_s", "cached", "unsafe"])
+        worst = spec.metric == "worst_case_asr"  # the column only where the figure shows it
+        w.writerow(["figure", "series", "x_key", "x", "scheme", "asr_bps_hz", "sum_rate_bps_hz"]
+                   + (["worst_case_asr_bps_hz", "design"] if worst else []) + ["feasible",
+                   "reason", "runtime_s", "cached", "unsafe"])
         for p, r in zip(points, results):
             w.writerow([spec.name, p.series, "+".join(spec.x_keys), _fmt(p.x), p.scheme, _fmt(r["asr_bps_hz"]),
-                        _fmt(r["sum_rate_bps_hz"]), str(r["feasible"]).lower(), r["reason"],
-                        f"{r['runtime_s']:.3f}", str(r.get("cached", False)).lower(), r.get("unsafe", "")])
+                        _fmt(r["sum_rate_bps_hz"])]
+                       + ([_fmt(r.get("worst_case_asr_bps_hz")), p.design] if worst else [])
+                       + [str(r["feasible"]).lower(), r["reason"],
+                          f"{r['runtime_s']:.3f}", str(r.get("cached", False)).lower(), r.get("unsafe", "")])
 
 
 def _sweep_png(spec, points, results, path):
-    key = "asr_bps_hz" if spec.metric == "asr" else "sum_rate_bps_hz"
+    key = {"asr": "asr_bps_hz", "sum_rate": "sum_rate_bps_hz", "worst_case_asr": "worst_case_asr_bps_hz"}[spec.metric]
     fig, ax = plt.subplots(figsize=(7, 4.8))
     series = list(dict.fromkeys(p.series for p in points))
     schemes = list(dict.fromkeys(p.scheme for p in points))

@@ -57,6 +57,8 @@ def code_fingerprint() -> str:
 def point_key(point: Point, fingerprint: str) -> str:
     doc = {"scenario": point.scenario, "scheme": point.scheme, "keep_plan": point.keep_plan,
            "invalid": point.invalid, "code": fingerprint}
+    if point.design != "robust":
+        doc["design"] = point.design
     return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()
 
 
@@ -68,24 +70,26 @@ _PLANNING = threading.Lock()
 
 
 def run_point(scenario: dict, scheme: str, keep_plan: bool = False, invalid: str | None = None,
-              inner_workers: int | None = None) -> dict:
+              design: str = "robust", inner_workers: int | None = None) -> dict:
     """Plan ``scheme`` on ``scenario``; infeasibility is a result, not an exception.
 
     ``inner_workers``: cores the planner itself may use (1 when points already run in parallel
-    processes: a scheme's own parallel work would only compete with the sibling workers)."""
+    processes: a scheme's own parallel work would only compete with the sibling workers).  ``design``
+    "nominal": plan for the paper's single known Eve (the Eve keys removed), judge on ``scenario``."""
     from ..parallel import workers_limit
     from ..scenario import scenario_from_dict
     from ..schemes import get_scheme
 
-    base = {"feasible": False, "reason": "", "asr_bps_hz": None, "sum_rate_bps_hz": None, "plan": None}
+    base = {"feasible": False, "reason": "", "asr_bps_hz": None, "sum_rate_bps_hz": None, "plan": None,
+            "worst_case_asr_bps_hz": None}
     if invalid is not None:
         return {**base, "reason": invalid, "runtime_s": 0.0}
     with _PLANNING, workers_limit(inner_workers):
-        return _plan_point(scenario, scheme, keep_plan, base, scenario_from_dict, get_scheme)
+        return _plan_point(scenario, scheme, keep_plan, base, scenario_from_dict, get_scheme, design)
 
 
 def run_point_group(items: list, inner_workers: int | None = None) -> list[dict]:
-    """:func:`run_point` of each ``(scenario, scheme, keep_plan, invalid)`` in turn, in one process, with
+    """:func:`run_point` of each ``(scenario, scheme, keep_plan, invalid, design)`` in turn, in one process, with
     `proposed` SC designs shared between them (:func:`planner.schemes.proposed.shared_sc_designs`): the
     points of a sweep over Gamma, K or Delta_Ns run Algorithm 1 once.  The same results as one by one."""
     from ..schemes.proposed import shared_sc_designs
@@ -108,7 +112,7 @@ def _groups(args: dict) -> list[list[str]]:
 
     groups: dict = {}
     cost: dict = {}
-    for k, (scenario, scheme, _keep, invalid) in args.items():
+    for k, (scenario, scheme, _keep, invalid, design) in args.items():
         gid, n_slots = k, 1.0
         if invalid is None:
             try:
@@ -118,7 +122,7 @@ def _groups(args: dict) -> list[list[str]]:
             if sc is not None:
                 n_slots = float(sc.n_slots)
                 if scheme == "proposed":
-                    gid = ("proposed", sc_design_key(sc))
+                    gid = ("proposed", design, sc_design_key(sc))
         first = gid not in groups
         groups.setdefault(gid, []).append(k)
         w = _COST_PER_SLOT.get(scheme, 0.02) * n_slots
@@ -127,10 +131,17 @@ def _groups(args: dict) -> list[list[str]]:
     return [groups[g] for g in order]
 
 
-def _plan_point(scenario, scheme, keep_plan, base, scenario_from_dict, get_scheme) -> dict:
+def _plan_point(scenario, scheme, keep_plan, base, scenario_from_dict, get_scheme, design="robust") -> dict:
     t0 = time.perf_counter()
     try:
-        plan = get_scheme(scheme).plan(scenario_from_dict(scenario))
+        sc = scenario_from_dict(scenario)
+        if design == "nominal" and sc.robust_eve:  # planned for the paper's Eve, judged where Eve may be
+            from ..plan import Plan
+
+            p = get_scheme(scheme).plan(sc.with_overrides({"ground.eve_uncertainty_m": None, "ground.eves_m": None}))
+            plan = Plan(p.scheme, sc, p.alice_m, p.jack_m, p.W_a, p.W_j, p.R_r, p.w_a, p.w_j, p.targets, p.solver)
+        else:
+            plan = get_scheme(scheme).plan(sc)
     except InfeasibleSensingError as e:
         return {**base, "reason": str(e), "runtime_s": time.perf_counter() - t0}
     except SolverError as e:
@@ -139,7 +150,9 @@ def _plan_point(scenario, scheme, keep_plan, base, scenario_from_dict, get_schem
 
     rates = plan.metrics.secrecy_rate_bps_hz
     # the benchmark value is kept, but a plan the pre-flight gate would refuse is flagged
+    wc = plan.worst_case
     return {"feasible": True, "reason": "", "asr_bps_hz": plan.asr_bps_hz, "sum_rate_bps_hz": float(rates.sum()),
+            "worst_case_asr_bps_hz": plan.asr_bps_hz if wc is None else wc["worst_case_asr_bps_hz"],
             "runtime_s": time.perf_counter() - t0, "plan": plan.to_dict() if keep_plan else None,
             "unsafe": unsafe_note(plan) or ""}
 
@@ -228,8 +241,8 @@ def run_points(points: list[Point], cache: PointCache, jobs: int = 1, scheduler:
         elif line is not None:
             line(points[todo[key][0]], res)
 
-    args = {k: (points[ix[0]].scenario, points[ix[0]].scheme, points[ix[0]].keep_plan, points[ix[0]].invalid)
-            for k, ix in todo.items()}
+    args = {k: (points[ix[0]].scenario, points[ix[0]].scheme, points[ix[0]].keep_plan, points[ix[0]].invalid,
+                points[ix[0]].design) for k, ix in todo.items()}
     groups = _groups(args) if args else []
     try:
         if scheduler:

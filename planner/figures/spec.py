@@ -25,11 +25,14 @@ from ..errors import A2GError, ScenarioError
 from ..safe_load import InputError, load_yaml
 from ..scenario import load_scenario
 
-__all__ = ["FigureSpecError", "FigureSpec", "Point", "load_figure", "figure_files", "KINDS", "METRICS"]
+__all__ = ["FigureSpecError", "FigureSpec", "Point", "load_figure", "figure_files", "KINDS", "METRICS", "DESIGNS"]
 
 KINDS = ("sweep", "trajectories", "sensing_slots", "slot_rates")
-METRICS = {"asr": "ASR [bps/Hz]", "sum_rate": "sum secrecy rate over the slots [bps/Hz]"}
+METRICS = {"asr": "ASR [bps/Hz]", "sum_rate": "sum secrecy rate over the slots [bps/Hz]",
+           "worst_case_asr": "worst-case ASR over every Eve's disk [bps/Hz]"}
 N_TARGETS_KEY = "ground.n_targets"
+N_EVES_KEY = "ground.n_eves"  # x: the first n Eves, ground.eve_m and then the overrides' ground.eves_m
+DESIGNS = ("robust", "nominal")  # a series' plans: for its scenario, or for the paper's single known Eve
 _KEYS = {"name", "title", "paper", "kind", "base", "overrides", "x", "series", "metric", "schemes", "quick"}
 
 
@@ -49,6 +52,7 @@ class Point:
     scenario: dict  # the normalised mission dict (what the point's hash covers), or the overrides if invalid
     keep_plan: bool  # plan-kind figures need the whole plan back
     invalid: str | None = None  # why the model rejects this point's scenario (reported as infeasible)
+    design: str = "robust"  # "nominal": planned without the Eve keys, judged on the point's scenario
 
 
 @dataclass(frozen=True)
@@ -68,6 +72,7 @@ class FigureSpec:
     quick_values: tuple | None
     quick_overrides: dict
     source: str
+    designs: tuple = ()  # per series: "robust" (default) or "nominal"
 
     def points(self, quick: bool = False, schemes: tuple[str, ...] | None = None) -> list[Point]:
         """Expand into points (scenarios are validated now; an invalid one is a user error)."""
@@ -81,20 +86,24 @@ class FigureSpec:
             sc = base.with_overrides(fixed)
             return [Point(self.name, "", None, s, sc.to_dict(), True) for s in use]
         values = self.quick_values if quick and self.quick_values is not None else self.x_values
-        for label, ov in self.series:
+        for si, (label, ov) in enumerate(self.series):
+            design = self.designs[si] if si < len(self.designs) else "robust"
             for x in values:
                 over = dict(fixed)
                 if self.x_keys == (N_TARGETS_KEY,):
                     over["ground.targets_m"] = base.to_dict()["ground"]["targets_m"][: int(x)]
+                elif self.x_keys == (N_EVES_KEY,):
+                    extra = list(fixed.get("ground.eves_m") or [])[: max(int(x) - 1, 0)]
+                    over["ground.eves_m"] = extra or None
                 else:
                     over.update({k: x for k in self.x_keys})
                 over.update(ov)  # a series that sets the swept key itself is a reference line (e.g. "ideal")
                 try:
                     sc = base.with_overrides(over)
                 except A2GError as e:  # a sweep point the model rejects is infeasible, not a crash
-                    out += [Point(self.name, label, x, s, over, False, _reason(e, self.base)) for s in use]
+                    out += [Point(self.name, label, x, s, over, False, _reason(e, self.base), design) for s in use]
                     continue
-                out += [Point(self.name, label, x, s, sc.to_dict(), False) for s in use]
+                out += [Point(self.name, label, x, s, sc.to_dict(), False, None, design) for s in use]
         return out
 
 
@@ -152,7 +161,7 @@ def load_figure(path: str | Path, known_schemes=None) -> FigureSpec:
     quick = d.get("quick") or {}
     if not isinstance(quick, dict) or set(quick) - {"values", "overrides"}:
         raise FigureSpecError(src, "quick", quick, "a mapping with values and/or overrides")
-    x_keys, x_label, x_values, series, metric = (), "", (), (("", {}),), "asr"
+    x_keys, x_label, x_values, series, metric, designs = (), "", (), (("", {}),), "asr", ()
     if kind == "sweep":
         x = _need(src, d, "x", dict, "a mapping with key, label, values")
         keys = x.get("key")
@@ -168,6 +177,11 @@ def load_figure(path: str | Path, known_schemes=None) -> FigureSpec:
             raise FigureSpecError(src, "series", ser, "a list of {label, overrides}")
         series = tuple((str(s.get("label", "")), _overrides(src, f"series[{i}].overrides", s.get("overrides")))
                        for i, s in enumerate(ser))
+        for i, s in enumerate(ser):
+            if set(s) - {"label", "overrides", "design"} or s.get("design", "robust") not in DESIGNS:
+                raise FigureSpecError(src, f"series[{i}]", s, "{label, overrides, design}; design one of "
+                                      + ", ".join(DESIGNS))
+        designs = tuple(str(s.get("design", "robust")) for s in ser)
         metric = d.get("metric", "asr")
         if metric not in METRICS:
             raise FigureSpecError(src, "metric", metric, "one of " + ", ".join(METRICS))
@@ -177,7 +191,7 @@ def load_figure(path: str | Path, known_schemes=None) -> FigureSpec:
     return FigureSpec(name, str(d.get("title", name)), str(d.get("paper", "")), kind, base,
                       _overrides(src, "overrides", d.get("overrides")), x_keys, x_label, x_values, series, metric,
                       tuple(schemes), tuple(quick["values"]) if quick.get("values") else None,
-                      _overrides(src, "quick.overrides", quick.get("overrides")), src)
+                      _overrides(src, "quick.overrides", quick.get("overrides")), src, designs)
 
 
 def figure_files(directory: str | Path) -> dict[str, Path]:
