@@ -122,3 +122,40 @@ def test_a_flight_reports_its_worst_case_and_the_hidden_true_eve(case1):
     assert w["flown_lower_bound_bps_hz"] <= w["flown_asr_bps_hz"] and w["true_eve_seed"] == 0
     assert rep.check("true_eve_rate_vs_worst_case").passed and rep.check("worst_case_asr_flown").passed
     assert "hidden true Eve (seed 0) at" in rep.table() and json.dumps(rep.to_dict(), allow_nan=False)
+
+
+def test_the_claimed_worst_case_holds_from_the_plan_file_alone(case1):
+    """Case 1, r = 10 m: read the plan file as plain JSON (positions, beams, sensing covariances and the
+    claimed per-slot worst case), evaluate 10,000 uniformly drawn Eve positions with the model's
+    channel and SINR functions: no slot's secrecy rate falls below the claimed lower bound, and none
+    below the claimed worst-case rate by more than the stated error."""
+    from planner.model import channel, secrecy_rate, sinr
+
+    sc = case1.with_overrides({"ground.eve_uncertainty_m": 10})
+    doc = json.loads(get_scheme("fast").plan(sc).to_json())
+    slots = doc["slots"]
+
+    def arr(key):
+        return np.array([np.array(s[key])[..., 0] + 1j * np.array(s[key])[..., 1] for s in slots])
+
+    ua = np.array([[s["alice"]["x_m"], s["alice"]["y_m"]] for s in slots])
+    uj = np.array([[s["jack"]["x_m"], s["jack"]["y_m"]] for s in slots])
+    w_a, w_j, R = arr("w_a"), arr("w_j"), arr("R_r")
+    W_a, W_j = w_a[:, :, None] * np.conj(w_a[:, None, :]), w_j[:, :, None] * np.conj(w_j[:, None, :])
+    g = doc["scenario"]["ground"]
+    M, s_, beta = sc.antennas, sc.spacing_wavelengths, sc.beta
+    g_b = sinr(channel(ua, sc.h_a_m, g["bob_m"], M, s_, beta), W_a, sc.noise_bob_w,
+               channel(uj, sc.h_j_m, g["bob_m"], M, s_, beta), W_j, sc.phi_jb, R, sc.phi_rb)
+    rng = np.random.default_rng(2026)
+    rho, ang = 10 * np.sqrt(rng.uniform(size=10000)), rng.uniform(0, 2 * np.pi, 10000)
+    eves = np.array(g["eve_m"]) + np.column_stack([rho * np.cos(ang), rho * np.sin(ang)])
+    lowest = np.full(len(slots), np.inf)
+    for chunk in np.array_split(eves, 10):
+        e = chunk[None, :, :]
+        g_e = sinr(channel(ua[:, None], sc.h_a_m, e, M, s_, beta), W_a[:, None], sc.noise_eve_w,
+                   channel(uj[:, None], sc.h_j_m, e, M, s_, beta), W_j[:, None], sc.phi_je, R[:, None], sc.phi_re)
+        lowest = np.minimum(lowest, secrecy_rate(g_b[:, None], g_e).min(axis=1))
+    w = doc["worst_case"]
+    assert np.all(lowest >= np.array(w["slot_rate_lower_bound_bps_hz"]) - 1e-9)
+    assert np.all(lowest >= np.array(w["slot_rate_bps_hz"]) - w["max_error_bps_hz"] - 1e-9)
+    assert w["max_error_bps_hz"] < 0.05
