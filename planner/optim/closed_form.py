@@ -27,7 +27,36 @@ from ..beams import covariance
 from ..model import channel, quad_form
 from .rates import secrecy_rates
 
-__all__ = ["alice_closed_form", "jack_best_response", "alternating_warm_start"]
+__all__ = ["alice_closed_form", "jack_best_response", "alternating_warm_start", "robust_jamming_beams"]
+
+
+def _worst_eve_for_alice(sc, alice_m, jack_m, W_j) -> np.ndarray:
+    """(n, 2) per slot the sampled Eve position with the largest |h_ae|^2 / (sigma_e^2 + phi_je h_je^H W_j h_je):
+    the one Alice's closed form is computed against when the Eve is robust."""
+    M, s, beta = sc.antennas, sc.spacing_wavelengths, sc.beta
+    pts = sc.eve_samples_m
+    h_ae = channel(np.asarray(alice_m, float)[:, None, :], sc.h_a_m, pts, M, s, beta)
+    h_je = channel(np.asarray(jack_m, float)[:, None, :], sc.h_j_m, pts, M, s, beta)
+    score = np.sum(np.abs(h_ae) ** 2, axis=-1) / (sc.noise_eve_w + sc.phi_je * quad_form(h_je, W_j[:, None]))
+    return pts[np.argmax(score, axis=1)]
+
+
+def robust_jamming_beams(sc, alice_m, jack_m, w_a, R_r=None) -> np.ndarray:
+    """Jack's full-power AN beams (n, M) aimed at the whole sampled Eve set (robust Eve, beyond the
+    paper): per slot the candidate with the best sampled worst-case secrecy rate (the model's) for
+    Alice's beams ``w_a``, among the principal eigenvector of sum_s h_je,s h_je,s^H (the most total
+    jamming over the samples) and MRT towards each sample point."""
+    M, s, beta, P = sc.antennas, sc.spacing_wavelengths, sc.beta, sc.p_j_max_w
+    n = len(jack_m)
+    h = channel(np.asarray(jack_m, float)[:, None, :], sc.h_j_m, sc.eve_samples_m, M, s, beta)  # (n, S, M)
+    _, vec = np.linalg.eigh(np.sum(covariance(h), axis=1))
+    cand = np.concatenate([vec[:, None, :, -1], h / np.linalg.norm(h, axis=-1, keepdims=True)], axis=1)
+    cand = np.sqrt(P) * cand  # (n, 1 + S, M)
+    G = cand.shape[1]
+    rep = lambda x: None if x is None else np.repeat(x, G, axis=0)  # noqa: E731
+    r = secrecy_rates(sc, rep(alice_m), rep(jack_m), rep(covariance(w_a)), covariance(cand.reshape(n * G, M)),
+                      rep(R_r)).reshape(n, G)
+    return cand[np.arange(n), np.argmax(r, axis=1)]  # ties: the principal eigenvector (first)
 
 
 def _rates(sc, alice_m, jack_m, w_a, w_j):
@@ -38,13 +67,17 @@ def alice_closed_form(sc, alice_m, jack_m, W_j):
     """Alice's optimal beam (n, M) for fixed Jack covariances W_j (n, M, M), and log2(lambda_max).
 
     Principal generalised eigenvector of (I + P h_b h_b^H / n_b, I + P h_e h_e^H / n_e),
-    scaled to ||w||^2 = P_a^max; the rate bound is max(log2 lambda_max, 0).
+    scaled to ||w||^2 = P_a^max; the rate bound is max(log2 lambda_max, 0).  With a robust Eve each
+    slot's Eve is the sample point with the largest |h_ae|^2 over its interference-plus-noise
+    (:func:`_worst_eve_for_alice`; a heuristic warm start whose steps the caller accepts only if the
+    model's worst-case rate improves; the bound, against one sample, still bounds that rate above).
     """
     M, s, beta, P = sc.antennas, sc.spacing_wavelengths, sc.beta, sc.p_a_max_w
     h_b = channel(alice_m, sc.h_a_m, sc.bob_m, M, s, beta)
-    h_e = channel(alice_m, sc.h_a_m, sc.eve_m, M, s, beta)
+    eve = _worst_eve_for_alice(sc, alice_m, jack_m, W_j) if sc.robust_eve else sc.eve_m
+    h_e = channel(alice_m, sc.h_a_m, eve, M, s, beta)
     n_b = sc.noise_bob_w + sc.phi_jb * quad_form(channel(jack_m, sc.h_j_m, sc.bob_m, M, s, beta), W_j)
-    n_e = sc.noise_eve_w + sc.phi_je * quad_form(channel(jack_m, sc.h_j_m, sc.eve_m, M, s, beta), W_j)
+    n_e = sc.noise_eve_w + sc.phi_je * quad_form(channel(jack_m, sc.h_j_m, eve, M, s, beta), W_j)
     eye = np.eye(M)
     A = eye + P * covariance(h_b) / n_b[:, None, None]
     B = eye + P * covariance(h_e) / n_e[:, None, None]
@@ -66,9 +99,16 @@ def jack_best_response(sc, alice_m, jack_m, w_a, n_grid: int = 33, refine: int =
     M, s, beta, P = sc.antennas, sc.spacing_wavelengths, sc.beta, sc.p_j_max_w
     n = len(alice_m)
     h_b = channel(jack_m, sc.h_j_m, sc.bob_m, M, s, beta)
-    h_e = channel(jack_m, sc.h_j_m, sc.eve_m, M, s, beta)
+    if sc.robust_eve:  # the whole sampled Eve set: He = mean of h_je,s h_je,s^H, h_e its principal direction
+        He = np.mean(covariance(channel(np.asarray(jack_m, float)[:, None, :], sc.h_j_m, sc.eve_samples_m,
+                                        M, s, beta)), axis=1)
+        lam, vec = np.linalg.eigh(He)
+        h_e = vec[..., :, -1] * np.sqrt(np.maximum(lam[..., -1], 0.0))[:, None]
+    else:
+        h_e = channel(jack_m, sc.h_j_m, sc.eve_m, M, s, beta)
+        He = covariance(h_e)
     ratio = (np.linalg.norm(h_e, axis=1) / np.linalg.norm(h_b, axis=1)) ** 2
-    He, Hb = covariance(h_e), covariance(h_b)
+    Hb = covariance(h_b)
 
     def family(mu):  # mu (n, G) -> full-power beams (n, G, M)
         _, vec = np.linalg.eigh(He[:, None] - (mu * ratio[:, None])[..., None, None] * Hb[:, None])

@@ -23,9 +23,19 @@ import math
 
 import numpy as np
 
-from ..model import distance_m, steering_vector
+from ..model import channel, distance_m, sinr, steering_vector
 
-__all__ = ["gain_and_gradient", "rate_and_gradients"]
+__all__ = ["gain_and_gradient", "rate_and_gradients", "worst_sample_m"]
+
+
+def worst_sample_m(sc, alice_m, jack_m, W_a, W_j) -> np.ndarray:
+    """(n, 2) per slot, the sampled Eve position (``sc.eve_samples_m``) that leaks most for beams W (watts)."""
+    M, s, beta = sc.antennas, sc.spacing_wavelengths, sc.beta
+    pts = sc.eve_samples_m
+    h_ae = channel(np.asarray(alice_m, float)[:, None, :], sc.h_a_m, pts, M, s, beta)  # (n, S, M)
+    h_je = channel(np.asarray(jack_m, float)[:, None, :], sc.h_j_m, pts, M, s, beta)
+    g = sinr(h_ae, W_a[:, None], sc.noise_eve_w, h_je, W_j[:, None], sc.phi_je)
+    return pts[np.argmax(g, axis=1)]
 
 
 def gain_and_gradient(u_m, h_m, node_m, W, antennas, spacing_wavelengths):
@@ -43,12 +53,18 @@ def gain_and_gradient(u_m, h_m, node_m, W, antennas, spacing_wavelengths):
 
 
 def rate_and_gradients(sc, alice_m, jack_m, W_a, W_j):
-    """Per-slot R (no [.]^+), dR/du_a and dR/du_j at positions (n, 2) for fixed beams W (n, M, M)."""
+    """Per-slot R (no [.]^+), dR/du_a and dR/du_j at positions (n, 2) for fixed beams W (n, M, M).
+
+    With a robust Eve (:attr:`Scenario.robust_eve`) R is the sampled worst case (the model's) and the
+    gradient is taken at each slot's worst sample point (:func:`worst_sample_m`): the gradient of the
+    max where that sample is the unique maximiser (envelope theorem), a supergradient-like direction
+    elsewhere; the trajectory blocks' accept test on the model's rate guards every step."""
     M, s, beta = sc.antennas, sc.spacing_wavelengths, sc.beta
+    eve = worst_sample_m(sc, alice_m, jack_m, W_a, W_j) if sc.robust_eve else sc.eve_m
     g_ab, dg_ab = gain_and_gradient(alice_m, sc.h_a_m, sc.bob_m, W_a, M, s)
-    g_ae, dg_ae = gain_and_gradient(alice_m, sc.h_a_m, sc.eve_m, W_a, M, s)
+    g_ae, dg_ae = gain_and_gradient(alice_m, sc.h_a_m, eve, W_a, M, s)
     g_jb, dg_jb = gain_and_gradient(jack_m, sc.h_j_m, sc.bob_m, W_j, M, s)
-    g_je, dg_je = gain_and_gradient(jack_m, sc.h_j_m, sc.eve_m, W_j, M, s)
+    g_je, dg_je = gain_and_gradient(jack_m, sc.h_j_m, eve, W_j, M, s)
     S_b, S_e = beta * g_ab, beta * g_ae
     I_b = sc.noise_bob_w + sc.phi_jb * beta * g_jb
     I_e = sc.noise_eve_w + sc.phi_je * beta * g_je

@@ -75,17 +75,27 @@ class NormalisedSlots:
     phi_re: float
     s_a: np.ndarray
     s_j: np.ndarray
+    # robust Eve (Scenario.robust_eve): the channels to every sampled Eve position, (n, S, M);
+    # None for the paper's single known Eve (then only g_ae / g_je, at ground.eve_m, exist)
+    g_ae_s: np.ndarray | None = None
+    g_je_s: np.ndarray | None = None
 
     @property
     def n(self) -> int:
         return self.g_ab.shape[0]
+
+    @property
+    def robust(self) -> bool:
+        return self.g_ae_s is not None
 
 
 def normalised_slots(sc, alice_m, jack_m, targets=None) -> NormalisedSlots:
     """Channels (7) of slots at Alice/Jack positions (n, 2), in the normalised units above.
 
     ``targets``: (n,) target index per slot for the sensing vectors (``sc.sensing_constraint
-    == "all"`` puts every target in each slot); None for SC slots.
+    == "all"`` puts every target in each slot); None for SC slots.  With a robust Eve
+    (:attr:`Scenario.robust_eve`) also the channels ``g_ae_s``/``g_je_s`` to every sample point of
+    ``sc.eve_samples_m`` (``g_ae``/``g_je`` stay the nominal ``ground.eve_m``).
     """
     M, s, beta = sc.antennas, sc.spacing_wavelengths, sc.beta
     alice_m = np.asarray(alice_m, dtype=float)
@@ -108,7 +118,13 @@ def normalised_slots(sc, alice_m, jack_m, targets=None) -> NormalisedSlots:
             sc.p_a_max_w / (sc.gamma_w * distance_m(ua, sc.h_a_m, g) ** 2))[..., None]
         s_j = steering_vector(uj, sc.h_j_m, g, M, s) * np.sqrt(
             sc.p_j_max_w / (sc.gamma_w * distance_m(uj, sc.h_j_m, g) ** 2))[..., None]
-    return NormalisedSlots(g_ab, g_ae, g_jb, g_je, sc.phi_jb, sc.phi_je, sc.phi_rb, sc.phi_re, s_a, s_j)
+    if not sc.robust_eve:
+        return NormalisedSlots(g_ab, g_ae, g_jb, g_je, sc.phi_jb, sc.phi_je, sc.phi_rb, sc.phi_re, s_a, s_j)
+    pts = sc.eve_samples_m  # (S, 2): the planners' Eve positions (planner.eve_region)
+    g_ae_s = channel(alice_m[:, None, :], sc.h_a_m, pts, M, s, beta) * ka[1]
+    g_je_s = channel(jack_m[:, None, :], sc.h_j_m, pts, M, s, beta) * kj[1]
+    return NormalisedSlots(g_ab, g_ae, g_jb, g_je, sc.phi_jb, sc.phi_je, sc.phi_rb, sc.phi_re, s_a, s_j,
+                           g_ae_s, g_je_s)
 
 
 # --- Clarabel's coordinates for the direct formulation (planner.optim.beamforming) -------------------

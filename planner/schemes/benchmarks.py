@@ -2,7 +2,8 @@
 
 * FHF: Alice flies at V_max to Bob, Jack to Eve, each hovers as long as possible and
   flies at V_max to its end point (:func:`planner.trajectory.fhf_trajectory`); MRT
-  beams at full power, Alice's towards Bob and Jack's towards Eve.
+  beams at full power, Alice's towards Bob and Jack's towards Eve (with several Eves or an
+  uncertainty disk, Jack's towards the sampled Eve set: :func:`planner.optim.closed_form.robust_jamming_beams`).
 * Single-UAV: Alice alone on the same FHF path with MRT towards Bob; Jack absent.
 
 Both pick the sensing slots with Algorithm 2 on their own paths and, in those slots,
@@ -92,7 +93,11 @@ def _mrt_plan(sc, scheme: str, with_jack: bool, log=None) -> Plan:
     M = sc.antennas
     ua, uj = alice[1:], jack[1:] if with_jack else None
     w_a = mrt_beam(channel(ua, sc.h_a_m, sc.bob_m, M, sc.spacing_wavelengths, sc.beta), sc.p_a_max_w)
-    if with_jack:
+    if with_jack and sc.robust_eve:  # several Eves / an uncertainty disk: AN aimed at the sampled Eve set
+        from ..optim.closed_form import robust_jamming_beams
+
+        w_j = robust_jamming_beams(sc, ua, uj, w_a)
+    elif with_jack:
         w_j = mrt_beam(channel(uj, sc.h_j_m, sc.eve_m, M, sc.spacing_wavelengths, sc.beta), sc.p_j_max_w)
     else:
         w_j = np.zeros_like(w_a)
