@@ -400,7 +400,7 @@ def slot_problems(cls, ch: NormalisedSlots, it: SdrIterate, kappa_nats: float):
 ROBUST_ACTIVE_SAMPLES = 6
 
 
-def active_samples(ch: NormalisedSlots, it: SdrIterate, k: int = ROBUST_ACTIVE_SAMPLES) -> np.ndarray:
+def active_samples(ch: NormalisedSlots, it: SdrIterate, k: int) -> np.ndarray:
     """(n, K) indices of the K = min(k, S) sampled Eve positions leaking most at ``it``, strongest first
     (so the first is the sampled worst case, at which the surrogate below is tight)."""
     R = it.R if it.R is not None else np.zeros_like(it.W_a)
@@ -416,8 +416,7 @@ def _qf_s(g, W):
     return np.real(np.einsum("nsi,nij,nsj->ns", np.conj(g), W, g))
 
 
-def robust_slot_problems(cls, ch: NormalisedSlots, it: SdrIterate, kappa_nats: float,
-                         k_active: int = ROBUST_ACTIVE_SAMPLES):
+def robust_slot_problems(cls, ch: NormalisedSlots, it: SdrIterate, kappa_nats: float, k_active: int | None = None):
     """(P6.t_1)/(P13.t_4) against the worst of the sampled Eve positions (beyond the paper).
 
     The leakage of sample s, log(E_s) - log(I_s) with Eve's total received power E_s and her
@@ -440,7 +439,7 @@ def robust_slot_problems(cls, ch: NormalisedSlots, it: SdrIterate, kappa_nats: f
     kc = ch.s_a.shape[1] if sensing else 0
     R = it.R if sensing else np.zeros_like(it.W_a)
     n = ch.n
-    act = active_samples(ch, it, k_active)  # (n, K)
+    act = active_samples(ch, it, ROBUST_ACTIVE_SAMPLES if k_active is None else k_active)  # (n, K)
     K = act.shape[1]
     rows_n = np.arange(n)[:, None]
     gae, gje = ch.g_ae_s[rows_n, act], ch.g_je_s[rows_n, act]  # (n, K, M)
