@@ -32,8 +32,10 @@ import numpy as np
 
 from ..beams import covariance
 from ..geofence import planning_margin_m
-from .fast_beams import alice_side, beams_at, combine, jack_side, sc_optimum, slot_channels
-from .gradients import rate_and_gradients
+from .fast_beams import (_jack_an, alice_side, beams_at, combine, jack_side, robust_alice_beam, robust_alice_side, robust_beams,
+                         robust_channels, robust_jack_families, robust_jack_side, robust_optimum, sc_optimum, slot_channels,
+                         RobustChannels)
+from .gradients import gain_and_gradient, rate_and_gradients
 
 __all__ = ["slot_rates_star", "lattice_paths", "refine", "RefineResult", "MACRO_STEPS", "LATTICE_CELLS"]
 
@@ -43,7 +45,15 @@ DP_ROUNDS = 1  # Alice with Jack's FHF path fixed, then Jack with Alice's new pa
 
 
 def slot_rates_star(sc, alice_m, jack_m, grid: int = 33, golden_iter: int = 24):
-    """R* per slot (n,) at positions (n, 2), and the optimal Jack parameter u (n,)."""
+    """R* per slot (n,) at positions (n, 2), and the optimal Jack parameter u (n,).
+
+    With several Eves or an uncertainty disk (``sc.robust_eve``): the robust rate (against the
+    strongest sample Eve) of :func:`planner.optim.fast_beams.robust_optimum`; ``u`` is then the
+    design (family, u, Alice's unit beam) and the channels a :class:`RobustChannels`."""
+    if sc.robust_eve:
+        rc = robust_channels(sc, alice_m, jack_m)
+        fam, u, w, r = robust_optimum(rc)
+        return r, (fam, u, w), rc
     ch = slot_channels(sc, alice_m, jack_m)
     u, r = sc_optimum(ch, grid, golden_iter)
     return r, u, ch
@@ -125,12 +135,15 @@ def _dp_one(sc, lat: _Lattice, sides: dict, macro: np.ndarray, who: str, other_m
     mine = np.tile(pts, (K - 1, 1))
     theirs = np.repeat(inner, L, axis=0)
     cells, steps_i = np.tile(np.arange(L), K - 1), np.repeat(np.arange(K - 1), L)
-    if who == "alice":
-        ch = combine(sides["alice"], jack_side(sc, inner), cells, steps_i, channels=False)
+    if sc.robust_eve:
+        R = _robust_dp_rates(sc, sides, who, inner)
     else:
-        ch = combine(alice_side(sc, inner), sides["jack"], steps_i, cells, channels=False)
-    _, r = sc_optimum(ch, grid=7, golden_iter=5)
-    R = r.reshape(K - 1, L)
+        if who == "alice":
+            ch = combine(sides["alice"], jack_side(sc, inner), cells, steps_i, channels=False)
+        else:
+            ch = combine(alice_side(sc, inner), sides["jack"], steps_i, cells, channels=False)
+        _, r = sc_optimum(ch, grid=7, golden_iter=5)
+        R = r.reshape(K - 1, L)
     weight = (macro[2:] - macro[:-2]) / 2.0  # slots each macro step stands for
     sep2 = np.sum((mine - theirs) ** 2, axis=1) + (sc.h_a_m - sc.h_j_m) ** 2
     ok = (sep2 >= sc.d_min_m**2 * (1 + 1e-9)).reshape(K - 1, L)
@@ -158,6 +171,67 @@ def _dp_one(sc, lat: _Lattice, sides: dict, macro: np.ndarray, who: str, other_m
     return np.vstack([start, pts[idx], end])
 
 
+DP_JACK_GRID = 5  # robust lattice programme: points of each of Jack's AN families
+DP_ALICE_AN = (1.0, 10.0)  # ... and Alice's candidate beams: robust against the samples at these noise factors
+
+
+def _robust_alice_cands(sc, pts):
+    """Alice's candidate beams at cells (L, 2), independent of Jack: robust beams against the samples
+    at noise factors DP_ALICE_AN (no AN, strong AN).  Returns her signal per unit noise at Bob (L, C)
+    and at the samples (L, C, S)."""
+    side = robust_alice_side(sc, pts)
+    a, b = side["a"], side["b"]
+    sb, se = [], []
+    for x in DP_ALICE_AN:
+        w, _ = robust_alice_beam(a, b, np.ones(len(a)), np.full(b.shape[:2], x), steps=4)
+        sb.append(np.abs(np.einsum("lm,lm->l", np.conj(a), w)) ** 2)
+        se.append(np.abs(np.einsum("lsm,lm->ls", np.conj(b), w)) ** 2)
+    return np.stack(sb, 1), np.stack(se, 1)
+
+
+def _robust_jack_an(sc, pts):
+    """Jack's AN per unit noise at Bob (L, F G) and at the samples (L, F G, S) on his families' grids."""
+    if pts is None:
+        return None
+    side = robust_jack_side(sc, pts)
+    rc = RobustChannels(np.zeros((len(pts), sc.antennas)), np.zeros((len(pts), 1, sc.antennas)), side["jb"], side["je"],
+                        _groups(sc))
+    u = np.tile(np.linspace(0.0, 1.0, DP_JACK_GRID), (len(pts), 1))
+    out = [_jack_an(rc, fam, u) for fam in robust_jack_families(rc)]
+    return np.concatenate([o[0] for o in out], axis=1), np.concatenate([o[1] for o in out], axis=1)
+
+
+def _groups(sc):
+    from .fast_beams import _sample_groups
+
+    return _sample_groups(sc)
+
+
+def _robust_sides(sc, pts):
+    return {"alice": _robust_alice_cands(sc, pts), "jack": _robust_jack_an(sc, pts)}
+
+
+def _robust_dp_rates(sc, sides, who, inner):
+    """(K-1, L) robust rates of the lattice cells against the other UAV at ``inner`` (K-1, 2): the best of
+    Alice's candidate beams and Jack's family points, each against the strongest sample Eve (a lower
+    bound of the robust R*, attained by a design)."""
+    if who == "alice":
+        sb, se = sides["alice"]
+        qb, qe = _robust_jack_an(sc, inner)
+    else:
+        sb, se = _robust_alice_cands(sc, inner)
+        qb, qe = sides["jack"]
+    L = len(sb) if who == "alice" else len(qb)
+    out = np.empty((len(inner), L))
+    for k in range(len(inner)):
+        ia = slice(None) if who == "alice" else slice(k, k + 1)
+        ij = slice(k, k + 1) if who == "alice" else slice(None)
+        bob = np.log2(1.0 + sb[ia][:, :, None] / (1.0 + qb[ij][:, None, :]))  # (L, C, FG)
+        eve = np.log2(1.0 + np.max(se[ia][:, :, None, :] / (1.0 + qe[ij][:, None, :, :]), axis=-1))
+        out[k] = np.max(bob - eve, axis=(1, 2)).clip(min=0.0)
+    return out
+
+
 def _interpolate(macro: np.ndarray, path: np.ndarray, n_slots: int) -> np.ndarray:
     n = np.arange(n_slots + 1)
     return np.stack([np.interp(n, macro, path[:, c]) for c in range(2)], axis=1)
@@ -171,7 +245,7 @@ def lattice_paths(sc, alice0: np.ndarray, jack0: np.ndarray):
         return None
     a_m, j_m = alice0[macro], jack0[macro]
     pts = lat.points
-    sides = {"alice": alice_side(sc, pts), "jack": jack_side(sc, pts)}
+    sides = _robust_sides(sc, pts) if sc.robust_eve else {"alice": alice_side(sc, pts), "jack": jack_side(sc, pts)}
     for _ in range(DP_ROUNDS):
         new = _dp_one(sc, lat, sides, macro, "alice", j_m)
         if new is None:
@@ -209,8 +283,12 @@ def refine(sc, prog, alice_m, jack_m, max_iter: int = 60, radius0: float = 0.5, 
     z = prog.pack(a, j)
     radius, it, accepted = radius0, 0, 0
     for it in range(1, max_iter + 1):
-        w_a, w_j, _ = beams_at(sc, ch, u)
-        _, ga, gj = rate_and_gradients(sc, a[1:], j[1:], covariance(w_a), covariance(w_j))
+        if sc.robust_eve:
+            w_a, w_j = robust_beams(sc, ch, *u[:2], u[2])
+            ga, gj = robust_gradients(sc, a[1:], j[1:], covariance(w_a), covariance(w_j))
+        else:
+            w_a, w_j, _ = beams_at(sc, ch, u)
+            _, ga, gj = rate_and_gradients(sc, a[1:], j[1:], covariance(w_a), covariance(w_j))
         D, k = prog.D, prog.k
         grad = D * np.concatenate([ga[:k, 0], ga[:k, 1], gj[:k, 0], gj[:k, 1]])
         z_new = prog.solve(z, grad, radius)
@@ -233,3 +311,32 @@ def refine(sc, prog, alice_m, jack_m, max_iter: int = 60, radius0: float = 0.5, 
             if radius < 1e-4:
                 break
     return RefineResult(a, j, f, it, accepted)
+
+
+ROBUST_SOFTMAX_BPS_HZ = 0.05  # temperature of the smooth max over sample Eves in the robust gradient
+
+
+def robust_gradients(sc, alice_m, jack_m, W_a, W_j):
+    """dR/du_a, dR/du_j (n, 2) of the robust rate (beams fixed): Bob's term minus a smooth max
+    (softmax weights at ROBUST_SOFTMAX_BPS_HZ) of the sample Eves' leakages."""
+    M, s, beta = sc.antennas, sc.spacing_wavelengths, sc.beta
+    k = beta / math.log(2)
+    g_ab, dg_ab = gain_and_gradient(alice_m, sc.h_a_m, sc.bob_m, W_a, M, s)
+    g_jb, dg_jb = gain_and_gradient(jack_m, sc.h_j_m, sc.bob_m, W_j, M, s)
+    S_b, I_b = beta * g_ab, sc.noise_bob_w + sc.phi_jb * beta * g_jb
+    grad_a = k * dg_ab / (I_b + S_b)[:, None]
+    grad_j = k * sc.phi_jb * dg_jb * (1 / (I_b + S_b) - 1 / I_b)[:, None]
+    leaks, ga_e, gj_e = [], [], []
+    for p in sc.eve_samples_m:
+        g_ae, dg_ae = gain_and_gradient(alice_m, sc.h_a_m, p, W_a, M, s)
+        g_je, dg_je = gain_and_gradient(jack_m, sc.h_j_m, p, W_j, M, s)
+        S_e, I_e = beta * g_ae, sc.noise_eve_w + sc.phi_je * beta * g_je
+        leaks.append(np.log2(1 + S_e / I_e))
+        ga_e.append(k * dg_ae / (I_e + S_e)[:, None])
+        gj_e.append(k * sc.phi_je * dg_je * (1 / (I_e + S_e) - 1 / I_e)[:, None])
+    leaks = np.stack(leaks, 1)
+    wgt = np.exp((leaks - leaks.max(axis=1, keepdims=True)) / ROBUST_SOFTMAX_BPS_HZ)
+    wgt /= wgt.sum(axis=1, keepdims=True)
+    grad_a = grad_a - np.einsum("ns,snc->nc", wgt, np.stack(ga_e))
+    grad_j = grad_j - np.einsum("ns,snc->nc", wgt, np.stack(gj_e))
+    return grad_a, grad_j

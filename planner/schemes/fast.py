@@ -32,7 +32,7 @@ from ..errors import SolverError
 from ..model import constraint_violations
 from ..optim.beam_blocks import meets_gamma
 from ..optim.beamforming import SENSING_MARGIN
-from ..optim.fast_beams import beams_at, sc_optimum, scs_optimum, slot_channels
+from ..optim.fast_beams import beams_at, robust_beams, robust_channels, robust_optimum, sc_optimum, scs_optimum, slot_channels
 from ..optim.fast_search import LATTICE_CELLS, MACRO_STEPS, lattice_paths, refine
 from ..optim.fast_socp import CLARABEL_SETTINGS, TrackProgram
 from ..optim.solve import single_threaded_blas
@@ -111,12 +111,25 @@ class Fast:
         if sc.n_sensing:
             targets = select_sensing_slots(weighted_distance(sc, alice[1:], jack[1:]), sc.delta_ns)
         ua, uj = alice[1:], jack[1:]
-        ch = slot_channels(sc, ua, uj)
-        u, _ = sc_optimum(ch)
-        w_a, w_j, R_r = beams_at(sc, ch, u)
         sens = np.flatnonzero(targets >= 0)
         sensing: dict = {"sensing_slots": (sens + 1).tolist(), "targets": targets.tolist()}
-        if sens.size:
+        if sc.robust_eve:  # every slot: the robust design against all sample Eves, P13 where Gamma binds
+            rc = robust_channels(sc, ua, uj)
+            fam, u, w, _ = robust_optimum(rc)
+            w_a, w_j = robust_beams(sc, rc, fam, u, w)
+            R_r = np.zeros((sc.n_slots, sc.antennas, sc.antennas), complex)
+            bind = np.zeros(0, int)
+            if sens.size:
+                ok = meets_gamma(sc, ua[sens], uj[sens], targets[sens], covariance(w_a[sens]), R_r[sens],
+                                 covariance(w_j[sens]), factor=1 + SENSING_MARGIN / 2)
+                bind = sens[~ok]
+                sensing.update({"closed_form_slots": (sens[ok] + 1).tolist(), "p13_slots": (bind + 1).tolist(),
+                                "robust_eve_samples": int(len(sc.eve_samples_m))})
+        else:
+            ch = slot_channels(sc, ua, uj)
+            u, _ = sc_optimum(ch)
+            w_a, w_j, R_r = beams_at(sc, ch, u)
+        if sens.size and not sc.robust_eve:
             ch_s = slot_channels(sc, ua[sens], uj[sens])
             us, ws, ps, _ = scs_optimum(ch_s)
             wa_s, wj_s, R_s = beams_at(sc, ch_s, us, ws, ps)
@@ -127,6 +140,7 @@ class Fast:
             bind = sens[~ok]
             sensing.update({"closed_form_slots": (sens[ok] + 1).tolist(), "p13_slots": (bind + 1).tolist(),
                             "an_fraction": ps.tolist()})
+        if sens.size:
             if bind.size:  # Gamma binds: the paper's P13 from the least-sensing-power start
                 from ..optim.scs import scs_phase  # cvxpy: only when Gamma binds
                 from ..optim.solve import SolveStats
