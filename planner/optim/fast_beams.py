@@ -624,19 +624,20 @@ def robust_alice_beam(a, b, x_b, x_e, steps: int = ROBUST_FW):
     M = A.shape[-1]
     eye = np.eye(M)
     AA = eye + A[..., :, None] * np.conj(A[..., None, :])
+    Bt, Bc = np.swapaxes(B, -1, -2), np.conj(B)
     lam = np.full(B.shape[:-1], 1.0 / S)
     best_r = np.full(A.shape[:-1], -np.inf)
     best_w = np.zeros(A.shape, complex)
     for k in range(steps + 1):
-        BB = eye + np.einsum("...s,...si,...sj->...ij", lam, B, np.conj(B))
+        BB = eye + (Bt * lam[..., None, :]) @ Bc  # I + sum_s lam_s b_s b_s^H
         L = np.linalg.cholesky(BB)
         Li = np.linalg.inv(L)
         C = Li @ AA @ np.conj(np.swapaxes(Li, -1, -2))
         _, y = np.linalg.eigh(0.5 * (C + np.conj(np.swapaxes(C, -1, -2))))
         w = np.einsum("...ji,...j->...i", np.conj(Li), y[..., :, -1])
         w = w / np.linalg.norm(w, axis=-1, keepdims=True)
-        leak = np.abs(np.einsum("...sm,...m->...s", np.conj(B), w)) ** 2
-        r = np.log2(1.0 + np.abs(np.einsum("...m,...m->...", np.conj(A), w)) ** 2) - np.log2(1.0 + leak.max(axis=-1))
+        leak = np.abs((Bc @ w[..., None])[..., 0]) ** 2
+        r = np.log2(1.0 + np.abs(np.sum(np.conj(A) * w, axis=-1)) ** 2) - np.log2(1.0 + leak.max(axis=-1))
         up = r > best_r
         best_r = np.where(up, r, best_r)
         best_w = np.where(up[..., None], w, best_w)
@@ -662,7 +663,15 @@ def robust_optimum(rc: RobustChannels, grid: int = ROBUST_GRID, zoom: int = ROBU
 
     def try_u(f, u):
         nonlocal best
-        qb, qe = _jack_an(rc, fams[f], u)
+        if f is None:  # each slot in its own best family
+            qs = [_jack_an(rc, fam, u) for fam in fams]
+            qb, qe = qs[0]
+            for k in range(1, len(fams)):
+                qb = np.where((best[0] == k)[:, None], qs[k][0], qb)
+                qe = np.where((best[0] == k)[:, None, None], qs[k][1], qe)
+            f = best[0]
+        else:
+            qb, qe = _jack_an(rc, fams[f], u)
         G = u.shape[1]
         w, r = robust_alice_beam(np.repeat(rc.a[:, None], G, 1), np.repeat(rc.b[:, None], G, 1), 1.0 + qb, 1.0 + qe, steps)
         j = np.argmax(r, axis=1)
@@ -674,11 +683,10 @@ def robust_optimum(rc: RobustChannels, grid: int = ROBUST_GRID, zoom: int = ROBU
     g = np.tile(np.linspace(0.0, 1.0, grid), (n, 1))
     for f in range(len(fams)):
         try_u(f, g)
-    if zoom:  # every family around the best u so far (a design is replaced only when it improves)
+    if zoom:  # around the best u so far, in each slot's best family (replaced only when it improves)
         h = 1.0 / (grid - 1)
         z = np.clip(best[1][:, None] + np.linspace(-h, h, zoom + 2)[1:-1], 0.0, 1.0)
-        for f in range(len(fams)):
-            try_u(f, z)
+        try_u(None if len(fams) > 1 else 0, z)
     return best
 
 

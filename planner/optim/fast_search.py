@@ -41,6 +41,9 @@ __all__ = ["slot_rates_star", "lattice_paths", "refine", "RefineResult", "MACRO_
 
 MACRO_STEPS = 20  # macro steps of the lattice programme (at most N)
 LATTICE_CELLS = 1200  # about this many lattice cells over the reachable area
+# robust rate in the trajectory search: a coarser Jack grid and fewer Frank-Wolfe steps than the
+# final beams (planner.schemes.fast uses robust_optimum's defaults at the kept tracks)
+ROBUST_SEARCH = {"grid": 7, "zoom": 3, "steps": 6}
 DP_ROUNDS = 1  # Alice with Jack's FHF path fixed, then Jack with Alice's new path fixed
 
 
@@ -52,7 +55,7 @@ def slot_rates_star(sc, alice_m, jack_m, grid: int = 33, golden_iter: int = 24):
     design (family, u, Alice's unit beam) and the channels a :class:`RobustChannels`."""
     if sc.robust_eve:
         rc = robust_channels(sc, alice_m, jack_m)
-        fam, u, w, r = robust_optimum(rc)
+        fam, u, w, r = robust_optimum(rc, **ROBUST_SEARCH)
         return r, (fam, u, w), rc
     ch = slot_channels(sc, alice_m, jack_m)
     u, r = sc_optimum(ch, grid, golden_iter)
