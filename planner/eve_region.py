@@ -17,7 +17,7 @@ point p of every Eve's disk.  Two evaluations, both from :mod:`planner.model`'s 
   omega c (omega = 2 pi d/lambda) bounded by Taylor's theorem at the box's middle with
   Bernstein's inequality |q''| <= (omega (M - 1))^2 M lambda_max(W).  Boxes whose bound
   is below the best point found are settled; the others are split in four for a fixed
-  number of rounds.  Returned: the largest leakage found at a point (``value``, and
+  number of rounds (32 boxes, 16 rounds).  Returned: the largest leakage found at a point (``value``, and
   where), and a rigorous upper bound on the leakage anywhere in the disks (``bound``):
   the true worst case lies between them.
 """
@@ -134,8 +134,8 @@ def _point_in_disk(lo, hi, centre, r):
     return np.where(d > r, centre + off * (r / np.maximum(d, 1e-300)), p)
 
 
-def worst_leakage(sc, alice_m, W_a, R_r=None, jack_m=None, W_j=None, grid: int = 8, keep: int = 24,
-                  rounds: int = 12) -> WorstLeakage:
+def worst_leakage(sc, alice_m, W_a, R_r=None, jack_m=None, W_j=None, grid: int = 8, keep: int = 32,
+                  rounds: int = 16) -> WorstLeakage:
     """The worst Eve leakage per slot over every Eve's disk (module docstring).
 
     ``alice_m``/``jack_m``: slot positions (n, 2); covariances in watts.  ``grid`` x ``grid`` boxes
