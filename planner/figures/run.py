@@ -121,14 +121,20 @@ def _groups(args: dict) -> list[list[str]]:
                 sc = None
             if sc is not None:
                 n_slots = float(sc.n_slots)
-                if scheme == "proposed":
-                    gid = ("proposed", design, sc_design_key(sc))
+                if scheme == "proposed":  # a nominal design plans the mission without its Eve keys
+                    planned = _nominal(sc) if design == "nominal" else sc
+                    gid = ("proposed", sc_design_key(planned))
         first = gid not in groups
         groups.setdefault(gid, []).append(k)
         w = _COST_PER_SLOT.get(scheme, 0.02) * n_slots
         cost[gid] = cost.get(gid, 0.0) + (w if first or scheme != "proposed" else 0.1 * w)
     order = sorted(groups, key=lambda g: -cost[g])  # stable: equal costs keep the points' order
     return [groups[g] for g in order]
+
+
+def _nominal(sc):
+    """The mission for the paper's single, exactly known Eve (``ground.eve_m``): the Eve keys removed."""
+    return sc.with_overrides({"ground.eve_uncertainty_m": None, "ground.eves_m": None}) if sc.robust_eve else sc
 
 
 def _plan_point(scenario, scheme, keep_plan, base, scenario_from_dict, get_scheme, design="robust") -> dict:
@@ -138,7 +144,7 @@ def _plan_point(scenario, scheme, keep_plan, base, scenario_from_dict, get_schem
         if design == "nominal" and sc.robust_eve:  # planned for the paper's Eve, judged where Eve may be
             from ..plan import Plan
 
-            p = get_scheme(scheme).plan(sc.with_overrides({"ground.eve_uncertainty_m": None, "ground.eves_m": None}))
+            p = get_scheme(scheme).plan(_nominal(sc))
             plan = Plan(p.scheme, sc, p.alice_m, p.jack_m, p.W_a, p.W_j, p.R_r, p.w_a, p.w_j, p.targets, p.solver)
         else:
             plan = get_scheme(scheme).plan(sc)
