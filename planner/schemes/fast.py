@@ -68,7 +68,29 @@ class Fast:
 
     def plan(self, scenario, log=None) -> Plan:
         with single_threaded_blas():  # sums must not depend on the machine's BLAS thread count
-            return self._plan(scenario, log)
+            if not scenario.robust_eve:
+                return self._plan(scenario, log)
+            return self._robust_or_nominal(scenario, log)
+
+    def _robust_or_nominal(self, sc, log=None) -> Plan:
+        """Several or uncertain Eves: the robust design, or the nominal one (planned for ``ground.eve_m``
+        alone) judged on the same sampled worst case, whichever is higher.  With small disks the nominal
+        design's AN-carrying sensing slots (which the robust search has no counterpart for) can win."""
+        t0 = time.perf_counter()
+        robust = self._plan(sc, log)
+        p = self._plan(sc.with_overrides({"ground.eve_uncertainty_m": None, "ground.eves_m": None}))
+        nominal = Plan(self.name, sc, p.alice_m, p.jack_m, p.W_a, p.W_j, p.R_r, p.w_a, p.w_j, p.targets,
+                       {**p.solver, "design": "nominal (planned for ground.eve_m alone; kept: it is higher on the "
+                                              "sampled worst case)"}, timing=p.timing)
+        keep = nominal if nominal.asr_bps_hz > robust.asr_bps_hz else robust
+        if keep is robust:
+            keep.solver["design"] = "robust (against every sample Eve)"
+        keep.solver["sampled_worst_case_asr_bps_hz"] = {"robust": robust.asr_bps_hz, "nominal": nominal.asr_bps_hz}
+        keep.timing["wall_time_s"] = time.perf_counter() - t0
+        if log:
+            log(f"[{self.name}] worst case over the sampled Eves: robust design {robust.asr_bps_hz:.4f}, nominal "
+                f"design {nominal.asr_bps_hz:.4f} bps/Hz; keeping the {'nominal' if keep is nominal else 'robust'} one")
+        return keep
 
     def _plan(self, scenario, log=None) -> Plan:
         sc, t0 = scenario, time.perf_counter()
