@@ -80,14 +80,14 @@ def add_least_sensing_power(sc, alice_m, w_info, targets_per_slot, jack_m=None, 
     R_out = np.zeros(w_a.shape + (M,), dtype=complex) if R_r is None else np.array(R_r, dtype=complex)
     zero = np.zeros_like(R_out)
     # the parts of zeta (18) that stay fixed: Jack's AN and the sensing covariance already sent
-    jack = (sensing_gain(alice_m, sc.h_a_m, sc.targets_m, zero, None, M, s, jack_m, sc.h_j_m, W_j)
+    jack = (sensing_gain(alice_m, sc.h_a_m, sc.targets_m, zero, None, M, s, jack_m, sc.h_j_m, W_j, *sc.array_axes())
             if jack_m is not None else np.zeros((len(w_a), sc.n_targets)))
-    sent = sensing_gain(alice_m, sc.h_a_m, sc.targets_m, zero, R_out, M, s)
+    sent = sensing_gain(alice_m, sc.h_a_m, sc.targets_m, zero, R_out, M, s, alice_axis=sc.alice_axis)
     P = sc.p_a_max_w
     for n in np.flatnonzero(np.asarray(targets_per_slot) >= 0):  # only the N_s sensing slots
         ks = np.arange(sc.n_targets) if sc.sensing_constraint == "all" else np.array([targets_per_slot[n]])
         g = sc.targets_m[ks]
-        A = steering_vector(alice_m[n], sc.h_a_m, g, M, s)  # (k, M)
+        A = steering_vector(alice_m[n], sc.h_a_m, g, M, s, axis=sc.alice_axis)  # (k, M)
         d = distance_m(alice_m[n], sc.h_a_m, g)
         best = jack[n, ks] + sensing_gain_bound_w(P, M, d)  # the most Alice's whole budget can add
         if np.any(best < sc.gamma_w * (1 - 1e-12)):

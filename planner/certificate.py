@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .model import cos_theta_box
 from .optim.fast_beams import (_QUARTERS, BOUND_SLACK, _rate, alice_side, combine, jack_side, keep_and_split,
                                sc_upper_bound, scs_upper_bound)
 
@@ -137,6 +138,19 @@ def _box_distances(lo, hi, node, h):
     return (np.sqrt(np.sum((near - node) ** 2, -1) + h * h), np.sqrt(np.sum((far - node) ** 2, -1) + h * h))
 
 
+def _delta_range(sc, lo, hi, h, axis, db_lo, db_hi, de_lo, de_hi):
+    """(lo, hi) of cos(theta_e) - cos(theta_b) over UAV boxes [lo, hi] (.., 2) at altitude h: from the
+    distance intervals, cos = H / d (9); with an oriented array (``radio.array_model: ula3d``) each cos
+    over the box of offsets node - u by :func:`planner.model.cos_theta_box` (rigorous, first order in
+    the box size, so the branch and bound's splitting tightens it)."""
+    if axis is None:
+        return h / de_hi - h / db_lo, h / de_lo - h / db_hi
+    bob, eve = np.asarray(sc.bob_m, float), np.asarray(sc.eve_m, float)
+    cb_lo, cb_hi = cos_theta_box(bob - hi, bob - lo, h, axis)
+    ce_lo, ce_hi = cos_theta_box(eve - hi, eve - lo, h, axis)
+    return ce_lo - cb_hi, ce_hi - cb_lo
+
+
 def _alice_box_bound(sc, lo, hi, pairs, p_grid: int = 0):
     """Bound of the rate over Alice boxes (n, B, 2) and Jack's (x_b, x_e) pairs (n, P, 2) (every
     Jack design is dominated by a pair: more noise at Bob, less at Eve); ``p_grid`` > 0: also
@@ -147,9 +161,7 @@ def _alice_box_bound(sc, lo, hi, pairs, p_grid: int = 0):
     a0_hi = (sc.p_a_max_w * M * beta / (sc.noise_bob_w * dab_lo**2))[..., None]
     b0_lo = (sc.p_a_max_w * M * beta / (sc.noise_eve_w * dae_hi**2))[..., None]
     re_hi = (sc.phi_re * sc.p_a_max_w * M * beta / (sc.noise_eve_w * dae_lo**2))[..., None]
-    H = sc.h_a_m
-    delta_lo = H / dae_hi - H / dab_lo  # cos(theta_e) - cos(theta_b)
-    delta_hi = H / dae_lo - H / dab_hi
+    delta_lo, delta_hi = _delta_range(sc, lo, hi, sc.h_a_m, sc.alice_axis, dab_lo, dab_hi, dae_lo, dae_hi)
     c2 = _fejer_min(delta_lo, delta_hi, M, s)[..., None]
     x_b, x_e = pairs[:, None, :, 0], pairs[:, None, :, 1]  # (n, 1, P)
     if p_grid == 0:
@@ -177,8 +189,7 @@ def _jack_pairs(sc, n_pairs: int, grid: int = 20, t_steps: int = 48) -> np.ndarr
     dje_lo, dje_hi = _box_distances(lo, hi, np.asarray(sc.eve_m, float), sc.h_j_m)
     je_hi = sc.phi_je * sc.p_j_max_w * M * beta / (sc.noise_eve_w * dje_lo**2)
     jb_lo = sc.phi_jb * sc.p_j_max_w * M * beta / (sc.noise_bob_w * djb_hi**2)
-    H = sc.h_j_m
-    c2_lo = _fejer_min(H / dje_hi - H / djb_lo, H / dje_lo - H / djb_hi, M, s)
+    c2_lo = _fejer_min(*_delta_range(sc, lo, hi, sc.h_j_m, sc.jack_axis, djb_lo, djb_hi, dje_lo, dje_hi), M, s)
     tz_lo = np.arcsin(np.sqrt(np.clip(c2_lo, 0.0, 1.0)))
     t = np.linspace(0.0, np.pi / 2, t_steps + 1)
     x_e = 1.0 + je_hi[..., None] * np.cos(t[:-1]) ** 2  # (N, B, T)

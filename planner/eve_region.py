@@ -12,7 +12,8 @@ point p of every Eve's disk.  Two evaluations, both from :mod:`planner.model`'s 
 * :func:`worst_leakage` -- the verified worst case over the whole disks, per slot: branch
   and bound over square boxes of each disk.  On a box, Alice's signal at Eve is bounded
   above and the interference (Jack's AN, the sensing signal) below: the box gives an
-  interval of distances d, hence of cos(theta) = H / d (9), and the quadratic form
+  interval of distances d, hence of cos(theta) = H / d (9) (with oriented arrays, ``radio.array_model:
+  ula3d``, the interval of :func:`planner.model.cos_theta_box`), and the quadratic form
   q(c) = a(c)^H W a(c) is a trigonometric polynomial of degree M - 1 in
   omega c (omega = 2 pi d/lambda) bounded by Taylor's theorem at the box's middle with
   Bernstein's inequality |q''| <= (omega (M - 1))^2 M lambda_max(W).  Boxes whose bound
@@ -28,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .model import channel, quad_form
+from .model import channel, cos_theta_box, quad_form
 
 __all__ = ["eve_sample_points", "WorstLeakage", "worst_leakage", "leakage_bps_hz", "draw_true_eves", "true_eve_rates"]
 
@@ -54,7 +55,7 @@ def leakage_bps_hz(sc, alice_m, W_a, R_r, jack_m, W_j, eve_m) -> np.ndarray:
     e = np.asarray(eve_m, float)
     extra = e.ndim - 2 if e.ndim > 1 else 0
     ua = np.asarray(alice_m, float).reshape((len(alice_m),) + (1,) * extra + (2,))
-    h_ae = channel(ua, sc.h_a_m, e, M, s, beta)
+    h_ae = channel(ua, sc.h_a_m, e, M, s, beta, axis=sc.alice_axis)
     sl = (slice(None),) + (None,) * extra
     sig = quad_form(h_ae, W_a[sl])
     inter = sc.noise_eve_w + 0.0 * sig
@@ -62,7 +63,7 @@ def leakage_bps_hz(sc, alice_m, W_a, R_r, jack_m, W_j, eve_m) -> np.ndarray:
         inter = inter + sc.phi_re * quad_form(h_ae, R_r[sl])
     if jack_m is not None and W_j is not None:
         uj = np.asarray(jack_m, float).reshape(ua.shape)
-        inter = inter + sc.phi_je * quad_form(channel(uj, sc.h_j_m, e, M, s, beta), W_j[sl])
+        inter = inter + sc.phi_je * quad_form(channel(uj, sc.h_j_m, e, M, s, beta, axis=sc.jack_axis), W_j[sl])
     return np.log2(1.0 + sig / inter)
 
 
@@ -109,19 +110,29 @@ def _distances(lo, hi, u, h):
     return (np.sqrt(np.sum((near - u) ** 2, -1) + h * h), np.sqrt(np.sum((far - u) ** 2, -1) + h * h))
 
 
+def _cos_range(lo, hi, u, h, d_lo, d_hi, axis):
+    """(lo, hi) of cos(theta) over Eve boxes: H / d over the distance interval (the paper's (9)), or, for
+    an oriented array (``radio.array_model: ula3d``), the rigorous :func:`planner.model.cos_theta_box`."""
+    if axis is None:
+        return h / d_hi, h / d_lo
+    return cos_theta_box(lo - u, hi - u, h, axis)
+
+
 def _box_bound(sc, ua, uj, W_a, R_r, W_j, lo, hi):
     """Upper bound of the leakage over boxes (n, B, 2)."""
     M, beta, omega = sc.antennas, sc.beta, 2 * np.pi * sc.spacing_wavelengths
     da_lo, da_hi = _distances(lo, hi, ua, sc.h_a_m)
-    _, qa_hi = _q_range(W_a, sc.h_a_m / da_hi, sc.h_a_m / da_lo, omega, M)
+    ca_lo, ca_hi = _cos_range(lo, hi, ua, sc.h_a_m, da_lo, da_hi, sc.alice_axis)
+    _, qa_hi = _q_range(W_a, ca_lo, ca_hi, omega, M)
     sig_hi = beta * qa_hi / da_lo**2
     inter_lo = sc.noise_eve_w + 0.0 * sig_hi
     if R_r is not None:
-        qr_lo, _ = _q_range(R_r, sc.h_a_m / da_hi, sc.h_a_m / da_lo, omega, M)
+        qr_lo, _ = _q_range(R_r, ca_lo, ca_hi, omega, M)
         inter_lo = inter_lo + sc.phi_re * beta * qr_lo / da_hi**2
     if uj is not None:
         dj_lo, dj_hi = _distances(lo, hi, uj, sc.h_j_m)
-        qj_lo, _ = _q_range(W_j, sc.h_j_m / dj_hi, sc.h_j_m / dj_lo, omega, M)
+        cj_lo, cj_hi = _cos_range(lo, hi, uj, sc.h_j_m, dj_lo, dj_hi, sc.jack_axis)
+        qj_lo, _ = _q_range(W_j, cj_lo, cj_hi, omega, M)
         inter_lo = inter_lo + sc.phi_je * beta * qj_lo / dj_hi**2
     return np.log2(1.0 + sig_hi / inter_lo)
 
@@ -212,8 +223,9 @@ def true_eve_rates(sc, plan, eves_m) -> np.ndarray:
     M, s, beta = sc.antennas, sc.spacing_wavelengths, sc.beta
     jack = plan.jack_slots_m
     W_a, W_j = covariance(plan.w_a), None if jack is None else covariance(plan.w_j)
-    h_jb = None if jack is None else channel(jack, sc.h_j_m, sc.bob_m, M, s, beta)
-    g_b = sinr(channel(plan.alice_slots_m, sc.h_a_m, sc.bob_m, M, s, beta), W_a, sc.noise_bob_w, h_jb, W_j,
+    h_jb = None if jack is None else channel(jack, sc.h_j_m, sc.bob_m, M, s, beta, axis=sc.jack_axis)
+    g_b = sinr(channel(plan.alice_slots_m, sc.h_a_m, sc.bob_m, M, s, beta, axis=sc.alice_axis), W_a, sc.noise_bob_w,
+               h_jb, W_j,
                sc.phi_jb, plan.R_r, sc.phi_rb)
     leak = np.max([leakage_bps_hz(sc, plan.alice_slots_m, W_a, plan.R_r, jack, W_j, e) for e in np.asarray(eves_m)],
                   axis=0)

@@ -20,6 +20,10 @@ import numpy as np
 
 __all__ = [
     "distance_m",
+    "VERTICAL_AXIS",
+    "heading_axis",
+    "cos_theta",
+    "cos_theta_box",
     "steering_vector",
     "channel",
     "quad_form",
@@ -44,21 +48,82 @@ def distance_m(u_m, h_m, node_m):
     return np.sqrt(np.sum(off * off, axis=-1) + float(h_m) ** 2)
 
 
-def steering_vector(u_m, h_m, node_m, antennas: int, spacing_wavelengths: float = 0.5):
-    """ULA steering vector a_mq (8) with cos(theta) = H_m / d_mq (9).
+# The array axis of the oriented model ``ula3d`` (beyond the paper; radio.array_model): a unit ENU
+# 3-vector (x east, y north, z up).  "vertical" is the axis pointing straight down, (0, 0, -1), element
+# index growing towards the ground: then (v - p) . axis / d = H / d, the paper's (9) exactly.
+VERTICAL_AXIS = (0.0, 0.0, -1.0)
+
+
+def heading_axis(heading_deg) -> np.ndarray:
+    """The unit ENU axis of a horizontal array whose axis heads ``heading_deg`` degrees clockwise from
+    north (y): 0 -> (0, 1, 0) north, 90 -> (1, 0, 0) east; the string ``"vertical"`` -> VERTICAL_AXIS."""
+    if isinstance(heading_deg, str):
+        if heading_deg != "vertical":
+            raise ValueError(f"array axis {heading_deg!r}: a heading in degrees or 'vertical'")
+        return np.array(VERTICAL_AXIS)
+    h = float(heading_deg) % 360.0
+    exact = {0.0: (0.0, 1.0), 90.0: (1.0, 0.0), 180.0: (0.0, -1.0), 270.0: (-1.0, 0.0)}  # no 6e-17 residues
+    if h in exact:
+        return np.array(exact[h] + (0.0,))
+    a = np.deg2rad(h)
+    return np.array([np.sin(a), np.cos(a), 0.0])
+
+
+def cos_theta(u_m, h_m, node_m, axis=None):
+    """cos(theta) of the steering vector (8) from a UAV at horizontal ``u_m``, altitude ``h_m``, to a
+    ground node at ``node_m``.
+
+    ``axis`` None: the paper's (9), cos(theta) = H / d.  ``axis`` a unit ENU 3-vector (the oriented
+    model ``ula3d``): cos(theta) = (v - p) . axis / d with p = (u, H) the UAV and v = (node, 0) the node,
+    so VERTICAL_AXIS = (0, 0, -1) gives H / d again (exactly: the horizontal terms are 0).
+    """
+    d = distance_m(u_m, h_m, node_m)
+    if axis is None:
+        return float(h_m) / d
+    ax = np.asarray(axis, dtype=float)
+    off = np.asarray(node_m, dtype=float) - np.asarray(u_m, dtype=float)
+    return (off[..., 0] * ax[0] + off[..., 1] * ax[1] - float(h_m) * ax[2]) / d
+
+
+def cos_theta_box(off_lo_m, off_hi_m, h_m, axis):
+    """Rigorous (lo, hi) of the oriented array's cos(theta) (:func:`cos_theta`) over boxes of horizontal
+    offsets ``node - uav`` in [off_lo_m, off_hi_m] (..., 2), at altitude difference ``h_m``.
+
+    With r = (off, -H), cos(theta) = r . x / |r| has gradient (I - r r^T / |r|^2) x / |r| in r, of
+    norm at most 1 / |r| <= 1 / d_lo on the box (d_lo: its least 3-D distance; the box is convex, so
+    the segment from its centre to any point stays in it).  Hence cos(theta) lies within
+    half-diagonal / d_lo of its value at the centre (clipped to [-1, 1]).  Serves boxes of node
+    positions (UAV fixed) and of UAV positions (node fixed) alike.
+    """
+    lo, hi = np.asarray(off_lo_m, dtype=float), np.asarray(off_hi_m, dtype=float)
+    h = float(h_m)
+    ax = np.asarray(axis, dtype=float)
+    c = 0.5 * (lo + hi)
+    half = np.sqrt(np.sum((0.5 * (hi - lo)) ** 2, axis=-1))
+    near = np.clip(0.0, lo, hi)
+    d_lo = np.sqrt(np.sum(near * near, axis=-1) + h * h)
+    cos_c = (c[..., 0] * ax[0] + c[..., 1] * ax[1] - h * ax[2]) / np.sqrt(np.sum(c * c, axis=-1) + h * h)
+    spread = half / d_lo * (1 + 1e-12) + 1e-15  # and a little for rounding
+    return np.clip(cos_c - spread, -1.0, 1.0), np.clip(cos_c + spread, -1.0, 1.0)
+
+
+def steering_vector(u_m, h_m, node_m, antennas: int, spacing_wavelengths: float = 0.5, axis=None):
+    """ULA steering vector a_mq (8) with cos(theta) = H_m / d_mq (9), or with the oriented array's
+    cos(theta) = (v - p) . axis / d when ``axis`` is given (:func:`cos_theta`).
 
     Element ``i`` (0-based) has phase ``2 pi (d/lambda) i cos(theta)``.  Straight above a
     node at d/lambda = 0.5 this is ``[1, -1, 1, -1, ...]``.
     """
-    cos_t = float(h_m) / distance_m(u_m, h_m, node_m)
+    cos_t = cos_theta(u_m, h_m, node_m, axis)
     idx = np.arange(antennas)
     return np.exp(1j * 2.0 * np.pi * spacing_wavelengths * cos_t[..., None] * idx)
 
 
-def channel(u_m, h_m, node_m, antennas: int, spacing_wavelengths: float, beta: float):
-    """LoS channel h_mq = a_mq sqrt(beta / d_mq^2) (7), shape (..., M)."""
+def channel(u_m, h_m, node_m, antennas: int, spacing_wavelengths: float, beta: float, axis=None):
+    """LoS channel h_mq = a_mq sqrt(beta / d_mq^2) (7), shape (..., M); ``axis``: see :func:`steering_vector`."""
     d = distance_m(u_m, h_m, node_m)
-    return steering_vector(u_m, h_m, node_m, antennas, spacing_wavelengths) * np.sqrt(beta / d**2)[..., None]
+    return (steering_vector(u_m, h_m, node_m, antennas, spacing_wavelengths, axis)
+            * np.sqrt(beta / d**2)[..., None])
 
 
 def quad_form(h, W):
@@ -94,21 +159,22 @@ def average_secrecy_rate(rates) -> float:
 
 
 def sensing_gain(alice_m, h_a_m, targets_m, W_a, R_r, antennas, spacing_wavelengths,
-                 jack_m=None, h_j_m=None, W_j=None):
+                 jack_m=None, h_j_m=None, W_j=None, alice_axis=None, jack_axis=None):
     """Distance-normalised sum-beampattern gain zeta (18), shape (N, K), in watts.
 
     zeta_k = a_ak^H (W_a + R_r) a_ak / d_ak^2 + a_jk^H W_j a_jk / d_jk^2; Jack's term is
     dropped when ``jack_m`` is None.  ``alice_m``: (N, 2); ``targets_m``: (K, 2).
+    ``alice_axis``/``jack_axis``: the arrays' axes (:func:`steering_vector`; None: the paper's).
     """
     alice_m = np.asarray(alice_m, dtype=float)
     g = np.asarray(targets_m, dtype=float).reshape(-1, 2)
     ua = alice_m[:, None, :]  # (N, 1, 2) against (K, 2)
-    a_ak = steering_vector(ua, h_a_m, g, antennas, spacing_wavelengths)  # (N, K, M)
+    a_ak = steering_vector(ua, h_a_m, g, antennas, spacing_wavelengths, alice_axis)  # (N, K, M)
     cov = W_a if R_r is None else W_a + R_r
     zeta = np.real(np.einsum("nki,nij,nkj->nk", np.conj(a_ak), cov, a_ak)) / distance_m(ua, h_a_m, g) ** 2
     if jack_m is not None:
         uj = np.asarray(jack_m, dtype=float)[:, None, :]
-        a_jk = steering_vector(uj, h_j_m, g, antennas, spacing_wavelengths)
+        a_jk = steering_vector(uj, h_j_m, g, antennas, spacing_wavelengths, jack_axis)
         zeta = zeta + np.real(np.einsum("nki,nij,nkj->nk", np.conj(a_jk), W_j, a_jk)) / distance_m(uj, h_j_m, g) ** 2
     return zeta
 
@@ -141,15 +207,16 @@ def evaluate_slots(sc, alice_m, W_a, R_r=None, jack_m=None, W_j=None) -> SlotMet
     case.  ``R_r = None`` means no sensing signal in any slot.
     """
     M, s, beta = sc.antennas, sc.spacing_wavelengths, sc.beta
-    h_ab = channel(alice_m, sc.h_a_m, sc.bob_m, M, s, beta)
+    xa, xj = sc.alice_axis, sc.jack_axis
+    h_ab = channel(alice_m, sc.h_a_m, sc.bob_m, M, s, beta, xa)
     if jack_m is not None:
-        h_jb = channel(jack_m, sc.h_j_m, sc.bob_m, M, s, beta)
+        h_jb = channel(jack_m, sc.h_j_m, sc.bob_m, M, s, beta, xj)
     else:
         h_jb = None
     g_b = sinr(h_ab, W_a, sc.noise_bob_w, h_jb, W_j, sc.phi_jb, R_r, sc.phi_rb)
     g_e = eve_sinr(sc, alice_m, W_a, R_r, jack_m, W_j)
     zeta = sensing_gain(alice_m, sc.h_a_m, sc.targets_m, W_a, R_r, M, s,
-                        jack_m, sc.h_j_m, W_j) if sc.n_targets else np.zeros((len(alice_m), 0))
+                        jack_m, sc.h_j_m, W_j, xa, xj) if sc.n_targets else np.zeros((len(alice_m), 0))
     return SlotMetrics(g_b, g_e, secrecy_rate(g_b, g_e), zeta)
 
 
@@ -159,15 +226,17 @@ def eve_sinr(sc, alice_m, W_a, R_r=None, jack_m=None, W_j=None):
     of every Eve's disk (:func:`planner.eve_region.eve_sample_points`; the verified worst case over
     the whole disks is :func:`planner.eve_region.worst_leakage`)."""
     M, s, beta = sc.antennas, sc.spacing_wavelengths, sc.beta
+    xa, xj = sc.alice_axis, sc.jack_axis
     if not sc.robust_eve:
-        h_ae = channel(alice_m, sc.h_a_m, sc.eve_m, M, s, beta)
-        h_je = None if jack_m is None else channel(jack_m, sc.h_j_m, sc.eve_m, M, s, beta)
+        h_ae = channel(alice_m, sc.h_a_m, sc.eve_m, M, s, beta, xa)
+        h_je = None if jack_m is None else channel(jack_m, sc.h_j_m, sc.eve_m, M, s, beta, xj)
         return sinr(h_ae, W_a, sc.noise_eve_w, h_je, W_j, sc.phi_je, R_r, sc.phi_re)
     pts = sc.eve_samples_m  # (S, 2)
     ua = np.asarray(alice_m, dtype=float)[:, None, :]
-    h_ae = channel(ua, sc.h_a_m, pts, M, s, beta)  # (n, S, M)
+    h_ae = channel(ua, sc.h_a_m, pts, M, s, beta, xa)  # (n, S, M)
     sl = (slice(None), None)
-    h_je = None if jack_m is None else channel(np.asarray(jack_m, dtype=float)[:, None, :], sc.h_j_m, pts, M, s, beta)
+    h_je = None if jack_m is None else channel(np.asarray(jack_m, dtype=float)[:, None, :], sc.h_j_m, pts, M, s, beta,
+                                               xj)
     g = sinr(h_ae, W_a[sl], sc.noise_eve_w, h_je, None if W_j is None else W_j[sl], sc.phi_je,
              None if R_r is None else R_r[sl], sc.phi_re)
     return np.max(g, axis=1)

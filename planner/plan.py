@@ -137,8 +137,9 @@ class Plan:
         W_a, W_j = covariance(self.w_a), None if jack is None else covariance(self.w_j)
         wl = worst_leakage(sc, self.alice_slots_m, W_a, self.R_r, jack, W_j)
         M, s, beta = sc.antennas, sc.spacing_wavelengths, sc.beta
-        h_jb = None if jack is None else channel(jack, sc.h_j_m, sc.bob_m, M, s, beta)
-        g_b = sinr(channel(self.alice_slots_m, sc.h_a_m, sc.bob_m, M, s, beta), W_a, sc.noise_bob_w, h_jb, W_j,
+        h_jb = None if jack is None else channel(jack, sc.h_j_m, sc.bob_m, M, s, beta, axis=sc.jack_axis)
+        h_ab = channel(self.alice_slots_m, sc.h_a_m, sc.bob_m, M, s, beta, axis=sc.alice_axis)
+        g_b = sinr(h_ab, W_a, sc.noise_bob_w, h_jb, W_j,
                    sc.phi_jb, self.R_r, sc.phi_rb)
         bob = np.log2(1.0 + g_b)
         rate, low = np.maximum(bob - wl.value_bps_hz, 0.0), np.maximum(bob - wl.bound_bps_hz, 0.0)

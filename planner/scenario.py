@@ -72,6 +72,9 @@ class Scenario:
     phi_rb: float
     phi_je: float
     phi_re: float
+    array_model: str  # "paper" (9) or "ula3d" (oriented arrays, beyond the paper)
+    alice_array_axis_deg: object  # heading in degrees or "vertical" (ula3d only)
+    jack_array_axis_deg: object
     gamma_w: float
     delta_ns: int
     tau: float
@@ -148,6 +151,25 @@ class Scenario:
     def has_dynamics_limits(self) -> bool:
         """True when an acceleration or jerk limit is set: plans are then C2 splines (planner.dynamics)."""
         return self.a_max_mps2 is not None or self.j_max_mps3 is not None
+
+    @property
+    def alice_axis(self) -> np.ndarray | None:
+        """Alice's array axis as a unit ENU 3-vector under ``radio.array_model: ula3d``; None: the paper's
+        model (cos(theta) = H / d).  What :func:`planner.model.channel` takes as ``axis``."""
+        return self.array_axes()[0]
+
+    @property
+    def jack_axis(self) -> np.ndarray | None:
+        """Jack's array axis (see :attr:`alice_axis`)."""
+        return self.array_axes()[1]
+
+    def array_axes(self) -> tuple:
+        """(Alice's, Jack's) unit ENU axis 3-vectors, or (None, None) for the paper's model."""
+        if self.array_model != "ula3d":
+            return None, None
+        from .model import heading_axis
+
+        return heading_axis(self.alice_array_axis_deg), heading_axis(self.jack_array_axis_deg)
 
     @property
     def slot_times_s(self) -> np.ndarray:
@@ -317,6 +339,13 @@ def _parse_field(f: Field, sec_dict: dict, path_prefix: str, from_file: bool = F
         return tuple(value)
     if f.kind == "xy":
         return _parse_xy(path, value)
+    if f.kind == "axis":
+        allowed = "a heading in [0, 360] degrees clockwise from north, or the string 'vertical'"
+        if value == "vertical":
+            return value
+        if not _is_number(value) or not 0.0 <= _float(value) <= 360.0:
+            raise ScenarioError(path, value, allowed)
+        return float(value)
     if f.kind == "geofence":
         from .geofence import parse_geofence
 
@@ -439,6 +468,17 @@ def _check_eves(sc: Scenario) -> None:
                             "Bob's place: no positive secrecy rate is possible there)")
 
 
+def _check_array_model(sc: Scenario) -> None:
+    """Array axes are only meaningful for the oriented model: refuse them with the paper's (silently unused)."""
+    if sc.array_model == "ula3d":
+        return
+    radio = sc.raw.get("radio", {})
+    for key in ("alice_array_axis_deg", "jack_array_axis_deg"):
+        if key in radio:
+            raise ScenarioError(f"radio.{key}", radio[key], "no array axis unless radio.array_model is ula3d "
+                                "(the paper's model has the axis vertical)")
+
+
 def _check_cross_fields(sc: Scenario, check_reachability: bool = True) -> None:
     ratio = sc.t_s / sc.dt_s
     if not ratio <= MAX_SLOTS * (1 + 1e-9):  # also inf (dt = 5e-324)
@@ -449,6 +489,7 @@ def _check_cross_fields(sc: Scenario, check_reachability: bool = True) -> None:
         raise ScenarioError("timing.t_s", sc.raw["timing"]["t_s"],
                             f"a whole multiple of timing.dt_s = {sc.dt_s:g} s (T/dt = {ratio:g} is not an integer >= 1)")
     _check_eves(sc)
+    _check_array_model(sc)
     n = sc.n_slots
     if sc.n_sensing > n:
         raise ScenarioError("sensing.delta_ns", sc.delta_ns,

@@ -56,6 +56,7 @@ class Field:
     attr: str
     section: str
     kind: str  # float | int | bool | str | line | choice | xy | xy_list | choice_list | int_or_null | geofence | radii
+    #            | axis (a heading in degrees or "vertical")
     doc: str
     spellings: tuple[Spelling, ...] = ()
     default: object = None
@@ -177,6 +178,19 @@ FIELDS: tuple[Field, ...] = (
     _f("phi_rb", "radio", "Residual sensing-signal level at Bob after SIC, phi_rb.", *_phi("phi_rb"), default=-20.0),
     _f("phi_je", "radio", "Residual AN level at Eve, phi_je (Eve cannot cancel: 0 dB).", *_phi("phi_je"), default=0.0),
     _f("phi_re", "radio", "Residual sensing-signal level at Eve, phi_re.", *_phi("phi_re"), default=0.0),
+    Field("array_model", "radio", "choice",
+          "Steering model of both arrays (beyond the paper): `paper` -- cos(theta) = H / d (9), the array "
+          "axis vertical; `ula3d` -- an oriented ULA, cos(theta) = (v - p) . axis / d with p the UAV's 3-D "
+          "position, v the node's and the axis from `alice_array_axis_deg` / `jack_array_axis_deg` "
+          "(a `vertical` axis points straight down and gives the paper's steering exactly). Absent: `paper`.",
+          default="paper", choices=("paper", "ula3d"), optional=True),
+    Field("alice_array_axis_deg", "radio", "axis",
+          "Alice's array axis under `array_model: ula3d`: the horizontal heading of the axis in degrees "
+          "clockwise from north (the y axis; 90 = east), or `vertical` (pointing down, element index growing "
+          "towards the ground). Only with `array_model: ula3d`.", default="vertical", optional=True),
+    Field("jack_array_axis_deg", "radio", "axis",
+          "Jack's array axis under `array_model: ula3d` (as `alice_array_axis_deg`).", default="vertical",
+          optional=True),
     # --- sensing -------------------------------------------------------------------
     _f("gamma_w", "sensing", "Threshold Gamma on the distance-normalised sum-beampattern gain (18), in watts "
        "(no beta; DESIGN reading 3).", *_dbm("gamma_dbm", -200.0, 60.0, 0.0, 1000.0), default=-20.0),
@@ -269,6 +283,8 @@ def _fmt_allowed(f: Field) -> str:
         return f"a number in [0, {MAX_EVE_RADIUS_M:g}] m, or a list of such numbers (one per Eve)"
     if f.kind == "bool":
         return "true or false"
+    if f.kind == "axis":
+        return "a heading in [0, 360] deg, or `vertical`"
     if f.kind == "geofence":
         return "mapping: `polygon_m` and/or `circle`, optional `min_alt_m`, `max_alt_m`, `margin_m`"
     if f.kind == "line":

@@ -193,10 +193,10 @@ def _turn_jack(sc, ua, uj, t, w_a, R_r, w_j, steps: int = 101):
     the best secrecy rate, or None."""
     M, s = sc.antennas, sc.spacing_wavelengths
     zeta = sensing_gain(ua, sc.h_a_m, sc.targets_m, covariance(w_a), R_r, M, s, uj, sc.h_j_m,
-                        covariance(w_j[None]))[0]
+                        covariance(w_j[None]), *sc.array_axes())[0]
     ks = np.arange(sc.n_targets) if sc.sensing_constraint == "all" else t
     k = int(ks[np.argmin(zeta[ks])])
-    a = steering_vector(uj[0], sc.h_j_m, sc.targets_m[k], M, s)
+    a = steering_vector(uj[0], sc.h_j_m, sc.targets_m[k], M, s, axis=sc.jack_axis)
     a /= np.linalg.norm(a)
     wn = np.linalg.norm(w_j)
     w_hat = w_j / wn if wn > 0 else a
@@ -215,7 +215,7 @@ def _turn_jack(sc, ua, uj, t, w_a, R_r, w_j, steps: int = 101):
 def meets_gamma(sc, alice_m, jack_m, targets, W_a, R_r, W_j, factor: float = 1 - 1e-9) -> np.ndarray:
     """(n,) bool: the constrained gains (18) of each slot reach ``factor`` Gamma."""
     zeta = sensing_gain(alice_m, sc.h_a_m, sc.targets_m, W_a, R_r, sc.antennas, sc.spacing_wavelengths,
-                        jack_m, sc.h_j_m, W_j)
+                        jack_m, sc.h_j_m, W_j, *sc.array_axes())
     if sc.sensing_constraint == "all":
         z = zeta.min(axis=1)
     else:

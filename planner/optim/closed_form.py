@@ -35,8 +35,8 @@ def _worst_eve_for_alice(sc, alice_m, jack_m, W_j) -> np.ndarray:
     the one Alice's closed form is computed against when the Eve is robust."""
     M, s, beta = sc.antennas, sc.spacing_wavelengths, sc.beta
     pts = sc.eve_samples_m
-    h_ae = channel(np.asarray(alice_m, float)[:, None, :], sc.h_a_m, pts, M, s, beta)
-    h_je = channel(np.asarray(jack_m, float)[:, None, :], sc.h_j_m, pts, M, s, beta)
+    h_ae = channel(np.asarray(alice_m, float)[:, None, :], sc.h_a_m, pts, M, s, beta, axis=sc.alice_axis)
+    h_je = channel(np.asarray(jack_m, float)[:, None, :], sc.h_j_m, pts, M, s, beta, axis=sc.jack_axis)
     score = np.sum(np.abs(h_ae) ** 2, axis=-1) / (sc.noise_eve_w + sc.phi_je * quad_form(h_je, W_j[:, None]))
     return pts[np.argmax(score, axis=1)]
 
@@ -48,7 +48,8 @@ def robust_jamming_beams(sc, alice_m, jack_m, w_a, R_r=None) -> np.ndarray:
     jamming over the samples) and MRT towards each sample point."""
     M, s, beta, P = sc.antennas, sc.spacing_wavelengths, sc.beta, sc.p_j_max_w
     n = len(jack_m)
-    h = channel(np.asarray(jack_m, float)[:, None, :], sc.h_j_m, sc.eve_samples_m, M, s, beta)  # (n, S, M)
+    h = channel(np.asarray(jack_m, float)[:, None, :], sc.h_j_m, sc.eve_samples_m, M, s, beta,
+                axis=sc.jack_axis)  # (n, S, M)
     _, vec = np.linalg.eigh(np.sum(covariance(h), axis=1))
     cand = np.concatenate([vec[:, None, :, -1], h / np.linalg.norm(h, axis=-1, keepdims=True)], axis=1)
     cand = np.sqrt(P) * cand  # (n, 1 + S, M)
@@ -73,11 +74,12 @@ def alice_closed_form(sc, alice_m, jack_m, W_j):
     model's worst-case rate improves; the bound, against one sample, still bounds that rate above).
     """
     M, s, beta, P = sc.antennas, sc.spacing_wavelengths, sc.beta, sc.p_a_max_w
-    h_b = channel(alice_m, sc.h_a_m, sc.bob_m, M, s, beta)
+    h_b = channel(alice_m, sc.h_a_m, sc.bob_m, M, s, beta, axis=sc.alice_axis)
     eve = _worst_eve_for_alice(sc, alice_m, jack_m, W_j) if sc.robust_eve else sc.eve_m
-    h_e = channel(alice_m, sc.h_a_m, eve, M, s, beta)
-    n_b = sc.noise_bob_w + sc.phi_jb * quad_form(channel(jack_m, sc.h_j_m, sc.bob_m, M, s, beta), W_j)
-    n_e = sc.noise_eve_w + sc.phi_je * quad_form(channel(jack_m, sc.h_j_m, eve, M, s, beta), W_j)
+    h_e = channel(alice_m, sc.h_a_m, eve, M, s, beta, axis=sc.alice_axis)
+    n_b = sc.noise_bob_w + sc.phi_jb * quad_form(channel(jack_m, sc.h_j_m, sc.bob_m, M, s, beta, axis=sc.jack_axis),
+                                                 W_j)
+    n_e = sc.noise_eve_w + sc.phi_je * quad_form(channel(jack_m, sc.h_j_m, eve, M, s, beta, axis=sc.jack_axis), W_j)
     eye = np.eye(M)
     A = eye + P * covariance(h_b) / n_b[:, None, None]
     B = eye + P * covariance(h_e) / n_e[:, None, None]
@@ -98,14 +100,14 @@ def jack_best_response(sc, alice_m, jack_m, w_a, n_grid: int = 33, refine: int =
     """
     M, s, beta, P = sc.antennas, sc.spacing_wavelengths, sc.beta, sc.p_j_max_w
     n = len(alice_m)
-    h_b = channel(jack_m, sc.h_j_m, sc.bob_m, M, s, beta)
+    h_b = channel(jack_m, sc.h_j_m, sc.bob_m, M, s, beta, axis=sc.jack_axis)
     if sc.robust_eve:  # the whole sampled Eve set: He = mean of h_je,s h_je,s^H, h_e its principal direction
         He = np.mean(covariance(channel(np.asarray(jack_m, float)[:, None, :], sc.h_j_m, sc.eve_samples_m,
-                                        M, s, beta)), axis=1)
+                                        M, s, beta, axis=sc.jack_axis)), axis=1)
         lam, vec = np.linalg.eigh(He)
         h_e = vec[..., :, -1] * np.sqrt(np.maximum(lam[..., -1], 0.0))[:, None]
     else:
-        h_e = channel(jack_m, sc.h_j_m, sc.eve_m, M, s, beta)
+        h_e = channel(jack_m, sc.h_j_m, sc.eve_m, M, s, beta, axis=sc.jack_axis)
         He = covariance(h_e)
     ratio = (np.linalg.norm(h_e, axis=1) / np.linalg.norm(h_b, axis=1)) ** 2
     Hb = covariance(h_b)

@@ -108,8 +108,8 @@ def _zf_angle(c2):
 def alice_side(sc, alice_m) -> dict:
     """Alice's half of :class:`SlotChannels` at positions (n, 2)."""
     M, s, beta = sc.antennas, sc.spacing_wavelengths, sc.beta
-    h_ab = channel(alice_m, sc.h_a_m, sc.bob_m, M, s, beta)
-    h_ae = channel(alice_m, sc.h_a_m, sc.eve_m, M, s, beta)
+    h_ab = channel(alice_m, sc.h_a_m, sc.bob_m, M, s, beta, axis=sc.alice_axis)
+    h_ae = channel(alice_m, sc.h_a_m, sc.eve_m, M, s, beta, axis=sc.alice_axis)
     c2a, nab, nae = _alignment(h_ab, h_ae)
     a0, b0 = sc.p_a_max_w * nab / sc.noise_bob_w, sc.p_a_max_w * nae / sc.noise_eve_w
     return {"a0": a0, "b0": b0, "c2a": c2a, "rb": sc.phi_rb * a0, "re": sc.phi_re * b0, "tau_zf": _zf_angle(c2a),
@@ -122,8 +122,8 @@ def jack_side(sc, jack_m, n: int | None = None) -> dict:
         z = np.zeros(n)
         return {"jb": z, "je": z, "c2j": z, "t_zf": z, "h_jb": None, "h_je": None}
     M, s, beta = sc.antennas, sc.spacing_wavelengths, sc.beta
-    h_jb = channel(jack_m, sc.h_j_m, sc.bob_m, M, s, beta)
-    h_je = channel(jack_m, sc.h_j_m, sc.eve_m, M, s, beta)
+    h_jb = channel(jack_m, sc.h_j_m, sc.bob_m, M, s, beta, axis=sc.jack_axis)
+    h_je = channel(jack_m, sc.h_j_m, sc.eve_m, M, s, beta, axis=sc.jack_axis)
     c2j, njb, nje = _alignment(h_jb, h_je)
     return {"jb": sc.phi_jb * sc.p_j_max_w * njb / sc.noise_bob_w, "je": sc.phi_je * sc.p_j_max_w * nje / sc.noise_eve_w,
             "c2j": c2j, "t_zf": _zf_angle(c2j), "h_jb": h_jb, "h_je": h_je}
@@ -554,8 +554,9 @@ def _sample_groups(sc):
 def robust_alice_side(sc, alice_m) -> dict:
     M, s, beta = sc.antennas, sc.spacing_wavelengths, sc.beta
     u = np.asarray(alice_m, float)
-    a = channel(u, sc.h_a_m, sc.bob_m, M, s, beta) * np.sqrt(sc.p_a_max_w / sc.noise_bob_w)
-    b = channel(u[:, None, :], sc.h_a_m, sc.eve_samples_m, M, s, beta) * np.sqrt(sc.p_a_max_w / sc.noise_eve_w)
+    a = channel(u, sc.h_a_m, sc.bob_m, M, s, beta, axis=sc.alice_axis) * np.sqrt(sc.p_a_max_w / sc.noise_bob_w)
+    b = (channel(u[:, None, :], sc.h_a_m, sc.eve_samples_m, M, s, beta, axis=sc.alice_axis)
+         * np.sqrt(sc.p_a_max_w / sc.noise_eve_w))
     return {"a": a, "b": b}
 
 
@@ -564,8 +565,10 @@ def robust_jack_side(sc, jack_m) -> dict:
         return {"jb": None, "je": None}
     M, s, beta = sc.antennas, sc.spacing_wavelengths, sc.beta
     u = np.asarray(jack_m, float)
-    jb = channel(u, sc.h_j_m, sc.bob_m, M, s, beta) * np.sqrt(sc.phi_jb * sc.p_j_max_w / sc.noise_bob_w)
-    je = channel(u[:, None, :], sc.h_j_m, sc.eve_samples_m, M, s, beta) * np.sqrt(sc.phi_je * sc.p_j_max_w / sc.noise_eve_w)
+    jb = (channel(u, sc.h_j_m, sc.bob_m, M, s, beta, axis=sc.jack_axis)
+          * np.sqrt(sc.phi_jb * sc.p_j_max_w / sc.noise_bob_w))
+    je = (channel(u[:, None, :], sc.h_j_m, sc.eve_samples_m, M, s, beta, axis=sc.jack_axis)
+          * np.sqrt(sc.phi_je * sc.p_j_max_w / sc.noise_eve_w))
     return {"jb": jb, "je": je}
 
 

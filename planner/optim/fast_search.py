@@ -324,15 +324,15 @@ def robust_gradients(sc, alice_m, jack_m, W_a, W_j):
     (softmax weights at ROBUST_SOFTMAX_BPS_HZ) of the sample Eves' leakages."""
     M, s, beta = sc.antennas, sc.spacing_wavelengths, sc.beta
     k = beta / math.log(2)
-    g_ab, dg_ab = gain_and_gradient(alice_m, sc.h_a_m, sc.bob_m, W_a, M, s)
-    g_jb, dg_jb = gain_and_gradient(jack_m, sc.h_j_m, sc.bob_m, W_j, M, s)
+    g_ab, dg_ab = gain_and_gradient(alice_m, sc.h_a_m, sc.bob_m, W_a, M, s, sc.alice_axis)
+    g_jb, dg_jb = gain_and_gradient(jack_m, sc.h_j_m, sc.bob_m, W_j, M, s, sc.jack_axis)
     S_b, I_b = beta * g_ab, sc.noise_bob_w + sc.phi_jb * beta * g_jb
     grad_a = k * dg_ab / (I_b + S_b)[:, None]
     grad_j = k * sc.phi_jb * dg_jb * (1 / (I_b + S_b) - 1 / I_b)[:, None]
     leaks, ga_e, gj_e = [], [], []
     for p in sc.eve_samples_m:
-        g_ae, dg_ae = gain_and_gradient(alice_m, sc.h_a_m, p, W_a, M, s)
-        g_je, dg_je = gain_and_gradient(jack_m, sc.h_j_m, p, W_j, M, s)
+        g_ae, dg_ae = gain_and_gradient(alice_m, sc.h_a_m, p, W_a, M, s, sc.alice_axis)
+        g_je, dg_je = gain_and_gradient(jack_m, sc.h_j_m, p, W_j, M, s, sc.jack_axis)
         S_e, I_e = beta * g_ae, sc.noise_eve_w + sc.phi_je * beta * g_je
         leaks.append(np.log2(1 + S_e / I_e))
         ga_e.append(k * dg_ae / (I_e + S_e)[:, None])

@@ -18,8 +18,8 @@ __all__ = ["slot_sinrs", "secrecy_rates", "raw_secrecy_rate", "asr"]
 def slot_sinrs(sc, alice_m, jack_m, W_a, W_j, R_r=None):
     """(gamma_b, gamma_e) per slot for positions (n, 2) and covariances (n, M, M) in watts."""
     M, s, beta = sc.antennas, sc.spacing_wavelengths, sc.beta
-    h_ab = channel(alice_m, sc.h_a_m, sc.bob_m, M, s, beta)
-    h_jb = channel(jack_m, sc.h_j_m, sc.bob_m, M, s, beta)
+    h_ab = channel(alice_m, sc.h_a_m, sc.bob_m, M, s, beta, axis=sc.alice_axis)
+    h_jb = channel(jack_m, sc.h_j_m, sc.bob_m, M, s, beta, axis=sc.jack_axis)
     g_b = sinr(h_ab, W_a, sc.noise_bob_w, h_jb, W_j, sc.phi_jb, R_r, sc.phi_rb)
     return g_b, eve_sinr(sc, alice_m, W_a, R_r, jack_m, W_j)  # the strongest sampled Eve when robust
 

@@ -102,10 +102,10 @@ def normalised_slots(sc, alice_m, jack_m, targets=None) -> NormalisedSlots:
     jack_m = np.asarray(jack_m, dtype=float)
     ka = np.sqrt(sc.p_a_max_w / np.array([sc.noise_bob_w, sc.noise_eve_w]))
     kj = np.sqrt(sc.p_j_max_w / np.array([sc.noise_bob_w, sc.noise_eve_w]))
-    g_ab = channel(alice_m, sc.h_a_m, sc.bob_m, M, s, beta) * ka[0]
-    g_ae = channel(alice_m, sc.h_a_m, sc.eve_m, M, s, beta) * ka[1]
-    g_jb = channel(jack_m, sc.h_j_m, sc.bob_m, M, s, beta) * kj[0]
-    g_je = channel(jack_m, sc.h_j_m, sc.eve_m, M, s, beta) * kj[1]
+    g_ab = channel(alice_m, sc.h_a_m, sc.bob_m, M, s, beta, axis=sc.alice_axis) * ka[0]
+    g_ae = channel(alice_m, sc.h_a_m, sc.eve_m, M, s, beta, axis=sc.alice_axis) * ka[1]
+    g_jb = channel(jack_m, sc.h_j_m, sc.bob_m, M, s, beta, axis=sc.jack_axis) * kj[0]
+    g_je = channel(jack_m, sc.h_j_m, sc.eve_m, M, s, beta, axis=sc.jack_axis) * kj[1]
     n = len(alice_m)
     if targets is None:
         s_a = s_j = np.zeros((n, 0, M), dtype=complex)
@@ -114,15 +114,15 @@ def normalised_slots(sc, alice_m, jack_m, targets=None) -> NormalisedSlots:
         ks = np.tile(np.arange(sc.n_targets), (n, 1)) if sc.sensing_constraint == "all" else t[:, None]
         g = sc.targets_m[ks]  # (n, Kc, 2)
         ua, uj = alice_m[:, None, :], jack_m[:, None, :]
-        s_a = steering_vector(ua, sc.h_a_m, g, M, s) * np.sqrt(
+        s_a = steering_vector(ua, sc.h_a_m, g, M, s, axis=sc.alice_axis) * np.sqrt(
             sc.p_a_max_w / (sc.gamma_w * distance_m(ua, sc.h_a_m, g) ** 2))[..., None]
-        s_j = steering_vector(uj, sc.h_j_m, g, M, s) * np.sqrt(
+        s_j = steering_vector(uj, sc.h_j_m, g, M, s, axis=sc.jack_axis) * np.sqrt(
             sc.p_j_max_w / (sc.gamma_w * distance_m(uj, sc.h_j_m, g) ** 2))[..., None]
     if not sc.robust_eve:
         return NormalisedSlots(g_ab, g_ae, g_jb, g_je, sc.phi_jb, sc.phi_je, sc.phi_rb, sc.phi_re, s_a, s_j)
     pts = sc.eve_samples_m  # (S, 2): the planners' Eve positions (planner.eve_region)
-    g_ae_s = channel(alice_m[:, None, :], sc.h_a_m, pts, M, s, beta) * ka[1]
-    g_je_s = channel(jack_m[:, None, :], sc.h_j_m, pts, M, s, beta) * kj[1]
+    g_ae_s = channel(alice_m[:, None, :], sc.h_a_m, pts, M, s, beta, axis=sc.alice_axis) * ka[1]
+    g_je_s = channel(jack_m[:, None, :], sc.h_j_m, pts, M, s, beta, axis=sc.jack_axis) * kj[1]
     return NormalisedSlots(g_ab, g_ae, g_jb, g_je, sc.phi_jb, sc.phi_je, sc.phi_rb, sc.phi_re, s_a, s_j,
                            g_ae_s, g_je_s)
 
