@@ -18,7 +18,9 @@ PAPER_FIGURES = {"trajectories_case1", "trajectories_case2", "sensing_slots_case
                  "asr_vs_pa", "asr_vs_pj", "asr_vs_antennas"}
 
 
-BEYOND_PAPER = {"asr_vs_accel", "asr_vs_eve_radius", "asr_vs_eves"}  # figures of our own (docs/results.md, "Beyond the paper")
+# figures of our own (docs/results.md, "Beyond the paper")
+BEYOND_PAPER = {"asr_vs_accel", "asr_vs_eve_radius", "asr_vs_eves", "trajectories_case1_ula3d",
+                "trajectories_case2_ula3d"}
 
 
 def test_twelve_figure_files_load_and_expand():
