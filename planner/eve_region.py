@@ -129,7 +129,7 @@ def _box_bound(sc, ua, uj, W_a, R_r, W_j, lo, hi):
     if R_r is not None:
         qr_lo, _ = _q_range(R_r, ca_lo, ca_hi, omega, M)
         inter_lo = inter_lo + sc.phi_re * beta * qr_lo / da_hi**2
-    if uj is not None:
+    if uj is not None and W_j is not None:
         dj_lo, dj_hi = _distances(lo, hi, uj, sc.h_j_m)
         cj_lo, cj_hi = _cos_range(lo, hi, uj, sc.h_j_m, dj_lo, dj_hi, sc.jack_axis)
         qj_lo, _ = _q_range(W_j, cj_lo, cj_hi, omega, M)
@@ -145,65 +145,94 @@ def _point_in_disk(lo, hi, centre, r):
     return np.where(d > r, centre + off * (r / np.maximum(d, 1e-300)), p)
 
 
+# refinement passes (grid, keep) for the slots whose error is still above REFINE_TOL_BPS_HZ: the boxes are
+# kept by rank, so a slot whose leakage has many near-maximal regions (M = 8, oriented arrays) needs more
+REFINE = ((8, 256), (16, 1024))
+REFINE_TOL_BPS_HZ = 0.01
+
+
 def worst_leakage(sc, alice_m, W_a, R_r=None, jack_m=None, W_j=None, grid: int = 8, keep: int = 32,
                   rounds: int = 16) -> WorstLeakage:
     """The worst Eve leakage per slot over every Eve's disk (module docstring).
 
     ``alice_m``/``jack_m``: slot positions (n, 2); covariances in watts.  ``grid`` x ``grid`` boxes
     cover each disk's bounding square; ``keep`` boxes per slot and Eve are split in each of
-    ``rounds`` rounds (the box side halves each round: 2r / (grid 2^rounds) at the end)."""
+    ``rounds`` rounds (the box side halves each round: 2r / (grid 2^rounds) at the end).  Slots
+    whose bound is still more than :data:`REFINE_TOL_BPS_HZ` above the value found are searched
+    again with the larger settings of :data:`REFINE` (each pass's bound is valid: the least is kept)."""
     alice_m = np.asarray(alice_m, float)
     n = len(alice_m)
-    ua = alice_m[:, None, :]
-    uj = None if jack_m is None else np.asarray(jack_m, float)[:, None, :]
+    jack = None if jack_m is None or W_j is None else np.asarray(jack_m, float)
+    W_j = None if jack is None else W_j
     best_v = np.full(n, -np.inf)
     best_b = np.full(n, -np.inf)
     where = np.zeros((n, 2))
     who = np.zeros(n, dtype=int)
-    e = np.arange(grid) / grid
-    cells = np.stack(np.meshgrid(e, e, indexing="ij"), -1).reshape(-1, 2)
-    quarters = np.array([[0, 0], [0, 1], [1, 0], [1, 1]], float) / 2
     for k, (c, r) in enumerate(zip(sc.all_eves_m, sc.eve_radii_m)):
         if r <= 0:  # a point: its leakage exactly
-            v = leakage_bps_hz(sc, alice_m, W_a, R_r, jack_m, W_j, c)
+            v = leakage_bps_hz(sc, alice_m, W_a, R_r, jack, W_j, c)
             up = v > best_v
             best_v, best_b = np.maximum(best_v, v), np.maximum(best_b, v)
             where[up], who[up] = c, k
             continue
-        side = 2 * r / grid
-        lo = np.broadcast_to(c - r + cells * 2 * r, (n, len(cells), 2)).copy()
-        width = np.full(n, side)
-        inside = np.linalg.norm(np.clip(c, lo, lo + side) - c, axis=-1) <= r  # boxes that meet the disk
-        settled = np.full(n, -np.inf)
-        found_v, found_p = np.full(n, -np.inf), np.tile(c, (n, 1))
-        for rnd in range(rounds + 1):
-            hi = lo + width[:, None, None]
-            ub = np.where(inside, _box_bound(sc, ua, uj, W_a, R_r, W_j, lo, hi), -np.inf)
-            pts = _point_in_disk(lo, hi, c, r)
-            val = np.where(inside, leakage_bps_hz(sc, alice_m, W_a, R_r, jack_m, W_j, pts), -np.inf)
-            j = np.argmax(val, axis=1)
-            v = val[np.arange(n), j]
-            up = v > found_v
-            found_v = np.where(up, v, found_v)
-            found_p[up] = pts[np.arange(n), j][up]
-            if rnd == rounds:
+        found_v, found_p, bound = _disk_bnb(sc, alice_m, W_a, R_r, jack, W_j, c, r, grid, keep, rounds)
+        for g2, k2 in REFINE:
+            bad = np.flatnonzero(bound - found_v > REFINE_TOL_BPS_HZ)
+            if bad.size == 0:
                 break
-            # settle every box but the `keep` with the largest bounds, split those in four
-            order = np.argsort(-ub, axis=1, kind="stable")
-            settled = np.maximum(settled, np.take_along_axis(ub, order[:, keep:], axis=1).max(axis=1, initial=-np.inf))
-            top = np.take_along_axis(lo, order[:, :keep, None], axis=1)
-            ok = np.take_along_axis(inside, order[:, :keep], axis=1)
-            width = width / 2
-            lo = (top[:, :, None, :] + width[:, None, None, None] * 2 * quarters[None, None]).reshape(n, -1, 2)
-            inside = np.repeat(ok, 4, axis=1) & (np.linalg.norm(np.clip(c, lo, lo + width[:, None, None]) - c,
-                                                                 axis=-1) <= r)
-        bound = np.maximum(settled, ub.max(axis=1))
-        bound = np.maximum(bound, found_v)  # never below a value that is attained
+
+            def sub(x):
+                return None if x is None else x[bad]
+
+            v2, p2, b2 = _disk_bnb(sc, alice_m[bad], W_a[bad], sub(R_r), sub(jack), sub(W_j), c, r, g2, k2, rounds)
+            up = v2 > found_v[bad]
+            found_v[bad[up]], found_p[bad[up]] = v2[up], p2[up]
+            bound[bad] = np.maximum(np.minimum(bound[bad], b2), found_v[bad])
         up = found_v > best_v
         best_v = np.where(up, found_v, best_v)
         where[up], who[up] = found_p[up], k
         best_b = np.maximum(best_b, bound)
     return WorstLeakage(best_v, best_b, where, who)
+
+
+def _disk_bnb(sc, alice_m, W_a, R_r, jack, W_j, c, r, grid, keep, rounds):
+    """Branch and bound of the leakage over one disk (centre c, radius r) for slots (n,): the largest
+    value found at a point, that point, and a rigorous bound (every box but the ``keep`` with the
+    highest bounds is settled at its bound each round; those are split in four)."""
+    n = len(alice_m)
+    ua = alice_m[:, None, :]
+    uj = None if jack is None else jack[:, None, :]
+    e = np.arange(grid) / grid
+    cells = np.stack(np.meshgrid(e, e, indexing="ij"), -1).reshape(-1, 2)
+    quarters = np.array([[0, 0], [0, 1], [1, 0], [1, 1]], float) / 2
+    side = 2 * r / grid
+    lo = np.broadcast_to(c - r + cells * 2 * r, (n, len(cells), 2)).copy()
+    width = np.full(n, side)
+    inside = np.linalg.norm(np.clip(c, lo, lo + side) - c, axis=-1) <= r  # boxes that meet the disk
+    settled = np.full(n, -np.inf)
+    found_v, found_p = np.full(n, -np.inf), np.tile(c, (n, 1))
+    for rnd in range(rounds + 1):
+        hi = lo + width[:, None, None]
+        ub = np.where(inside, _box_bound(sc, ua, uj, W_a, R_r, W_j, lo, hi), -np.inf)
+        pts = _point_in_disk(lo, hi, c, r)
+        val = np.where(inside, leakage_bps_hz(sc, alice_m, W_a, R_r, jack, W_j, pts), -np.inf)
+        j = np.argmax(val, axis=1)
+        v = val[np.arange(n), j]
+        up = v > found_v
+        found_v = np.where(up, v, found_v)
+        found_p[up] = pts[np.arange(n), j][up]
+        if rnd == rounds:
+            break
+        order = np.argsort(-ub, axis=1, kind="stable")
+        settled = np.maximum(settled, np.take_along_axis(ub, order[:, keep:], axis=1).max(axis=1, initial=-np.inf))
+        top = np.take_along_axis(lo, order[:, :keep, None], axis=1)
+        ok = np.take_along_axis(inside, order[:, :keep], axis=1)
+        width = width / 2
+        lo = (top[:, :, None, :] + width[:, None, None, None] * 2 * quarters[None, None]).reshape(n, -1, 2)
+        inside = np.repeat(ok, 4, axis=1) & (np.linalg.norm(np.clip(c, lo, lo + width[:, None, None]) - c,
+                                                             axis=-1) <= r)
+    bound = np.maximum(np.maximum(settled, ub.max(axis=1)), found_v)  # never below a value that is attained
+    return found_v, found_p, bound
 
 
 def draw_true_eves(sc, seed: int) -> np.ndarray:

@@ -158,4 +158,17 @@ def test_the_claimed_worst_case_holds_from_the_plan_file_alone(case1):
     w = doc["worst_case"]
     assert np.all(lowest >= np.array(w["slot_rate_lower_bound_bps_hz"]) - 1e-9)
     assert np.all(lowest >= np.array(w["slot_rate_bps_hz"]) - w["max_error_bps_hz"] - 1e-9)
-    assert w["max_error_bps_hz"] < 0.15
+    assert w["max_error_bps_hz"] <= 0.0101
+
+
+def test_the_stated_error_stays_small_with_eight_antennas(case1):
+    """Boxes are kept by rank: a slot whose leakage has many near-maximal regions (M = 8) is searched
+    again with more boxes until its bound is within 0.01 bps/Hz of an attained value (it was 0.2)."""
+    sc = case1.with_overrides({"ground.eve_uncertainty_m": 10, "radio.antennas": 8})
+    p = get_scheme("fhf").plan(sc)
+    A, J, W_a, W_j = p.alice_slots_m, p.jack_slots_m, covariance(p.w_a), covariance(p.w_j)
+    wl = worst_leakage(sc, A, W_a, p.R_r, J, W_j)
+    assert np.max(wl.error_bps_hz) <= 0.0101
+    coarse = worst_leakage(sc, A, W_a, p.R_r, J, W_j, keep=4, rounds=4)  # the passes also repair coarse settings
+    assert np.all(coarse.bound_bps_hz >= wl.value_bps_hz - 1e-12) and np.max(coarse.error_bps_hz) <= 0.0101
+    assert np.all(worst_leakage(sc, A, W_a, p.R_r, None, None).value_bps_hz >= wl.value_bps_hz)  # no Jack: more leaks
