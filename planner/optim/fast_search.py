@@ -32,9 +32,9 @@ import numpy as np
 
 from ..beams import covariance
 from ..geofence import planning_margin_m
-from .fast_beams import (_jack_an, alice_side, beams_at, combine, jack_side, robust_alice_beam, robust_alice_side, robust_beams,
-                         robust_channels, robust_jack_families, robust_jack_side, robust_optimum, sc_optimum, slot_channels,
-                         RobustChannels)
+from .fast_beams import alice_side, beams_at, combine, jack_side, sc_optimum, slot_channels
+from .fast_robust import (RobustChannels, _jack_an, _sample_groups, robust_alice_beam, robust_alice_side, robust_beams,
+                          robust_channels, robust_jack_families, robust_jack_side, robust_optimum)
 from .gradients import gain_and_gradient, rate_and_gradients
 
 __all__ = ["slot_rates_star", "lattice_paths", "refine", "RefineResult", "MACRO_STEPS", "LATTICE_CELLS"]
@@ -51,7 +51,7 @@ def slot_rates_star(sc, alice_m, jack_m, grid: int = 33, golden_iter: int = 24):
     """R* per slot (n,) at positions (n, 2), and the optimal Jack parameter u (n,).
 
     With several Eves or an uncertainty disk (``sc.robust_eve``): the robust rate (against the
-    strongest sample Eve) of :func:`planner.optim.fast_beams.robust_optimum`; ``u`` is then the
+    strongest sample Eve) of :func:`planner.optim.fast_robust.robust_optimum`; ``u`` is then the
     design (family, u, Alice's unit beam) and the channels a :class:`RobustChannels`."""
     if sc.robust_eve:
         rc = robust_channels(sc, alice_m, jack_m)
@@ -198,16 +198,10 @@ def _robust_jack_an(sc, pts):
         return None
     side = robust_jack_side(sc, pts)
     rc = RobustChannels(np.zeros((len(pts), sc.antennas)), np.zeros((len(pts), 1, sc.antennas)), side["jb"], side["je"],
-                        _groups(sc))
+                        _sample_groups(sc))
     u = np.tile(np.linspace(0.0, 1.0, DP_JACK_GRID), (len(pts), 1))
     out = [_jack_an(rc, fam, u) for fam in robust_jack_families(rc)]
     return np.concatenate([o[0] for o in out], axis=1), np.concatenate([o[1] for o in out], axis=1)
-
-
-def _groups(sc):
-    from .fast_beams import _sample_groups
-
-    return _sample_groups(sc)
 
 
 def _robust_sides(sc, pts):

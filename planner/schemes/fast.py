@@ -32,7 +32,8 @@ from ..errors import SolverError
 from ..model import constraint_violations
 from ..optim.beam_blocks import meets_gamma
 from ..optim.beamforming import SENSING_MARGIN
-from ..optim.fast_beams import beams_at, robust_beams, robust_channels, robust_optimum, sc_optimum, scs_optimum, slot_channels
+from ..optim.fast_beams import beams_at, sc_optimum, scs_optimum, slot_channels
+from ..optim.fast_robust import robust_beams, robust_channels, robust_optimum
 from ..optim.fast_search import LATTICE_CELLS, MACRO_STEPS, lattice_paths, refine
 from ..optim.fast_socp import CLARABEL_SETTINGS, TrackProgram
 from ..optim.solve import single_threaded_blas
