@@ -161,3 +161,13 @@ def test_eve_figures_expand_robust_and_nominal_series_and_the_eve_count():
     radius = load_figure(FIGURES_DIR / "asr_vs_eve_radius.yaml").points(schemes=("fhf",))
     assert {p.x for p in radius if p.invalid} == {20, 25, 30}  # the disk would reach Bob, 20 m from Eve
     assert all("does not reach Bob" in p.invalid for p in radius if p.invalid)
+
+
+def test_an_eve_count_sweep_keeps_the_radii_of_the_first_n_eves(tmp_path):
+    f = tmp_path / "eves.yaml"
+    f.write_text(f"name: eves\nbase: {FIGURES_DIR.parent / 'case1.yaml'}\nschemes: [fhf]\n"
+                 "overrides: {ground.eve_uncertainty_m: [5, 3, 1], ground.eves_m: [[85, 15], [5, 70]]}\n"
+                 "x: {key: ground.n_eves, values: [1, 2, 3]}\nmetric: worst_case_asr\n")
+    pts = load_figure(f).points()
+    assert all(p.invalid is None for p in pts), [p.invalid for p in pts]
+    assert [p.scenario["ground"]["eve_uncertainty_m"] for p in pts] == [[5], [5, 3], [5, 3, 1]]

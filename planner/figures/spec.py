@@ -95,6 +95,9 @@ class FigureSpec:
                 elif self.x_keys == (N_EVES_KEY,):
                     extra = list(fixed.get("ground.eves_m") or [])[: max(int(x) - 1, 0)]
                     over["ground.eves_m"] = extra or None
+                    radii = fixed.get("ground.eve_uncertainty_m")
+                    if isinstance(radii, list):  # one radius per Eve: those of the first n Eves
+                        over["ground.eve_uncertainty_m"] = radii[: 1 + len(extra)]
                 else:
                     over.update({k: x for k in self.x_keys})
                 over.update(ov)  # a series that sets the swept key itself is a reference line (e.g. "ideal")

@@ -36,6 +36,8 @@ def _worst_eve_for_alice(sc, alice_m, jack_m, W_j) -> np.ndarray:
     M, s, beta = sc.antennas, sc.spacing_wavelengths, sc.beta
     pts = sc.eve_samples_m
     h_ae = channel(np.asarray(alice_m, float)[:, None, :], sc.h_a_m, pts, M, s, beta, axis=sc.alice_axis)
+    if jack_m is None or W_j is None:  # no Jack: the sample Alice reaches best
+        return pts[np.argmax(np.sum(np.abs(h_ae) ** 2, axis=-1), axis=1)]
     h_je = channel(np.asarray(jack_m, float)[:, None, :], sc.h_j_m, pts, M, s, beta, axis=sc.jack_axis)
     score = np.sum(np.abs(h_ae) ** 2, axis=-1) / (sc.noise_eve_w + sc.phi_je * quad_form(h_je, W_j[:, None]))
     return pts[np.argmax(score, axis=1)]

@@ -40,6 +40,9 @@ def worst_sample_m(sc, alice_m, jack_m, W_a, W_j) -> np.ndarray:
     M, s, beta = sc.antennas, sc.spacing_wavelengths, sc.beta
     pts = sc.eve_samples_m
     h_ae = channel(np.asarray(alice_m, float)[:, None, :], sc.h_a_m, pts, M, s, beta, axis=sc.alice_axis)  # (n, S, M)
+    if jack_m is None or W_j is None:  # no Jack: Alice's leakage alone
+        g = sinr(h_ae, W_a[:, None], sc.noise_eve_w)
+        return pts[np.argmax(g, axis=1)]
     h_je = channel(np.asarray(jack_m, float)[:, None, :], sc.h_j_m, pts, M, s, beta, axis=sc.jack_axis)
     g = sinr(h_ae, W_a[:, None], sc.noise_eve_w, h_je, W_j[:, None], sc.phi_je)
     return pts[np.argmax(g, axis=1)]
