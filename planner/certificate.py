@@ -19,8 +19,14 @@ Two bounds come with every plan (docs/plan-format.md, "certificate"):
   and Eve channels bounded over boxes of her lens (branch and bound).  In the N_s = K delta_ns sensing slots Alice may spend part p of P_a as AN
   (bounded over intervals of p); the bound adds the N_s largest sensing-slot gains.
 
+With several or uncertain Eves (``Scenario.robust_eve``) both bound the worst case over the
+region: the rate against a region is at most the rate against any of its points, so each slot
+(group) is bounded at the paper's Eve and at the sample Eves a coarse bound ranks lowest, and
+the least of them is kept.
+
 Both bounds hold for every scheme and every plan of the scenario; tests/test_certificate.py
-checks them against all schemes and against brute-force multistart.
+and tests/test_certificate_region.py check them against all schemes and against brute-force
+multistart.
 """
 
 from __future__ import annotations
@@ -37,13 +43,16 @@ METHOD = ("per slot at the plan's positions: interval bound over Jack's full-pow
           "branch and bound over the joint AN frontier and Alice's AN fraction (SCS slots, sensing constraint "
           "dropped); mission: slot-decoupled branch and bound over boxes of each UAV's reachable lens and "
           "intervals of Jack's beam angle")
+REGION_METHOD = ("; several or uncertain Eves: each slot (group) bounded at the paper's Eve and at the 2 sample Eves "
+                 "a coarse bound ranks lowest, the least kept")
 
 
 _SLOT_CACHE: dict[tuple, np.ndarray] = {}  # (scenario, positions, targets) -> bounds: FHF and FHF+BF share tracks
 
 
 def slot_upper_bounds(sc, alice_m, jack_m, targets) -> np.ndarray:
-    """(N,) upper bound of the secrecy rate of each slot at the given positions (N, 2).
+    """(N,) upper bound of the secrecy rate of each slot at the given positions (N, 2) (with several or
+    uncertain Eves: of the worst case over them).
 
     ``jack_m`` None: no Jack (single-UAV); ``targets`` (N,): -1 in SC slots.
     """
@@ -54,8 +63,42 @@ def slot_upper_bounds(sc, alice_m, jack_m, targets) -> np.ndarray:
     if key not in _SLOT_CACHE:
         if len(_SLOT_CACHE) >= 64:
             _SLOT_CACHE.pop(next(iter(_SLOT_CACHE)))
-        _SLOT_CACHE[key] = _slot_upper_bounds(sc, alice_m, jack_m, targets)
+        _SLOT_CACHE[key] = _region_slot_bounds(sc, alice_m, jack_m, targets)
     return _SLOT_CACHE[key].copy()
+
+
+def _region_slot_bounds(sc, alice_m, jack_m, targets) -> np.ndarray:
+    """Per slot the least bound over a few Eve positions of the region (:func:`_slot_eves`): the worst
+    case over the region is at most the rate at any one of its points."""
+    eves = _slot_eves(sc, alice_m, jack_m)  # (C, N, 2)
+    c, n = eves.shape[:2]
+    tile = (lambda x: None if x is None else np.tile(np.asarray(x, float), (c, 1)))
+    ub = _slot_upper_bounds(sc, tile(alice_m), tile(jack_m), np.tile(targets, c), eves.reshape(-1, 2))
+    return ub.reshape(c, n).min(axis=0)
+
+
+# With several or uncertain Eves, each slot (and each slot group of the mission bound) is bounded at the
+# paper's Eve and at the REGION_CANDIDATES sample Eves (Scenario.eve_samples_m) a coarse bound ranks lowest.
+REGION_CANDIDATES = 2
+
+
+def _slot_eves(sc, alice_m, jack_m) -> np.ndarray:
+    """(C, N, 2) the Eve positions each slot is bounded at: the paper's Eve; with several or uncertain
+    Eves also the samples of the region where a coarse SC bound (few intervals, one round) is lowest."""
+    n = len(alice_m)
+    nominal = np.broadcast_to(np.asarray(sc.eve_m, float), (1, n, 2))
+    if not sc.robust_eve:
+        return nominal.copy()
+    S = sc.eve_samples_m
+    if len(S) <= REGION_CANDIDATES + 1:
+        return np.repeat(S[:, None, :], n, axis=1)  # the paper's Eve is S[0]
+    eve = np.repeat(S, n, axis=0)
+    jack = None if jack_m is None else np.tile(np.asarray(jack_m, float), (len(S), 1))
+    ch = combine(alice_side(sc, np.tile(alice_m, (len(S), 1)), eve), jack_side(sc, jack, len(eve), eve),
+                 channels=False)
+    coarse = sc_upper_bound(ch, start=32, keep=8, rounds=1).reshape(len(S), n)
+    pick = np.argsort(coarse, axis=0, kind="stable")[:REGION_CANDIDATES]  # (C, N)
+    return np.concatenate([nominal, S[pick]])
 
 
 def slot_bounds_entry(plan) -> tuple:
@@ -87,27 +130,27 @@ def _scenario_key(sc) -> str:
     return json.dumps(sc.raw, sort_keys=True, default=str)
 
 
-def _slot_upper_bounds(sc, alice_m, jack_m, targets) -> np.ndarray:
-    """Each distinct (Alice, Jack, target) slot once (a hovering plan repeats its slots; the bound of a
-    slot depends on its own row only, so the copies get the very same value)."""
+def _slot_upper_bounds(sc, alice_m, jack_m, targets, eve) -> np.ndarray:
+    """Each distinct (Alice, Jack, target, Eve) slot once (a hovering plan repeats its slots; the bound of
+    a slot depends on its own row only, so the copies get the very same value)."""
     jack = None if jack_m is None else np.asarray(jack_m, float)
     rows = np.ascontiguousarray(np.column_stack([alice_m, np.zeros_like(alice_m) if jack is None else jack,
-                                                 targets.astype(float)]))
+                                                 targets.astype(float), eve]))
     keys = rows.view(np.dtype((np.void, rows.dtype.itemsize * rows.shape[1]))).ravel()  # bytes: -0.0 is not 0.0
     _, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
     if len(first) == len(rows):
-        return _distinct_slot_bounds(sc, alice_m, jack, targets)
-    ub = _distinct_slot_bounds(sc, alice_m[first], None if jack is None else jack[first], targets[first])
+        return _distinct_slot_bounds(sc, alice_m, jack, targets, eve)
+    ub = _distinct_slot_bounds(sc, alice_m[first], None if jack is None else jack[first], targets[first], eve[first])
     return ub[inverse.ravel()]
 
 
-def _distinct_slot_bounds(sc, alice_m, jack_m, targets) -> np.ndarray:
-    ch = combine(alice_side(sc, alice_m), jack_side(sc, jack_m, len(alice_m)))
+def _distinct_slot_bounds(sc, alice_m, jack_m, targets, eve) -> np.ndarray:
+    ch = combine(alice_side(sc, alice_m, eve), jack_side(sc, jack_m, len(alice_m), eve))
     out = sc_upper_bound(ch)
     sens = np.flatnonzero(targets >= 0)
     if sens.size:
-        ch_s = combine(alice_side(sc, alice_m[sens]), jack_side(sc, None if jack_m is None else np.asarray(jack_m)[sens],
-                                                                 sens.size))
+        ch_s = combine(alice_side(sc, alice_m[sens], eve[sens]),
+                       jack_side(sc, None if jack_m is None else np.asarray(jack_m)[sens], sens.size, eve[sens]))
         out[sens] = scs_upper_bound(ch_s)
     return out
 
@@ -138,30 +181,31 @@ def _box_distances(lo, hi, node, h):
     return (np.sqrt(np.sum((near - node) ** 2, -1) + h * h), np.sqrt(np.sum((far - node) ** 2, -1) + h * h))
 
 
-def _delta_range(sc, lo, hi, h, axis, db_lo, db_hi, de_lo, de_hi):
+def _delta_range(sc, lo, hi, h, axis, db_lo, db_hi, de_lo, de_hi, eve):
     """(lo, hi) of cos(theta_e) - cos(theta_b) over UAV boxes [lo, hi] (.., 2) at altitude h: from the
     distance intervals, cos = H / d (9); with an oriented array (``radio.array_model: ula3d``) each cos
     over the box of offsets node - u by :func:`planner.model.cos_theta_box` (rigorous, first order in
     the box size, so the branch and bound's splitting tightens it)."""
     if axis is None:
         return h / de_hi - h / db_lo, h / de_lo - h / db_hi
-    bob, eve = np.asarray(sc.bob_m, float), np.asarray(sc.eve_m, float)
+    bob = np.asarray(sc.bob_m, float)
     cb_lo, cb_hi = cos_theta_box(bob - hi, bob - lo, h, axis)
     ce_lo, ce_hi = cos_theta_box(eve - hi, eve - lo, h, axis)
     return ce_lo - cb_hi, ce_hi - cb_lo
 
 
-def _alice_box_bound(sc, lo, hi, pairs, p_grid: int = 0):
+def _alice_box_bound(sc, lo, hi, pairs, eve, p_grid: int = 0):
     """Bound of the rate over Alice boxes (n, B, 2) and Jack's (x_b, x_e) pairs (n, P, 2) (every
-    Jack design is dominated by a pair: more noise at Bob, less at Eve); ``p_grid`` > 0: also
-    over Alice's AN fraction p in that many intervals (AN at Bob >= 0, at Eve <= p_hi P_a)."""
+    Jack design is dominated by a pair: more noise at Bob, less at Eve), Eve at ``eve`` (n, 1, 2);
+    ``p_grid`` > 0: also over Alice's AN fraction p in that many intervals (AN at Bob >= 0, at
+    Eve <= p_hi P_a)."""
     M, s, beta = sc.antennas, sc.spacing_wavelengths, sc.beta
     dab_lo, dab_hi = _box_distances(lo, hi, np.asarray(sc.bob_m, float), sc.h_a_m)
-    dae_lo, dae_hi = _box_distances(lo, hi, np.asarray(sc.eve_m, float), sc.h_a_m)
+    dae_lo, dae_hi = _box_distances(lo, hi, eve, sc.h_a_m)
     a0_hi = (sc.p_a_max_w * M * beta / (sc.noise_bob_w * dab_lo**2))[..., None]
     b0_lo = (sc.p_a_max_w * M * beta / (sc.noise_eve_w * dae_hi**2))[..., None]
     re_hi = (sc.phi_re * sc.p_a_max_w * M * beta / (sc.noise_eve_w * dae_lo**2))[..., None]
-    delta_lo, delta_hi = _delta_range(sc, lo, hi, sc.h_a_m, sc.alice_axis, dab_lo, dab_hi, dae_lo, dae_hi)
+    delta_lo, delta_hi = _delta_range(sc, lo, hi, sc.h_a_m, sc.alice_axis, dab_lo, dab_hi, dae_lo, dae_hi, eve)
     c2 = _fejer_min(delta_lo, delta_hi, M, s)[..., None]
     x_b, x_e = pairs[:, None, :, 0], pairs[:, None, :, 1]  # (n, 1, P)
     if p_grid == 0:
@@ -173,23 +217,23 @@ def _alice_box_bound(sc, lo, hi, pairs, p_grid: int = 0):
     return _rate(q * a0_hi[..., None] / x_b[..., None], q * b0_lo[..., None] / xe, c2[..., None]).max(axis=(-1, -2))
 
 
-def _jack_pairs(sc, n_pairs: int, grid: int = 20, t_steps: int = 48) -> np.ndarray:
+def _jack_pairs(sc, n_pairs: int, eve, grid: int = 20, t_steps: int = 48) -> np.ndarray:
     """(N, P, 2) pairs (x_b_lo, x_e_hi) dominating every Jack design of slot n: any reachable
     position (boxes of his lens) and any beam.  On a box, J_e <= its largest value, J_b >= its
     smallest and the alignment c2_j >= its minimum (so t_zf >= t_lo); a beam with
     |u_e^H x|^2 = cos^2 t has q_e <= J_e cos^2 t and q_b >= J_b sin^2(t_zf - t) (0 past t_zf).
     The pairs are binned by x_e (log scale): a bin's pair has its largest x_e and the smallest
-    x_b of every candidate with at least its smallest x_e."""
+    x_b of every candidate with at least its smallest x_e.  Eve at ``eve`` (N, 1, 2)."""
     M, s, beta = sc.antennas, sc.spacing_wavelengths, sc.beta
     start, end = np.asarray(sc.jack_start_m, float), np.asarray(sc.jack_end_m, float)
     lo, hi, r1, r2 = _lens_boxes(start, end, _group_radii(sc), grid)
     out = _outside(lo, hi, start, r1) | _outside(lo, hi, end, r2)
     n_rows = len(r1)
     djb_lo, djb_hi = _box_distances(lo, hi, np.asarray(sc.bob_m, float), sc.h_j_m)
-    dje_lo, dje_hi = _box_distances(lo, hi, np.asarray(sc.eve_m, float), sc.h_j_m)
+    dje_lo, dje_hi = _box_distances(lo, hi, eve, sc.h_j_m)
     je_hi = sc.phi_je * sc.p_j_max_w * M * beta / (sc.noise_eve_w * dje_lo**2)
     jb_lo = sc.phi_jb * sc.p_j_max_w * M * beta / (sc.noise_bob_w * djb_hi**2)
-    c2_lo = _fejer_min(*_delta_range(sc, lo, hi, sc.h_j_m, sc.jack_axis, djb_lo, djb_hi, dje_lo, dje_hi), M, s)
+    c2_lo = _fejer_min(*_delta_range(sc, lo, hi, sc.h_j_m, sc.jack_axis, djb_lo, djb_hi, dje_lo, dje_hi, eve), M, s)
     tz_lo = np.arcsin(np.sqrt(np.clip(c2_lo, 0.0, 1.0)))
     t = np.linspace(0.0, np.pi / 2, t_steps + 1)
     x_e = 1.0 + je_hi[..., None] * np.cos(t[:-1]) ** 2  # (N, B, T)
@@ -264,13 +308,14 @@ def _outside(lo, hi, centre, radius):
     return np.linalg.norm(near - centre, axis=-1) > radius[:, None] * (1 + 1e-12) + 1e-9
 
 
-def _lens_bound(sc, pairs, p_grid: int, grid: int = 16, keep: int = 48, rounds: int = 8) -> np.ndarray:
-    """(N,) bound of Alice's rate over her lens per slot (branch and bound on boxes)."""
+def _lens_bound(sc, pairs, eve, p_grid: int, grid: int = 16, keep: int = 48, rounds: int = 8) -> np.ndarray:
+    """(N,) bound of Alice's rate over her lens per slot (branch and bound on boxes), Eve at ``eve``
+    (G, 1, 2) per slot group."""
     start, end = np.asarray(sc.alice_start_m, float), np.asarray(sc.alice_end_m, float)
     lo, hi, r1, r2 = _lens_boxes(start, end, _group_radii(sc), grid)
     settled = np.full(len(r1), -np.inf)
     for r in range(rounds + 1):
-        b = _alice_box_bound(sc, lo, hi, pairs, p_grid)
+        b = _alice_box_bound(sc, lo, hi, pairs, eve, p_grid)
         b = np.where(_outside(lo, hi, start, r1) | _outside(lo, hi, end, r2), -np.inf, b)
         if r == rounds:
             break
@@ -282,11 +327,39 @@ def _lens_bound(sc, pairs, p_grid: int, grid: int = 16, keep: int = 48, rounds: 
 _MISSION_CACHE: dict[str, float] = {}  # scenario text -> bound (a pure function of the scenario)
 
 
-def _mission_bound(sc) -> float:
-    pairs = _jack_pairs(sc, 32)
-    sc_b = _lens_bound(sc, pairs, 0)
+def _mission_slot_bounds(sc, eve) -> tuple:
+    """(N,) bounds of every SC and every SCS slot rate over the lenses, Eve at ``eve`` (G, 2) per slot group."""
+    e = np.asarray(eve, float)[:, None, :]
+    pairs = _jack_pairs(sc, 32, e)
+    sc_b = _lens_bound(sc, pairs, e, 0)
     # sensing slots: a coarser (still dominating) set of pairs, times Alice's AN fraction in 12 intervals
-    scs_b = np.maximum(_lens_bound(sc, _merge_pairs(pairs, 4), 12), sc_b) if sc.n_sensing else sc_b
+    scs_b = _lens_bound(sc, _merge_pairs(pairs, 4), e, 12) if sc.n_sensing else sc_b
+    return sc_b, scs_b
+
+
+def _mission_eves(sc, groups: int) -> list:
+    """Eve positions per slot group (G, 2) the mission bound is evaluated at: the paper's Eve; with
+    several or uncertain Eves also the samples of the region where a coarse lens bound is lowest."""
+    nominal = np.broadcast_to(np.asarray(sc.eve_m, float), (groups, 2))
+    if not sc.robust_eve:
+        return [nominal]
+    S = sc.eve_samples_m
+    if len(S) <= REGION_CANDIDATES + 1:
+        return [np.broadcast_to(e, (groups, 2)) for e in S]  # the paper's Eve is S[0]
+    coarse = []
+    for e in S:
+        e3 = np.broadcast_to(e, (groups, 1, 2))
+        coarse.append(_lens_bound(sc, _jack_pairs(sc, 8, e3, grid=10, t_steps=16), e3, 0, grid=8, keep=16, rounds=2))
+    first = _slot_groups(sc.n_slots) - 1
+    pick = np.argsort(np.asarray(coarse)[:, first], axis=0, kind="stable")[:REGION_CANDIDATES]  # (C, G)
+    return [nominal] + list(S[pick])
+
+
+def _mission_bound(sc) -> float:
+    groups = len(_slot_groups(sc.n_slots))
+    bounds = [_mission_slot_bounds(sc, eve) for eve in _mission_eves(sc, groups)]
+    sc_b = np.min([b[0] for b in bounds], axis=0)  # each Eve position of the region bounds the worst case
+    scs_b = np.maximum(np.min([b[1] for b in bounds], axis=0), sc_b)
     gain = np.sort(scs_b - sc_b)[::-1][:sc.n_sensing]
     total = (float(np.sum(sc_b)) + float(np.sum(gain))) / sc.n_slots
     return total * (1 + BOUND_SLACK)
@@ -318,5 +391,6 @@ def _certificate(plan) -> dict:
     mean_ub = float(np.mean(ub))
     return {"upper_bound_bps_hz": mean_ub, "gap_bps_hz": mean_ub - asr,
             "mission_upper_bound_bps_hz": mission, "mission_gap_bps_hz": mission - asr,
-            "slot_upper_bound_bps_hz": ub.tolist(), "method": METHOD,
+            "slot_upper_bound_bps_hz": ub.tolist(),
+            "method": METHOD + (REGION_METHOD if plan.scenario.robust_eve else ""),
             "relative_slack": BOUND_SLACK}

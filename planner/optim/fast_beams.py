@@ -103,25 +103,27 @@ def _zf_angle(c2):
     return np.arcsin(np.sqrt(np.clip(c2, 0.0, 1.0)))
 
 
-def alice_side(sc, alice_m) -> dict:
-    """Alice's half of :class:`SlotChannels` at positions (n, 2)."""
+def alice_side(sc, alice_m, eve_m=None) -> dict:
+    """Alice's half of :class:`SlotChannels` at positions (n, 2); ``eve_m``: Eve at (2,) or per slot
+    (n, 2) instead of the scenario's ``eve_m``."""
     M, s, beta = sc.antennas, sc.spacing_wavelengths, sc.beta
     h_ab = channel(alice_m, sc.h_a_m, sc.bob_m, M, s, beta, axis=sc.alice_axis)
-    h_ae = channel(alice_m, sc.h_a_m, sc.eve_m, M, s, beta, axis=sc.alice_axis)
+    h_ae = channel(alice_m, sc.h_a_m, sc.eve_m if eve_m is None else eve_m, M, s, beta, axis=sc.alice_axis)
     c2a, nab, nae = _alignment(h_ab, h_ae)
     a0, b0 = sc.p_a_max_w * nab / sc.noise_bob_w, sc.p_a_max_w * nae / sc.noise_eve_w
     return {"a0": a0, "b0": b0, "c2a": c2a, "rb": sc.phi_rb * a0, "re": sc.phi_re * b0, "tau_zf": _zf_angle(c2a),
             "h_ab": h_ab, "h_ae": h_ae}
 
 
-def jack_side(sc, jack_m, n: int | None = None) -> dict:
-    """Jack's half at positions (n, 2); ``jack_m`` None: no Jack (``n`` zero rows)."""
+def jack_side(sc, jack_m, n: int | None = None, eve_m=None) -> dict:
+    """Jack's half at positions (n, 2); ``jack_m`` None: no Jack (``n`` zero rows); ``eve_m`` as in
+    :func:`alice_side`."""
     if jack_m is None:
         z = np.zeros(n)
         return {"jb": z, "je": z, "c2j": z, "t_zf": z, "h_jb": None, "h_je": None}
     M, s, beta = sc.antennas, sc.spacing_wavelengths, sc.beta
     h_jb = channel(jack_m, sc.h_j_m, sc.bob_m, M, s, beta, axis=sc.jack_axis)
-    h_je = channel(jack_m, sc.h_j_m, sc.eve_m, M, s, beta, axis=sc.jack_axis)
+    h_je = channel(jack_m, sc.h_j_m, sc.eve_m if eve_m is None else eve_m, M, s, beta, axis=sc.jack_axis)
     c2j, njb, nje = _alignment(h_jb, h_je)
     return {"jb": sc.phi_jb * sc.p_j_max_w * njb / sc.noise_bob_w, "je": sc.phi_je * sc.p_j_max_w * nje / sc.noise_eve_w,
             "c2j": c2j, "t_zf": _zf_angle(c2j), "h_jb": h_jb, "h_je": h_je}
