@@ -72,3 +72,22 @@ def test_two_eves_robust_plan_beats_nominal(case1, nominal):
     p = get_scheme("fast").plan(sc)
     assert p.worst_case["worst_case_asr_bps_hz"] > _worst_of(nominal, sc)["worst_case_asr_bps_hz"] + 0.5
     assert p.asr_bps_hz >= p.worst_case["worst_case_asr_bps_hz"] - 1e-9  # the samples are points of the disks
+
+
+def test_p13_polish_only_raises_slots_and_keeps_gamma(case1, monkeypatch):
+    """Robust sensing slots where the closed form meets Gamma get a few P13 steps; a slot takes them only
+    where its sampled worst case rises and Gamma still holds (case 1, r = 10 m, a second Eve)."""
+    import planner.schemes.fast as fast_mod
+
+    sc = case1.with_overrides({"ground.eve_uncertainty_m": R, "ground.eves_m": [[80, 20]]})
+    p1 = get_scheme("fast").plan(sc)
+    kept = np.asarray(p1.solver["p13_polish_slots_kept"], int) - 1
+    monkeypatch.setattr(fast_mod, "_robust_polish", lambda *a, **k: np.zeros(0, int))
+    p0 = get_scheme("fast").plan(sc)
+    assert np.array_equal(p0.alice_m, p1.alice_m) and np.array_equal(p0.jack_m, p1.jack_m)  # beams only
+    r0, r1 = p0.metrics.secrecy_rate_bps_hz, p1.metrics.secrecy_rate_bps_hz
+    assert kept.size >= 4 and np.all(r1[kept] > r0[kept])
+    others = np.setdiff1d(np.arange(sc.n_slots), kept)
+    assert np.array_equal(r1[others], r0[others])
+    assert p1.asr_bps_hz > p0.asr_bps_hz + 0.1
+    assert p1.min_sensing_margin_db >= 0.0

@@ -279,15 +279,17 @@ def refine(sc, prog, alice_m, jack_m, max_iter: int = 60, radius0: float = 0.5, 
         return RefineResult(a, j, f, 0, 0)
     z = prog.pack(a, j)
     radius, it, accepted = radius0, 0, 0
+    grad = None  # at the current point: kept over rejected steps (the point did not move)
     for it in range(1, max_iter + 1):
-        if sc.robust_eve:
-            w_a, w_j = robust_beams(sc, ch, *u[:2], u[2])
-            ga, gj = robust_gradients(sc, a[1:], j[1:], covariance(w_a), covariance(w_j))
-        else:
-            w_a, w_j, _ = beams_at(sc, ch, u)
-            _, ga, gj = rate_and_gradients(sc, a[1:], j[1:], covariance(w_a), covariance(w_j))
-        D, k = prog.D, prog.k
-        grad = D * np.concatenate([ga[:k, 0], ga[:k, 1], gj[:k, 0], gj[:k, 1]])
+        if grad is None:
+            if sc.robust_eve:
+                w_a, w_j = robust_beams(sc, ch, *u[:2], u[2])
+                ga, gj = robust_gradients(sc, a[1:], j[1:], covariance(w_a), covariance(w_j))
+            else:
+                w_a, w_j, _ = beams_at(sc, ch, u)
+                _, ga, gj = rate_and_gradients(sc, a[1:], j[1:], covariance(w_a), covariance(w_j))
+            D, k = prog.D, prog.k
+            grad = D * np.concatenate([ga[:k, 0], ga[:k, 1], gj[:k, 0], gj[:k, 1]])
         z_new = prog.solve(z, grad, radius)
         if z_new is None:
             radius /= 2
@@ -299,6 +301,7 @@ def refine(sc, prog, alice_m, jack_m, max_iter: int = 60, radius0: float = 0.5, 
         if f_new > f + 1e-9:
             gain = f_new - f
             z, a, j, f, u, ch = z_new, a_new, j_new, f_new, u_new, ch_new
+            grad = None
             accepted += 1
             radius = min(radius * 1.5, 2.0)
             if gain < tol:

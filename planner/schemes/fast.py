@@ -15,7 +15,11 @@ Algorithm 2 for the sensing slots.
    optimum of the slot.  SCS slots: the best of Jack's family, Alice's AN family and AN
    fraction by branch and bound with the sensing constraint left out; where that design
    meets Gamma it is optimal, where Gamma binds the slot gets the paper's P13 (SDR + SCA)
-   from the least-sensing-power start (:func:`planner.optim.scs.scs_phase`).
+   from the least-sensing-power start (:func:`planner.optim.scs.scs_phase`).  With several or
+   uncertain Eves the beams are robust (:mod:`planner.optim.fast_robust`) and the sensing
+   slots where the closed form meets Gamma also get :data:`ROBUST_POLISH_STEPS` P13 steps,
+   kept where they raise the sampled worst case: a sensing signal that reaches the sample
+   Eves jams them, which the robust closed form (no sensing power) does not use.
 
 No randomness and no wall-clock decisions: the same scenario gives the same plan.
 """
@@ -45,6 +49,9 @@ from .benchmarks import _flyable_info, fhf_paths
 __all__ = ["Fast", "SCREEN_STEPS"]
 
 SCREEN_STEPS = 10  # SCA steps from every start before the best one is refined to convergence
+# Several or uncertain Eves: P13 SCA steps in the sensing slots where the robust closed form already meets
+# Gamma (its sensing power then also jams the sample Eves); kept per slot only where it is higher
+ROBUST_POLISH_STEPS = 5
 
 
 def _check_tracks(sc, alice, jack) -> None:
@@ -62,6 +69,32 @@ def _check_tracks(sc, alice, jack) -> None:
         raise SolverError("fast: the refined tracks break a constraint: " + "; ".join(bad))
 
 
+def _robust_polish(sc, alice, jack, w_a, w_j, R_r, targets, slots, stats, scheme) -> np.ndarray:
+    """A few P13 steps (:data:`ROBUST_POLISH_STEPS`) in the sensing ``slots`` whose robust closed-form
+    design meets Gamma: the closed form spends no power on sensing, while P13 may, and a sensing
+    signal that also reaches the sample Eves jams them.  A slot takes the P13 design only where it
+    keeps Gamma (with the closed form's margin) and its sampled worst-case rate is higher; the arrays
+    are updated in place.  Returns the 0-based slots that changed."""
+    from ..optim.rates import secrecy_rates
+    from ..optim.scs import scs_phase
+
+    only = np.where(np.isin(np.arange(sc.n_slots), slots), targets, -1)
+    zeros = np.zeros(sc.n_slots)
+    capped = sc.with_overrides({"solver.sca_max_iter": min(ROBUST_POLISH_STEPS, sc.sca_max_iter)})
+    scs = scs_phase(capped, alice, jack, w_a, w_j, covariance(w_a), covariance(w_j), zeros, zeros, stats,
+                    scheme=scheme, targets=only)
+    ua, uj = alice[1:][slots], jack[1:][slots]
+    new_wa, new_wj, new_R = scs.w_a[slots], scs.w_j[slots], scs.R_r[slots]
+    before = secrecy_rates(sc, ua, uj, covariance(w_a[slots]), covariance(w_j[slots]), R_r[slots])
+    after = secrecy_rates(sc, ua, uj, covariance(new_wa), covariance(new_wj), new_R)
+    ok = meets_gamma(sc, ua, uj, targets[slots], covariance(new_wa), new_R, covariance(new_wj),
+                     factor=1 + SENSING_MARGIN / 2)
+    up = ok & (after > before)
+    keep = slots[up]
+    w_a[keep], w_j[keep], R_r[keep] = new_wa[up], new_wj[up], new_R[up]
+    return keep
+
+
 class Fast:
     """Closed-form beams, lattice programme + SCA on R*, Algorithm 2, B&B / P13 in sensing slots."""
 
@@ -76,7 +109,8 @@ class Fast:
     def _robust_or_nominal(self, sc, log=None) -> Plan:
         """Several or uncertain Eves: the robust design, or the nominal one (planned for ``ground.eve_m``
         alone) judged on the same sampled worst case, whichever is higher.  With small disks the nominal
-        design's AN-carrying sensing slots (which the robust search has no counterpart for) can win."""
+        design can win: its tracks and AN-carrying sensing slots come from the exact closed forms, while
+        the robust search's sensing slots carry AN only through a few P13 steps."""
         t0 = time.perf_counter()
         robust = self._plan(sc, log)
         p = self._plan(sc.with_overrides({"ground.eve_uncertainty_m": None, "ground.eves_m": None}))
@@ -136,6 +170,7 @@ class Fast:
         ua, uj = alice[1:], jack[1:]
         sens = np.flatnonzero(targets >= 0)
         sensing: dict = {"sensing_slots": (sens + 1).tolist(), "targets": targets.tolist()}
+        polish = np.zeros(0, int)
         if sc.robust_eve:  # every slot: the robust design against all sample Eves, P13 where Gamma binds
             rc = robust_channels(sc, ua, uj)
             fam, u, w, _ = robust_optimum(rc)
@@ -145,7 +180,7 @@ class Fast:
             if sens.size:
                 ok = meets_gamma(sc, ua[sens], uj[sens], targets[sens], covariance(w_a[sens]), R_r[sens],
                                  covariance(w_j[sens]), factor=1 + SENSING_MARGIN / 2)
-                bind = sens[~ok]
+                bind, polish = sens[~ok], sens[ok]
                 sensing.update({"closed_form_slots": (sens[ok] + 1).tolist(), "p13_slots": (bind + 1).tolist(),
                                 "robust_eve_samples": int(len(sc.eve_samples_m))})
         else:
@@ -164,20 +199,26 @@ class Fast:
             sensing.update({"closed_form_slots": (sens[ok] + 1).tolist(), "p13_slots": (bind + 1).tolist(),
                             "an_fraction": ps.tolist()})
         if sens.size:
-            if bind.size:  # Gamma binds: the paper's P13 from the least-sensing-power start
-                from ..optim.scs import scs_phase  # cvxpy: only when Gamma binds
-                from ..optim.solve import SolveStats
+            from ..optim.solve import SolveStats
 
-                stats = SolveStats()
+            stats = SolveStats()
+            if bind.size:  # Gamma binds: the paper's P13 from the least-sensing-power start
+                from ..optim.scs import scs_phase
+
                 only = np.where(np.isin(np.arange(sc.n_slots), bind), targets, -1)
                 zeros = np.zeros(sc.n_slots)
                 t_p13 = time.perf_counter()
                 scs = scs_phase(sc, alice, jack, w_a, w_j, covariance(w_a), covariance(w_j), zeros, zeros,
                                 stats, scheme=self.name, targets=only)
                 times["p13"] = time.perf_counter() - t_p13
-                solves = dict(stats.solves)
                 w_a[bind], w_j[bind], R_r[bind] = scs.w_a[bind], scs.w_j[bind], scs.R_r[bind]
                 sensing["p13_slots_improved"] = scs.info.get("p13_slots_improved", [])
+            if polish.size:
+                t_pol = time.perf_counter()
+                better = _robust_polish(sc, alice, jack, w_a, w_j, R_r, targets, polish, stats, self.name)
+                times["p13_polish"] = time.perf_counter() - t_pol
+                sensing.update({"p13_polish_steps": ROBUST_POLISH_STEPS, "p13_polish_slots_kept": (better + 1).tolist()})
+            solves = dict(stats.solves)
         times["beams"] = time.perf_counter() - t
         solver = {"method": "closed-form beams (generalised eigenvector; Jack on the full-power Pareto family), "
                             "lattice programme + trust-region SCA on the beam-optimised rate, greedy sensing "
