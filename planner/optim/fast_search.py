@@ -20,6 +20,10 @@ gives: the positions move without stale beams.
    interpolated to all slots, is projected onto the feasible set, then a trust-region SCA
    on R* moves both UAVs at once, accepting only steps that raise R*.
 
+With several or uncertain Eves (``sc.robust_eve``) the refinement runs on the robust R*
+(against every sample Eve); the lattice programme stays on the nominal R*, and the ``fast``
+scheme starts the robust refinement from the nominal design's tracks instead.
+
 Everything is deterministic: fixed lattices, fixed iteration counts, stable argmax.
 """
 
@@ -33,8 +37,7 @@ import numpy as np
 from ..beams import covariance
 from ..geofence import planning_margin_m
 from .fast_beams import alice_side, beams_at, combine, jack_side, sc_optimum, slot_channels
-from .fast_robust import (RobustChannels, _jack_an, _sample_groups, robust_alice_beam, robust_alice_side, robust_beams,
-                          robust_channels, robust_jack_families, robust_jack_side, robust_optimum)
+from .fast_robust import robust_beams, robust_channels, robust_optimum
 from .gradients import gain_and_gradient, rate_and_gradients
 
 __all__ = ["slot_rates_star", "lattice_paths", "refine", "RefineResult", "MACRO_STEPS", "LATTICE_CELLS"]
@@ -138,15 +141,12 @@ def _dp_one(sc, lat: _Lattice, sides: dict, macro: np.ndarray, who: str, other_m
     mine = np.tile(pts, (K - 1, 1))
     theirs = np.repeat(inner, L, axis=0)
     cells, steps_i = np.tile(np.arange(L), K - 1), np.repeat(np.arange(K - 1), L)
-    if sc.robust_eve:
-        R = _robust_dp_rates(sc, sides, who, inner)
+    if who == "alice":
+        ch = combine(sides["alice"], jack_side(sc, inner), cells, steps_i, channels=False)
     else:
-        if who == "alice":
-            ch = combine(sides["alice"], jack_side(sc, inner), cells, steps_i, channels=False)
-        else:
-            ch = combine(alice_side(sc, inner), sides["jack"], steps_i, cells, channels=False)
-        _, r = sc_optimum(ch, grid=7, golden_iter=5)
-        R = r.reshape(K - 1, L)
+        ch = combine(alice_side(sc, inner), sides["jack"], steps_i, cells, channels=False)
+    _, r = sc_optimum(ch, grid=7, golden_iter=5)
+    R = r.reshape(K - 1, L)
     weight = (macro[2:] - macro[:-2]) / 2.0  # slots each macro step stands for
     sep2 = np.sum((mine - theirs) ** 2, axis=1) + (sc.h_a_m - sc.h_j_m) ** 2
     ok = (sep2 >= sc.d_min_m**2 * (1 + 1e-9)).reshape(K - 1, L)
@@ -174,75 +174,22 @@ def _dp_one(sc, lat: _Lattice, sides: dict, macro: np.ndarray, who: str, other_m
     return np.vstack([start, pts[idx], end])
 
 
-DP_JACK_GRID = 5  # robust lattice programme: points of each of Jack's AN families
-DP_ALICE_AN = (1.0, 10.0)  # ... and Alice's candidate beams: robust against the samples at these noise factors
-
-
-def _robust_alice_cands(sc, pts):
-    """Alice's candidate beams at cells (L, 2), independent of Jack: robust beams against the samples
-    at noise factors DP_ALICE_AN (no AN, strong AN).  Returns her signal per unit noise at Bob (L, C)
-    and at the samples (L, C, S)."""
-    side = robust_alice_side(sc, pts)
-    a, b = side["a"], side["b"]
-    sb, se = [], []
-    for x in DP_ALICE_AN:
-        w, _ = robust_alice_beam(a, b, np.ones(len(a)), np.full(b.shape[:2], x), steps=4)
-        sb.append(np.abs(np.einsum("lm,lm->l", np.conj(a), w)) ** 2)
-        se.append(np.abs(np.einsum("lsm,lm->ls", np.conj(b), w)) ** 2)
-    return np.stack(sb, 1), np.stack(se, 1)
-
-
-def _robust_jack_an(sc, pts):
-    """Jack's AN per unit noise at Bob (L, F G) and at the samples (L, F G, S) on his families' grids."""
-    if pts is None:
-        return None
-    side = robust_jack_side(sc, pts)
-    rc = RobustChannels(np.zeros((len(pts), sc.antennas)), np.zeros((len(pts), 1, sc.antennas)), side["jb"], side["je"],
-                        _sample_groups(sc))
-    u = np.tile(np.linspace(0.0, 1.0, DP_JACK_GRID), (len(pts), 1))
-    out = [_jack_an(rc, fam, u) for fam in robust_jack_families(rc)]
-    return np.concatenate([o[0] for o in out], axis=1), np.concatenate([o[1] for o in out], axis=1)
-
-
-def _robust_sides(sc, pts):
-    return {"alice": _robust_alice_cands(sc, pts), "jack": _robust_jack_an(sc, pts)}
-
-
-def _robust_dp_rates(sc, sides, who, inner):
-    """(K-1, L) robust rates of the lattice cells against the other UAV at ``inner`` (K-1, 2): the best of
-    Alice's candidate beams and Jack's family points, each against the strongest sample Eve (a lower
-    bound of the robust R*, attained by a design)."""
-    if who == "alice":
-        sb, se = sides["alice"]
-        qb, qe = _robust_jack_an(sc, inner)
-    else:
-        sb, se = _robust_alice_cands(sc, inner)
-        qb, qe = sides["jack"]
-    L = len(sb) if who == "alice" else len(qb)
-    out = np.empty((len(inner), L))
-    for k in range(len(inner)):
-        ia = slice(None) if who == "alice" else slice(k, k + 1)
-        ij = slice(k, k + 1) if who == "alice" else slice(None)
-        bob = np.log2(1.0 + sb[ia][:, :, None] / (1.0 + qb[ij][:, None, :]))  # (L, C, FG)
-        eve = np.log2(1.0 + np.max(se[ia][:, :, None, :] / (1.0 + qe[ij][:, None, :, :]), axis=-1))
-        out[k] = np.max(bob - eve, axis=(1, 2)).clip(min=0.0)
-    return out
-
-
 def _interpolate(macro: np.ndarray, path: np.ndarray, n_slots: int) -> np.ndarray:
     n = np.arange(n_slots + 1)
     return np.stack([np.interp(n, macro, path[:, c]) for c in range(2)], axis=1)
 
 
 def lattice_paths(sc, alice0: np.ndarray, jack0: np.ndarray):
-    """Alternating lattice programmes from the tracks (N+1, 2); None if the lattice has no path."""
+    """Alternating lattice programmes from the tracks (N+1, 2); None if the lattice has no path.
+    On R* against ``ground.eve_m`` (with several or uncertain Eves the ``fast`` scheme starts its
+    robust search from the nominal design's tracks instead)."""
     lat = _lattice(sc)
     macro = _macro_slots(sc.n_slots)
     if len(macro) < 3:
         return None
     a_m, j_m = alice0[macro], jack0[macro]
     pts = lat.points
-    sides = _robust_sides(sc, pts) if sc.robust_eve else {"alice": alice_side(sc, pts), "jack": jack_side(sc, pts)}
+    sides = {"alice": alice_side(sc, pts), "jack": jack_side(sc, pts)}
     for _ in range(DP_ROUNDS):
         new = _dp_one(sc, lat, sides, macro, "alice", j_m)
         if new is None:

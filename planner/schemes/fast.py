@@ -8,7 +8,9 @@ Algorithm 2 for the sensing slots.
    refined by trust-region SCA on R* under speed, separation, the acceleration/jerk
    limits and the geofence (:mod:`planner.optim.fast_socp`).  The higher mean R* is kept.
    Under ``mavlink.geofence`` the lattice only has cells inside the fence shrunk by its
-   margin and the FHF start is projected into it, so both starts are inside.
+   margin and the FHF start is projected into it, so both starts are inside.  With several
+   or uncertain Eves the search runs on the robust R* (against every sample Eve), and the
+   nominal design's tracks take the lattice start's place.
 2. **Sensing slots** by Algorithm 2 on those tracks (as ``proposed``).
 3. **Beams.**  SC slots: the closed form (Jack on the full-power family from "towards Eve"
    to "null at Bob", Alice the principal generalised eigenvector), which is the exact
@@ -108,12 +110,15 @@ class Fast:
 
     def _robust_or_nominal(self, sc, log=None) -> Plan:
         """Several or uncertain Eves: the robust design, or the nominal one (planned for ``ground.eve_m``
-        alone) judged on the same sampled worst case, whichever is higher.  With small disks the nominal
+        alone) judged on the same sampled worst case, whichever is higher.  The robust search starts from
+        the FHF paths and from the nominal design's tracks.  With small disks the nominal
         design can win: its tracks and AN-carrying sensing slots come from the exact closed forms, while
         the robust search's sensing slots carry AN only through a few P13 steps."""
         t0 = time.perf_counter()
-        robust = self._plan(sc, log)
         p = self._plan(sc.with_overrides({"ground.eve_uncertainty_m": None, "ground.eves_m": None}))
+        # the nominal tracks (themselves from the lattice programme and SCA on the nominal R*) are the
+        # robust search's global start, beside the FHF paths
+        robust = self._plan(sc, log, nominal_start=(p.alice_m, p.jack_m))
         nominal = Plan(self.name, sc, p.alice_m, p.jack_m, p.W_a, p.W_j, p.R_r, p.w_a, p.w_j, p.targets,
                        {**p.solver, "design": "nominal (planned for ground.eve_m alone; kept: it is higher on the "
                                               "sampled worst case)"}, timing=p.timing)
@@ -127,7 +132,7 @@ class Fast:
                 f"design {nominal.asr_bps_hz:.4f} bps/Hz; keeping the {'nominal' if keep is nominal else 'robust'} one")
         return keep
 
-    def _plan(self, scenario, log=None) -> Plan:
+    def _plan(self, scenario, log=None, nominal_start=None) -> Plan:
         sc, t0 = scenario, time.perf_counter()
         solves: dict = {}
         times: dict = {}
@@ -136,9 +141,12 @@ class Fast:
         a0, j0 = fhf_paths(sc, how)
         starts = [("fhf", a0, j0)]
         t = time.perf_counter()
-        lat = lattice_paths(sc, a0, j0)
         lattice_info: dict = {"lattice_cells_target": LATTICE_CELLS, "macro_steps_max": MACRO_STEPS}
-        if lat is None:
+        lat = None if nominal_start is not None else lattice_paths(sc, a0, j0)
+        if nominal_start is not None:
+            starts.append(("nominal", *nominal_start))  # feasible: the same constraints, Eve aside
+            lattice_info["lattice"] = "the nominal design's tracks (from its lattice programme) instead"
+        elif lat is None:
             lattice_info["lattice"] = ("no lattice path keeps d_min; FHF start only" if sc.geofence is None else
                                        "no lattice path keeps d_min inside the geofence; FHF start only")
         else:
