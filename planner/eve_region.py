@@ -188,6 +188,15 @@ def worst_leakage(sc, alice_m, W_a, R_r=None, jack_m=None, W_j=None, grid: int =
             up = v2 > found_v[bad]
             found_v[bad[up]], found_p[bad[up]] = v2[up], p2[up]
             bound[bad] = np.maximum(np.minimum(bound[bad], b2), found_v[bad])
+        # the planners' sample Eves of this disk are points of it too: what the search finds is never
+        # below them (so a plan's rates against its samples are never below its verified worst case)
+        S = eve_sample_points(c[None, :], [r])
+        sv = leakage_bps_hz(sc, alice_m, W_a, R_r, jack, W_j, np.broadcast_to(S, (n,) + S.shape))
+        js = np.argmax(sv, axis=1)
+        v_s = sv[np.arange(n), js]
+        up = v_s > found_v
+        found_v, found_p[up] = np.where(up, v_s, found_v), S[js[up]]
+        bound = np.maximum(bound, found_v)
         up = found_v > best_v
         best_v = np.where(up, found_v, best_v)
         where[up], who[up] = found_p[up], k

@@ -51,6 +51,8 @@ def test_every_scheme_stays_below_the_region_bounds(small, region, region_plans)
         # the plan's own rates are its worst over the samples; its verified worst case is lower still
         assert np.all(plan.metrics.secrecy_rate_bps_hz <= ub), name
         assert np.all(np.array(plan.worst_case["slot_rate_bps_hz"]) <= ub), name
+        # the worst case searches the samples too: never above the rates against them
+        assert np.all(np.array(plan.worst_case["slot_rate_bps_hz"]) <= plan.metrics.secrecy_rate_bps_hz + 1e-12), name
         assert plan.asr_bps_hz <= c["upper_bound_bps_hz"], name
         assert plan.asr_bps_hz <= c["mission_upper_bound_bps_hz"], name
         # each Eve position of the region bounds the worst case: never looser than the paper's Eve alone
