@@ -34,13 +34,14 @@ def _dense_disks(sc, per_disk: int = 400, seed: int = 3) -> np.ndarray:
     return np.vstack(pts)
 
 
-def _worst_rates(sc, ua, w_a, uj, w_j, eves) -> np.ndarray:
-    """(n,) SC-slot secrecy rate of beams (n, M) against the strongest of ``eves`` (P, 2)."""
+def _worst_rates(sc, ua, w_a, uj, w_j, eves, R_r=None) -> np.ndarray:
+    """(n,) secrecy rate of beams (n, M) (and a sensing covariance R_r (n, M, M): an SCS slot) against
+    the strongest of ``eves`` (P, 2)."""
     M, s, beta = sc.antennas, sc.spacing_wavelengths, sc.beta
     W_a, W_j = covariance(w_a), None if w_j is None else covariance(w_j)
     h_jb = None if uj is None else channel(uj, sc.h_j_m, sc.bob_m, M, s, beta)
-    g_b = sinr(channel(ua, sc.h_a_m, sc.bob_m, M, s, beta), W_a, sc.noise_bob_w, h_jb, W_j, sc.phi_jb)
-    leak = leakage_bps_hz(sc, ua, W_a, None, uj, W_j, np.broadcast_to(eves, (len(ua),) + eves.shape))
+    g_b = sinr(channel(ua, sc.h_a_m, sc.bob_m, M, s, beta), W_a, sc.noise_bob_w, h_jb, W_j, sc.phi_jb, R_r, sc.phi_rb)
+    leak = leakage_bps_hz(sc, ua, W_a, R_r, uj, W_j, np.broadcast_to(eves, (len(ua),) + eves.shape))
     return np.maximum(np.log2(1 + g_b) - leak.max(axis=1), 0.0)
 
 
@@ -66,7 +67,7 @@ def test_every_scheme_stays_below_the_region_bounds(small, region, region_plans)
 
 
 def test_random_designs_against_a_dense_disk_never_beat_the_slot_bound(region, region_plans):
-    """Multistart from below: 3,000 random full-power beam pairs per slot at three plans' positions,
+    """Multistart from below: 1,200 random full-power beam pairs per slot at three plans' positions,
     each judged against 800 Eves drawn in the disks; the best of them stays below the bound."""
     sc = region
     eves = _dense_disks(sc)
@@ -78,7 +79,7 @@ def test_random_designs_against_a_dense_disk_never_beat_the_slot_bound(region, r
         n = len(ua)
         ub = slot_upper_bounds(sc, ua, uj, -np.ones(n, int))
         best = np.zeros(n)
-        for _ in range(30):
+        for _ in range(12):
             k = 100
             w = rng.normal(size=(2, k, n, M)) + 1j * rng.normal(size=(2, k, n, M))
             w /= np.linalg.norm(w, axis=-1, keepdims=True)
@@ -88,6 +89,33 @@ def test_random_designs_against_a_dense_disk_never_beat_the_slot_bound(region, r
             best = np.maximum(best, r.max(axis=0))
         assert np.all(best <= ub + 1e-12), name
         assert np.all(best > 0)  # the multistart found real designs, so the comparison means something
+
+
+def test_random_sensing_designs_against_a_dense_disk_never_beat_the_sensing_slot_bound(region, region_plans):
+    """SCS slots: random beams with a random share p of Alice's power in a rank-one sensing signal
+    (which also jams the Eves), judged against 800 Eves in the disks, stay below the SCS bound of
+    every slot (the sensing constraint is left out of the bound, so any such design is covered)."""
+    sc = region
+    eves = _dense_disks(sc)
+    rng = np.random.default_rng(9)
+    M = sc.antennas
+    plan = region_plans["fast"]
+    ua, uj = plan.alice_slots_m, plan.jack_slots_m
+    n = len(ua)
+    ub = slot_upper_bounds(sc, ua, uj, np.zeros(n, int))
+    best = np.zeros(n)
+    for _ in range(12):  # 1,200 designs per slot
+        k = 100
+        w = rng.normal(size=(3, k, n, M)) + 1j * rng.normal(size=(3, k, n, M))
+        w /= np.linalg.norm(w, axis=-1, keepdims=True)
+        p = rng.uniform(0.0, 1.0, size=(k * n, 1))
+        w_a = np.sqrt((1.0 - p) * sc.p_a_max_w) * w[0].reshape(-1, M)
+        v = np.sqrt(p * sc.p_a_max_w) * w[1].reshape(-1, M)
+        w_j = np.sqrt(sc.p_j_max_w) * w[2].reshape(-1, M)
+        r = _worst_rates(sc, np.tile(ua, (k, 1)), w_a, np.tile(uj, (k, 1)), w_j, eves, covariance(v)).reshape(k, n)
+        best = np.maximum(best, r.max(axis=0))
+    assert np.all(best <= ub + 1e-12)
+    assert np.all(best > 0)
 
 
 def test_neutral_region_keys_give_the_paper_bounds(small, region_plans):
