@@ -363,13 +363,7 @@ def slot_problems(cls, ch: NormalisedSlots, it: SdrIterate, kappa_nats: float):
     b = np.zeros((n, rows))
     _budget_and_sensing_rows(A, b, (ia, ij, ir), (Qa, Qj, Qr), sa, sj, sensing, rank1)
     e = n_lin  # (t_b, 1, bob + one_b) in K_exp: t_b <= log(bob + one_b)
-    A[:, e, itb] = -1.0
-    b[:, e + 1] = 1.0
-    A[:, e + 2, ia] = -rank1(Qa, ch.g_ab, sb)
-    A[:, e + 2, ij] = -rank1(Qj, ch.g_jb, sb * ch.phi_jb)
-    if sensing:
-        A[:, e + 2, ir] = -rank1(Qr, ch.g_ab, sb * ch.phi_rb)
-    b[:, e + 2] = 1.0 / bob_t
+    _bob_rows(A, b, e, (ia, ij, ir, itb), (Qa, Qj, Qr), ch, sb, bob_t, sensing, rank1)
     e += 3  # (t_e, 1, eve + one_e)
     A[:, e, ite] = -1.0
     b[:, e + 1] = 1.0
@@ -386,6 +380,19 @@ def slot_problems(cls, ch: NormalisedSlots, it: SdrIterate, kappa_nats: float):
     cones = [clarabel.NonnegativeConeT(n_lin), clarabel.ExponentialConeT(), clarabel.ExponentialConeT()]
     cones += [clarabel.PSDTriangleConeT(2 * r) for r in (ra, rj, rr) if r]
     return q, A, b, cones, (Qa, Qj, Qr), (ra, rj, rr)
+
+
+def _bob_rows(A, b, e, cols, bases, ch, sb, bob_t, sensing: bool, rank1) -> None:
+    """Rows e .. e + 2 of a slot problem: (t_b, 1, bob / bob_t) in K_exp, t_b <= log of Bob's
+    normalised SINR term (linearised at the iterate)."""
+    (ia, ij, ir, itb), (Qa, Qj, Qr) = cols, bases
+    A[:, e, itb] = -1.0
+    b[:, e + 1] = 1.0
+    A[:, e + 2, ia] = -rank1(Qa, ch.g_ab, sb)
+    A[:, e + 2, ij] = -rank1(Qj, ch.g_jb, sb * ch.phi_jb)
+    if sensing:
+        A[:, e + 2, ir] = -rank1(Qr, ch.g_ab, sb * ch.phi_rb)
+    b[:, e + 2] = 1.0 / bob_t
 
 
 def _budget_and_sensing_rows(A, b, cols, bases, sa, sj, sensing: bool, rank1) -> None:

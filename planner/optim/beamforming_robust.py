@@ -9,7 +9,8 @@ from __future__ import annotations
 import clarabel
 import numpy as np
 
-from .beamforming import COORDS, SdrIterate, _basis, _budget_and_sensing_rows, _outer, _principal, _proj, _qf
+from .beamforming import (COORDS, SdrIterate, _basis, _bob_rows, _budget_and_sensing_rows, _outer, _principal, _proj,
+                          _qf)
 from .sdr import NormalisedSlots
 
 __all__ = ["robust_slot_problems", "active_samples", "ROBUST_ACTIVE_SAMPLES"]
@@ -121,13 +122,7 @@ def robust_slot_problems(cls, ch: NormalisedSlots, it: SdrIterate, kappa_nats: f
             A[:, r0, ir] = rank1(Qr, ea[k], bk * ch.phi_re)
         b[:, r0] = -c_s[:, k]
     e = n_lin  # (t_b, 1, bob / bob_t) in K_exp
-    A[:, e, itb] = -1.0
-    b[:, e + 1] = 1.0
-    A[:, e + 2, ia] = -rank1(Qa, ch.g_ab, sb)
-    A[:, e + 2, ij] = -rank1(Qj, ch.g_jb, sb * ch.phi_jb)
-    if sensing:
-        A[:, e + 2, ir] = -rank1(Qr, ch.g_ab, sb * ch.phi_rb)
-    b[:, e + 2] = 1.0 / bob_t
+    _bob_rows(A, b, e, (ia, ij, ir, itb), (Qa, Qj, Qr), ch, sb, bob_t, sensing, rank1)
     for k in range(K):  # (t_s, 1, I_s / I_s^(t)) in K_exp
         e += 3
         se = col(1.0 / inter_t[:, k])
