@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .model import cos_theta_box
+from .model import box_distances_m, cos_theta_box
 from .optim.fast_beams import (_QUARTERS, BOUND_SLACK, _rate, alice_side, combine, jack_side, keep_and_split,
                                sc_upper_bound, scs_upper_bound)
 
@@ -174,13 +174,6 @@ def _fejer_min(lo, hi, antennas: int, spacing: float):
     return np.where(zero, 0.0, np.minimum(fejer(lo), fejer(hi)))
 
 
-def _box_distances(lo, hi, node, h):
-    """(d_min, d_max) 3-D distances from a ground node to horizontal boxes at altitude h."""
-    near = np.clip(node, lo, hi)
-    far = np.where(np.abs(lo - node) > np.abs(hi - node), lo, hi)
-    return (np.sqrt(np.sum((near - node) ** 2, -1) + h * h), np.sqrt(np.sum((far - node) ** 2, -1) + h * h))
-
-
 def _delta_range(sc, lo, hi, h, axis, db_lo, db_hi, de_lo, de_hi, eve):
     """(lo, hi) of cos(theta_e) - cos(theta_b) over UAV boxes [lo, hi] (.., 2) at altitude h: from the
     distance intervals, cos = H / d (9); with an oriented array (``radio.array_model: ula3d``) each cos
@@ -200,8 +193,8 @@ def _alice_box_bound(sc, lo, hi, pairs, eve, p_grid: int = 0):
     ``p_grid`` > 0: also over Alice's AN fraction p in that many intervals (AN at Bob >= 0, at
     Eve <= p_hi P_a)."""
     M, s, beta = sc.antennas, sc.spacing_wavelengths, sc.beta
-    dab_lo, dab_hi = _box_distances(lo, hi, np.asarray(sc.bob_m, float), sc.h_a_m)
-    dae_lo, dae_hi = _box_distances(lo, hi, eve, sc.h_a_m)
+    dab_lo, dab_hi = box_distances_m(lo, hi, np.asarray(sc.bob_m, float), sc.h_a_m)
+    dae_lo, dae_hi = box_distances_m(lo, hi, eve, sc.h_a_m)
     a0_hi = (sc.p_a_max_w * M * beta / (sc.noise_bob_w * dab_lo**2))[..., None]
     b0_lo = (sc.p_a_max_w * M * beta / (sc.noise_eve_w * dae_hi**2))[..., None]
     re_hi = (sc.phi_re * sc.p_a_max_w * M * beta / (sc.noise_eve_w * dae_lo**2))[..., None]
@@ -229,8 +222,8 @@ def _jack_pairs(sc, n_pairs: int, eve, grid: int = 20, t_steps: int = 48) -> np.
     lo, hi, r1, r2 = _lens_boxes(start, end, _group_radii(sc), grid)
     out = _outside(lo, hi, start, r1) | _outside(lo, hi, end, r2)
     n_rows = len(r1)
-    djb_lo, djb_hi = _box_distances(lo, hi, np.asarray(sc.bob_m, float), sc.h_j_m)
-    dje_lo, dje_hi = _box_distances(lo, hi, eve, sc.h_j_m)
+    djb_lo, djb_hi = box_distances_m(lo, hi, np.asarray(sc.bob_m, float), sc.h_j_m)
+    dje_lo, dje_hi = box_distances_m(lo, hi, eve, sc.h_j_m)
     je_hi = sc.phi_je * sc.p_j_max_w * M * beta / (sc.noise_eve_w * dje_lo**2)
     jb_lo = sc.phi_jb * sc.p_j_max_w * M * beta / (sc.noise_bob_w * djb_hi**2)
     c2_lo = _fejer_min(*_delta_range(sc, lo, hi, sc.h_j_m, sc.jack_axis, djb_lo, djb_hi, dje_lo, dje_hi, eve), M, s)

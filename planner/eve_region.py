@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .model import channel, cos_theta_box, quad_form
+from .model import box_distances_m, channel, cos_theta_box, sinr
 
 __all__ = ["eve_sample_points", "WorstLeakage", "worst_leakage", "leakage_bps_hz", "draw_true_eves", "true_eve_rates"]
 
@@ -57,14 +57,12 @@ def leakage_bps_hz(sc, alice_m, W_a, R_r, jack_m, W_j, eve_m) -> np.ndarray:
     ua = np.asarray(alice_m, float).reshape((len(alice_m),) + (1,) * extra + (2,))
     h_ae = channel(ua, sc.h_a_m, e, M, s, beta, axis=sc.alice_axis)
     sl = (slice(None),) + (None,) * extra
-    sig = quad_form(h_ae, W_a[sl])
-    inter = sc.noise_eve_w + 0.0 * sig
-    if R_r is not None:
-        inter = inter + sc.phi_re * quad_form(h_ae, R_r[sl])
+    h_je = W_js = None
     if jack_m is not None and W_j is not None:
         uj = np.asarray(jack_m, float).reshape(ua.shape)
-        inter = inter + sc.phi_je * quad_form(channel(uj, sc.h_j_m, e, M, s, beta, axis=sc.jack_axis), W_j[sl])
-    return np.log2(1.0 + sig / inter)
+        h_je, W_js = channel(uj, sc.h_j_m, e, M, s, beta, axis=sc.jack_axis), W_j[sl]
+    g_e = sinr(h_ae, W_a[sl], sc.noise_eve_w, h_je, W_js, sc.phi_je, None if R_r is None else R_r[sl], sc.phi_re)
+    return np.log2(1.0 + g_e)
 
 
 @dataclass(frozen=True)
@@ -103,13 +101,6 @@ def _q_range(W, c_lo, c_hi, omega, M):
     return np.clip(q - spread, 0.0, None), np.minimum(q + spread, top)
 
 
-def _distances(lo, hi, u, h):
-    """(d_lo, d_hi) 3-D distances from a UAV at horizontal u (n, 1, 2), height h, to boxes (n, B, 2)."""
-    near = np.clip(u, lo, hi)
-    far = np.where(np.abs(lo - u) > np.abs(hi - u), lo, hi)
-    return (np.sqrt(np.sum((near - u) ** 2, -1) + h * h), np.sqrt(np.sum((far - u) ** 2, -1) + h * h))
-
-
 def _cos_range(lo, hi, u, h, d_lo, d_hi, axis):
     """(lo, hi) of cos(theta) over Eve boxes: H / d over the distance interval (the paper's (9)), or, for
     an oriented array (``radio.array_model: ula3d``), the rigorous :func:`planner.model.cos_theta_box`."""
@@ -121,7 +112,7 @@ def _cos_range(lo, hi, u, h, d_lo, d_hi, axis):
 def _box_bound(sc, ua, uj, W_a, R_r, W_j, lo, hi):
     """Upper bound of the leakage over boxes (n, B, 2)."""
     M, beta, omega = sc.antennas, sc.beta, 2 * np.pi * sc.spacing_wavelengths
-    da_lo, da_hi = _distances(lo, hi, ua, sc.h_a_m)
+    da_lo, da_hi = box_distances_m(lo, hi, ua, sc.h_a_m)
     ca_lo, ca_hi = _cos_range(lo, hi, ua, sc.h_a_m, da_lo, da_hi, sc.alice_axis)
     _, qa_hi = _q_range(W_a, ca_lo, ca_hi, omega, M)
     sig_hi = beta * qa_hi / da_lo**2
@@ -130,7 +121,7 @@ def _box_bound(sc, ua, uj, W_a, R_r, W_j, lo, hi):
         qr_lo, _ = _q_range(R_r, ca_lo, ca_hi, omega, M)
         inter_lo = inter_lo + sc.phi_re * beta * qr_lo / da_hi**2
     if uj is not None and W_j is not None:
-        dj_lo, dj_hi = _distances(lo, hi, uj, sc.h_j_m)
+        dj_lo, dj_hi = box_distances_m(lo, hi, uj, sc.h_j_m)
         cj_lo, cj_hi = _cos_range(lo, hi, uj, sc.h_j_m, dj_lo, dj_hi, sc.jack_axis)
         qj_lo, _ = _q_range(W_j, cj_lo, cj_hi, omega, M)
         inter_lo = inter_lo + sc.phi_je * beta * qj_lo / dj_hi**2

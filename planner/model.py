@@ -24,6 +24,7 @@ __all__ = [
     "heading_axis",
     "cos_theta",
     "cos_theta_box",
+    "box_distances_m",
     "steering_vector",
     "channel",
     "quad_form",
@@ -83,6 +84,16 @@ def cos_theta(u_m, h_m, node_m, axis=None):
     ax = np.asarray(axis, dtype=float)
     off = np.asarray(node_m, dtype=float) - np.asarray(u_m, dtype=float)
     return (off[..., 0] * ax[0] + off[..., 1] * ax[1] - float(h_m) * ax[2]) / d
+
+
+def box_distances_m(lo_m, hi_m, point_m, h_m):
+    """(d_min, d_max) 3-D distances between a point ``point_m`` (..., 2) and horizontal boxes
+    [lo_m, hi_m] (..., 2) an altitude difference ``h_m`` apart: the box's nearest and farthest corners
+    or edges (what the interval bounds of the worst case and the certificate need)."""
+    near = np.clip(point_m, lo_m, hi_m)
+    far = np.where(np.abs(lo_m - point_m) > np.abs(hi_m - point_m), lo_m, hi_m)
+    return (np.sqrt(np.sum((near - point_m) ** 2, -1) + h_m * h_m),
+            np.sqrt(np.sum((far - point_m) ** 2, -1) + h_m * h_m))
 
 
 def cos_theta_box(off_lo_m, off_hi_m, h_m, axis):
