@@ -441,8 +441,10 @@ def scs_dual_bound(ch: SlotChannels, start: int = 16, keep: int = 160, rounds: i
 
 
 # --- the beams of a point of the families -------------------------------------------------------
-def _family_beam(h_to, h_avoid, angle, t_zf):
-    """Unit beams (n, M) with |u_to^H x|^2 = cos^2(angle), |u_avoid^H x|^2 = sin^2(t_zf - angle)."""
+def family_basis(h_to, h_avoid):
+    """(phase, e1, e2) of the family from ``h_to`` (n, M) to the null at ``h_avoid``: e1 = u_to, e2 the
+    unit part of u_avoid orthogonal to it, phase = e1^H u_avoid / |.| (the beams are
+    cos(t) phase e1 - sin(t) e2)."""
     e1 = h_to / np.linalg.norm(h_to, axis=-1, keepdims=True)
     ub = h_avoid / np.linalg.norm(h_avoid, axis=-1, keepdims=True)
     c = np.sum(np.conj(e1) * ub, axis=-1)  # e1^H u_b
@@ -452,6 +454,12 @@ def _family_beam(h_to, h_avoid, angle, t_zf):
     fallback = _orthogonal(e1)
     e2 = np.where((s > 1e-12)[:, None], perp / np.maximum(s, 1e-300)[:, None], fallback)
     phase = np.where(np.abs(c) > 1e-300, c / np.maximum(np.abs(c), 1e-300), 1.0)
+    return phase, e1, e2
+
+
+def _family_beam(h_to, h_avoid, angle, t_zf):
+    """Unit beams (n, M) with |u_to^H x|^2 = cos^2(angle), |u_avoid^H x|^2 = sin^2(t_zf - angle)."""
+    phase, e1, e2 = family_basis(h_to, h_avoid)
     return np.cos(angle)[:, None] * phase[:, None] * e1 - np.sin(angle)[:, None] * e2
 
 

@@ -11,7 +11,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..model import channel
-from .fast_beams import _alignment, _orthogonal, _zf_angle
+from .beamforming import _principal
+from .fast_beams import _alignment, _zf_angle, family_basis
 
 __all__ = ["RobustChannels", "robust_channels", "robust_alice_side", "robust_jack_side", "robust_alice_beam",
            "robust_optimum", "robust_beams", "ROBUST_GRID", "ROBUST_ZOOM", "ROBUST_FW"]
@@ -79,12 +80,6 @@ def robust_channels(sc, alice_m, jack_m=None) -> RobustChannels:
     return RobustChannels(**robust_alice_side(sc, alice_m), **robust_jack_side(sc, jack_m), groups=_sample_groups(sc))
 
 
-def _principal(G):
-    """Principal eigenvector (..., M) of Hermitian (..., M, M)."""
-    _, v = np.linalg.eigh(0.5 * (G + np.conj(np.swapaxes(G, -1, -2))))
-    return v[..., :, -1]
-
-
 def robust_jack_families(rc: RobustChannels):
     """Jack's AN families: list of (e1, e2, t_zf) per family, beams cos t e1 - sin t e2 (n, M),
     t in [0, t_zf] from towards the Eve set (t = 0) to the null at Bob (t = t_zf)."""
@@ -97,13 +92,7 @@ def robust_jack_families(rc: RobustChannels):
         v = _principal(np.einsum("nsi,nsj->nij", h, np.conj(h)))  # sum_s h h^H
         c2, _, _ = _alignment(rc.jb, v)
         tz = _zf_angle(c2)
-        e1 = v / np.linalg.norm(v, axis=-1, keepdims=True)
-        ub = rc.jb / np.linalg.norm(rc.jb, axis=-1, keepdims=True)
-        c = np.sum(np.conj(e1) * ub, axis=-1)
-        perp = ub - c[:, None] * e1
-        s = np.linalg.norm(perp, axis=-1)
-        e2 = np.where((s > 1e-12)[:, None], perp / np.maximum(s, 1e-300)[:, None], _orthogonal(e1))
-        phase = np.where(np.abs(c) > 1e-300, c / np.maximum(np.abs(c), 1e-300), 1.0)
+        phase, e1, e2 = family_basis(v, rc.jb)
         out.append((phase[:, None] * e1, e2, tz))
     return out
 
