@@ -24,27 +24,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..beams import covariance, mrt_beam
-from ..model import channel, trajectory_report
+from ..beams import covariance
+from ..model import trajectory_report
 from .beam_blocks import sc_beams
-from .closed_form import alternating_warm_start, robust_jamming_beams
+from .closed_form import alternating_warm_start, mrt_beams
 from .rates import asr as _model_asr
 from .rates import secrecy_rates
 from .solve import SolveStats
 from .trajectory import AliceTrajectory, JackTrajectory
 
 __all__ = ["BcdResult", "run_bcd", "mrt_beams", "warm_beams"]
-
-
-def mrt_beams(sc, alice_m, jack_m):
-    """Full-power MRT beams (n, M): Alice towards Bob, Jack towards Eve (the FHF benchmark's); with a
-    robust Eve Jack's towards the whole sampled Eve set."""
-    M, s, beta = sc.antennas, sc.spacing_wavelengths, sc.beta
-    w_a = mrt_beam(channel(alice_m, sc.h_a_m, sc.bob_m, M, s, beta, axis=sc.alice_axis), sc.p_a_max_w)
-    if sc.robust_eve:  # Jack's AN aimed at the whole sampled Eve set (closed_form.robust_jamming_beams)
-        return w_a, robust_jamming_beams(sc, alice_m, jack_m, w_a)
-    w_j = mrt_beam(channel(jack_m, sc.h_j_m, sc.eve_m, M, s, beta, axis=sc.jack_axis), sc.p_j_max_w)
-    return w_a, w_j
 
 
 def warm_beams(sc, alice_m, jack_m, w_a, w_j, fixed_paths: bool = False):

@@ -23,11 +23,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..beams import covariance
+from ..beams import covariance, mrt_beam
 from ..model import channel, quad_form
 from .rates import secrecy_rates
 
-__all__ = ["alice_closed_form", "jack_best_response", "alternating_warm_start", "robust_jamming_beams"]
+__all__ = ["alice_closed_form", "jack_best_response", "alternating_warm_start", "robust_jamming_beams", "mrt_beams"]
 
 
 def _worst_eve_for_alice(sc, alice_m, jack_m, W_j) -> np.ndarray:
@@ -162,3 +162,14 @@ def alternating_warm_start(sc, alice_m, jack_m, w_a, w_j, rounds: int = 4):
         up = r > rate
         w_j[up], rate = wj_new[up], np.where(up, r, rate)
     return w_a, w_j, rate
+
+
+def mrt_beams(sc, alice_m, jack_m):
+    """Full-power MRT beams (n, M): Alice towards Bob, Jack towards Eve (the FHF benchmark's); with a
+    robust Eve Jack's towards the whole sampled Eve set."""
+    M, s, beta = sc.antennas, sc.spacing_wavelengths, sc.beta
+    w_a = mrt_beam(channel(alice_m, sc.h_a_m, sc.bob_m, M, s, beta, axis=sc.alice_axis), sc.p_a_max_w)
+    if sc.robust_eve:  # Jack's AN aimed at the whole sampled Eve set (:func:`robust_jamming_beams`)
+        return w_a, robust_jamming_beams(sc, alice_m, jack_m, w_a)
+    w_j = mrt_beam(channel(jack_m, sc.h_j_m, sc.eve_m, M, s, beta, axis=sc.jack_axis), sc.p_j_max_w)
+    return w_a, w_j

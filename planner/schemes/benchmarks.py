@@ -92,16 +92,13 @@ def _mrt_plan(sc, scheme: str, with_jack: bool, log=None) -> Plan:
     alice, jack = fhf_paths(sc, how)
     M = sc.antennas
     ua, uj = alice[1:], jack[1:] if with_jack else None
-    w_a = mrt_beam(channel(ua, sc.h_a_m, sc.bob_m, M, sc.spacing_wavelengths, sc.beta, axis=sc.alice_axis),
-                   sc.p_a_max_w)
-    if with_jack and sc.robust_eve:  # several Eves / an uncertainty disk: AN aimed at the sampled Eve set
-        from ..optim.closed_form import robust_jamming_beams
+    if with_jack:  # Jack's AN towards Eve, or the sampled Eve set with several or uncertain Eves
+        from ..optim.closed_form import mrt_beams
 
-        w_j = robust_jamming_beams(sc, ua, uj, w_a)
-    elif with_jack:
-        w_j = mrt_beam(channel(uj, sc.h_j_m, sc.eve_m, M, sc.spacing_wavelengths, sc.beta, axis=sc.jack_axis),
-                       sc.p_j_max_w)
+        w_a, w_j = mrt_beams(sc, ua, uj)
     else:
+        w_a = mrt_beam(channel(ua, sc.h_a_m, sc.bob_m, M, sc.spacing_wavelengths, sc.beta, axis=sc.alice_axis),
+                       sc.p_a_max_w)
         w_j = np.zeros_like(w_a)
     W_j = covariance(w_j)
     targets = np.full(sc.n_slots, -1, dtype=int)
