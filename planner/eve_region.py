@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .model import box_distances_m, channel, cos_theta_box, sinr
+from .optim.fast_beams import _QUARTERS, keep_and_split
 
 __all__ = ["eve_sample_points", "WorstLeakage", "worst_leakage", "leakage_bps_hz", "draw_true_eves", "true_eve_rates"]
 
@@ -204,15 +205,13 @@ def _disk_bnb(sc, alice_m, W_a, R_r, jack, W_j, c, r, grid, keep, rounds):
     uj = None if jack is None else jack[:, None, :]
     e = np.arange(grid) / grid
     cells = np.stack(np.meshgrid(e, e, indexing="ij"), -1).reshape(-1, 2)
-    quarters = np.array([[0, 0], [0, 1], [1, 0], [1, 1]], float) / 2
-    side = 2 * r / grid
     lo = np.broadcast_to(c - r + cells * 2 * r, (n, len(cells), 2)).copy()
-    width = np.full(n, side)
-    inside = np.linalg.norm(np.clip(c, lo, lo + side) - c, axis=-1) <= r  # boxes that meet the disk
+    width = np.full(lo.shape, 2 * r / grid)
     settled = np.full(n, -np.inf)
     found_v, found_p = np.full(n, -np.inf), np.tile(c, (n, 1))
     for rnd in range(rounds + 1):
-        hi = lo + width[:, None, None]
+        hi = lo + width
+        inside = np.linalg.norm(np.clip(c, lo, hi) - c, axis=-1) <= r  # boxes that meet the disk
         ub = np.where(inside, _box_bound(sc, ua, uj, W_a, R_r, W_j, lo, hi), -np.inf)
         pts = _point_in_disk(lo, hi, c, r)
         val = np.where(inside, leakage_bps_hz(sc, alice_m, W_a, R_r, jack, W_j, pts), -np.inf)
@@ -223,14 +222,8 @@ def _disk_bnb(sc, alice_m, W_a, R_r, jack, W_j, c, r, grid, keep, rounds):
         found_p[up] = pts[np.arange(n), j][up]
         if rnd == rounds:
             break
-        order = np.argsort(-ub, axis=1, kind="stable")
-        settled = np.maximum(settled, np.take_along_axis(ub, order[:, keep:], axis=1).max(axis=1, initial=-np.inf))
-        top = np.take_along_axis(lo, order[:, :keep, None], axis=1)
-        ok = np.take_along_axis(inside, order[:, :keep], axis=1)
-        width = width / 2
-        lo = (top[:, :, None, :] + width[:, None, None, None] * 2 * quarters[None, None]).reshape(n, -1, 2)
-        inside = np.repeat(ok, 4, axis=1) & (np.linalg.norm(np.clip(c, lo, lo + width[:, None, None]) - c,
-                                                             axis=-1) <= r)
+        # split the keep best boxes in four (a child of a box that misses the disk misses it too)
+        lo, width, settled = keep_and_split(ub, lo, width, keep, _QUARTERS, 0.5, settled, floor=-np.inf)
     bound = np.maximum(np.maximum(settled, ub.max(axis=1)), found_v)  # never below a value that is attained
     return found_v, found_p, bound
 
