@@ -371,15 +371,21 @@ def slot_problems(cls, ch: NormalisedSlots, it: SdrIterate, kappa_nats: float):
     if sensing:
         A[:, e + 2, ir] = -rank1(Qr, ch.g_ae, se * ch.phi_re)
     b[:, e + 2] = 1.0 / eve_t
-    row = e + 3
-    for r, cols in ((ra, ia), (rj, ij), (rr, ir)):
+    cones = _psd_rows_and_cones(A, e + 3, (ra, rj, rr), (ia, ij, ir), n_lin, 2)
+    return q, A, b, cones, (Qa, Qj, Qr), (ra, rj, rr)
+
+
+def _psd_rows_and_cones(A, row, ranks, cols, n_lin: int, n_exp: int) -> list:
+    """The PSD rows of a slot problem's covariances from ``row`` on, and its cones: ``n_lin``
+    nonnegative rows, ``n_exp`` exponential cones, one PSD triangle per covariance of rank > 0."""
+    C = COORDS
+    for r, c in zip(ranks, cols):
         if r:
             T = C.psd_rows(r)
-            A[:, row:row + len(T), cols] = -T
+            A[:, row:row + len(T), c] = -T
             row += len(T)
-    cones = [clarabel.NonnegativeConeT(n_lin), clarabel.ExponentialConeT(), clarabel.ExponentialConeT()]
-    cones += [clarabel.PSDTriangleConeT(2 * r) for r in (ra, rj, rr) if r]
-    return q, A, b, cones, (Qa, Qj, Qr), (ra, rj, rr)
+    cones = [clarabel.NonnegativeConeT(n_lin)] + [clarabel.ExponentialConeT() for _ in range(n_exp)]
+    return cones + [clarabel.PSDTriangleConeT(2 * r) for r in ranks if r]
 
 
 def _bob_rows(A, b, e, cols, bases, ch, sb, bob_t, sensing: bool, rank1) -> None:

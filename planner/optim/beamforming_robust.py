@@ -6,11 +6,10 @@ scenario sets ``ground.eves_m`` or ``ground.eve_uncertainty_m`` (``NormalisedSlo
 
 from __future__ import annotations
 
-import clarabel
 import numpy as np
 
 from .beamforming import (COORDS, SdrIterate, _basis, _bob_rows, _budget_and_sensing_rows, _outer, _principal, _proj,
-                          _qf)
+                          _psd_rows_and_cones, _qf)
 from .sdr import NormalisedSlots
 
 __all__ = ["robust_slot_problems", "active_samples", "ROBUST_ACTIVE_SAMPLES"]
@@ -132,12 +131,5 @@ def robust_slot_problems(cls, ch: NormalisedSlots, it: SdrIterate, kappa_nats: f
         if sensing:
             A[:, e + 2, ir] = -rank1(Qr, ea[k], se * ch.phi_re)
         b[:, e + 2] = 1.0 / inter_t[:, k]
-    row = e + 3
-    for r, cols in ((ra, ia), (rj, ij), (rr, ir)):
-        if r:
-            T = C.psd_rows(r)
-            A[:, row:row + len(T), cols] = -T
-            row += len(T)
-    cones = [clarabel.NonnegativeConeT(n_lin)] + [clarabel.ExponentialConeT() for _ in range(1 + K)]
-    cones += [clarabel.PSDTriangleConeT(2 * r) for r in (ra, rj, rr) if r]
+    cones = _psd_rows_and_cones(A, e + 3, (ra, rj, rr), (ia, ij, ir), n_lin, 1 + K)
     return q, A, b, cones, (Qa, Qj, Qr), (ra, rj, rr)
