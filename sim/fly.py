@@ -20,9 +20,10 @@ flight for :func:`sim.verify.verify_flight`; failures raise :class:`sim.procs.Ru
    **mission**: SIM_START_T = t0 and MISSION_START on both, wait until both report
    COMPLETE after t0 + T;
 6. download each vehicle's onboard flight log (LOG_* protocol,
-   :class:`mavlink_bridge.log_client.LogFetchOp`) and read it (:mod:`sim.flightlog`):
-   verification uses the log; the live telemetry is progress display and an
-   informational gap statistic.
+   :class:`mavlink_bridge.log_client.LogFetchOp`; a DataFlash ``.BIN``, ours or
+   ArduPilot's) and read it relative to the mission's origin (:mod:`sim.flightlog`):
+   verification uses the log (the true state where it has one); the live telemetry is
+   progress display and an informational gap statistic.
 """
 
 from __future__ import annotations
@@ -287,7 +288,7 @@ def fly_plan(plan, gs, targets, opts: FlyOptions, *, upload: bool, on_message=No
     # -- 6. onboard logs ----------------------------------------------------------------------------------
     logs, raw_logs = {}, {}
     if opts.download_logs:
-        logs, raw_logs = _download_logs(gs, uavs, tgt, feed, log, check_alive)
+        logs, raw_logs = _download_logs(gs, uavs, tgt, feed, log, check_alive, origin)
     shift = {u: t0_ref - t0[u] for u in uavs}  # onto the reference vehicle's clock
     telemetry = {u: _shift_track(recs[u].track(), shift[u]) for u in uavs}
     if logs and all(logs.get(u) is not None for u in uavs):
@@ -343,12 +344,13 @@ def _offboard_log_code():
     return None if code is None else int(code)
 
 
-def _download_logs(gs, uavs, tgt, feed, log, check_alive) -> dict:
-    """Each vehicle's newest onboard log over the LOG_* protocol, read (None where unavailable)."""
+def _download_logs(gs, uavs, tgt, feed, log, check_alive, origin=None) -> dict:
+    """Each vehicle's newest onboard log over the LOG_* protocol, read relative to ``origin`` (None where
+    unavailable or unreadable: the error is logged)."""
     try:
         from mavlink_bridge.log_client import LogFetchOp
 
-        from .flightlog import read_flight_log
+        from .flightlog import FlightLogError, read_flight_log
     except ImportError as e:  # the log service is not in this build
         log(f"[fly] onboard logs unavailable ({e})")
         return {}, {}
@@ -362,10 +364,14 @@ def _download_logs(gs, uavs, tgt, feed, log, check_alive) -> dict:
             log(f"[fly] {u}: onboard log download failed: {o.message() if o else 'nothing ran'}")
             out[u] = None
             continue
-        out[u] = read_flight_log(o.data)
         raw[u] = o.data
+        try:
+            out[u] = read_flight_log(o.data, origin)
+        except FlightLogError as e:
+            log(f"[fly] {u}: {e}")
+            out[u] = None
     got = [u for u in uavs if out.get(u) is not None]
     if got:
-        size = sum(len(res[u][-1].outcome.data) for u in got)
+        size = sum(len(raw[u]) for u in got)
         log(f"[fly] downloaded {len(got)} onboard log(s), {size / 1024:.0f} KiB, in {time.monotonic() - t:.2f} s")
     return out, raw

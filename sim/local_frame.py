@@ -99,6 +99,34 @@ class LocalFrame:
             ge, gn = ge + re, gn + rn
         return lat, lon
 
+    def to_global_array(self, e_m, n_m) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`to_global` for arrays (vectorised; the same guess and correction, all points at once)."""
+        e_m, n_m = np.asarray(e_m, dtype=float), np.asarray(n_m, dtype=float)
+        ge, gn = e_m.copy(), n_m.copy()
+        lat, lon = self._guess_array(ge, gn)
+        for _ in range(_INVERSE_ITERATIONS):
+            fe, fn = self.to_local(lat, lon) if lat.ndim else self._to_local_scalar(float(lat), float(lon))
+            re, rn = e_m - fe, n_m - fn
+            if not (np.any(np.abs(re) >= _INVERSE_TOL_M) or np.any(np.abs(rn) >= _INVERSE_TOL_M)):
+                break
+            ge, gn = ge + re, gn + rn
+            lat, lon = self._guess_array(ge, gn)
+        return lat, lon
+
+    def _guess_array(self, e_m: np.ndarray, n_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`_guess` for arrays."""
+        s = np.hypot(e_m, n_m)
+        theta = np.minimum(s / self.radius_m, math.pi)
+        rho = self.radius_m * np.sin(theta)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            ue, un = np.where(s > 0, e_m / np.where(s > 0, s, 1.0), 0.0), np.where(s > 0, n_m / np.where(s > 0, s, 1.0), 0.0)
+        e1, n1, u1 = ue * rho, un * rho, self.radius_m * (np.cos(theta) - 1.0)
+        sp, cp, sl, cl = self._sp, self._cp, self._sl, self._cl
+        x = self._p0[0] - sl * e1 - sp * cl * n1 + cp * cl * u1
+        y = self._p0[1] + cl * e1 - sp * sl * n1 + cp * sl * u1
+        z = self._p0[2] + cp * n1 + sp * u1
+        return _geodetic_array(x, y, z)
+
     def _guess(self, e_m: float, n_m: float) -> tuple[float, float]:
         """The latitude/longitude below the point at arc (e, n) on home's Gaussian sphere."""
         s = math.hypot(e_m, n_m)
@@ -135,3 +163,18 @@ def _geodetic(x: float, y: float, z: float) -> tuple[float, float]:
         h = p / math.cos(lat) - nn if abs(lat) < 1.5 else z / s - nn * (1.0 - _E2)
         lat = math.atan2(z, p * (1.0 - _E2 * nn / (nn + h)))
     return math.degrees(lat), math.degrees(lon)
+
+
+def _geodetic_array(x, y, z) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_geodetic` for arrays."""
+    x, y, z = np.asarray(x, dtype=float), np.asarray(y, dtype=float), np.asarray(z, dtype=float)
+    lon = np.arctan2(y, x)
+    p = np.hypot(x, y)
+    lat = np.arctan2(z, p * (1.0 - _E2))
+    for _ in range(8):
+        s = np.sin(lat)
+        nn = _A / np.sqrt(1.0 - _E2 * s * s)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            h = np.where(np.abs(lat) < 1.5, p / np.cos(lat) - nn, z / s - nn * (1.0 - _E2))
+        lat = np.arctan2(z, p * (1.0 - _E2 * nn / (nn + h)))
+    return np.degrees(lat), np.degrees(lon)

@@ -21,6 +21,13 @@ The onboard flight log stores the mode as a small integer, :data:`LOG_MODE_CODES
 entered by the offboard-loss failsafe, until the next mode change), 4 = geofence hold (the
 mode :attr:`Convention.brake` entered by a geofence breach with FENCE_ACTION 4, until the
 next mode change).
+
+The DataFlash log's ``MODE`` message (:func:`dataflash_mode`) carries two numbers: ``Mode``,
+ArduCopter's number of the mode (the numbering DataFlash tools name modes by: AUTO.MISSION
+-> AUTO 3, OFFBOARD -> GUIDED 4, AUTO.LOITER -> LOITER 5, POSCTL -> POSHOLD 16), and
+``ModeNum``, the autopilot's own number: ArduCopter's under the ``ardupilot`` convention, PX4's
+``vehicle_status.nav_state`` otherwise (POSCTL 2, AUTO_MISSION 3, AUTO_LOITER 4, OFFBOARD 14;
+PX4 msg/VehicleStatus.msg).
 """
 
 from __future__ import annotations
@@ -30,7 +37,7 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import common as mavlink
 
 __all__ = ["Mode", "Convention", "CONVENTIONS", "MISSION", "HOLD", "OFFBOARD", "LOG_MODE_CODES",
-           "LOG_FAILSAFE_HOLD", "LOG_FENCE_HOLD"]
+           "LOG_FAILSAFE_HOLD", "LOG_FENCE_HOLD", "dataflash_mode", "PX4_NAV_STATE", "COPTER_EQUIVALENT"]
 
 MISSION, HOLD, OFFBOARD = "mission", "hold", "offboard"
 LOG_MODE_CODES = {HOLD: 0, MISSION: 1, OFFBOARD: 2}
@@ -107,3 +114,16 @@ CONVENTIONS: dict[str, Convention] = {
         Mode("BRAKE", HOLD, 17, _GUIDED_FLAGS),
     ), "LOITER", "BRAKE"),
 }
+
+
+#: PX4 ``vehicle_status.nav_state`` of the PX4 modes (PX4 msg/VehicleStatus.msg)
+PX4_NAV_STATE = {"POSCTL": 2, "AUTO.MISSION": 3, "AUTO.LOITER": 4, "OFFBOARD": 14}
+#: ArduCopter's number for the mode that does what each PX4 mode does (what DataFlash tools display)
+COPTER_EQUIVALENT = {"POSCTL": 16, "AUTO.MISSION": 3, "AUTO.LOITER": 5, "OFFBOARD": 4}
+
+
+def dataflash_mode(conv: Convention, mode: Mode) -> tuple[int, int]:
+    """(``Mode``, ``ModeNum``) of a DataFlash MODE message for ``mode`` (module docstring)."""
+    if conv.name == "ardupilot":
+        return mode.custom_mode, mode.custom_mode
+    return COPTER_EQUIVALENT[mode.name], PX4_NAV_STATE[mode.name]

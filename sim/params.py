@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
 
-__all__ = ["ParamDef", "PARAMS", "ParamServer", "render_markdown"]
+__all__ = ["ParamDef", "PARAMS", "ParamServer", "param_name", "render_markdown"]
 
 log = logging.getLogger(__name__)
 
@@ -169,10 +169,10 @@ class ParamServer:
                 if msg.param_index < len(self._order):
                     return [self._value_msg(self._order[msg.param_index])]
                 return []
-            name = _name(msg.param_id)
+            name = param_name(msg.param_id)
             return [self._value_msg(name)] if name in self._defs else []
         if t == "PARAM_SET":
-            name = _name(msg.param_id)
+            name = param_name(msg.param_id)
             d = self._defs.get(name)
             if d is None:
                 log.info("PARAM_SET of unknown parameter %r ignored", name)
@@ -186,7 +186,8 @@ class ParamServer:
         return []
 
 
-def _name(pid) -> str:
+def param_name(pid) -> str:
+    """A PARAM_* message's param_id as text (bytes or str, NUL-padded)."""
     if isinstance(pid, bytes):
         pid = pid.decode("ascii", "replace")
     return str(pid).split("\x00", 1)[0].strip()

@@ -269,11 +269,11 @@ def _fly_emulated(plan, out_dir, opts: FlyOptions, *, speedup: float, vehicle_pa
 
 
 def _finish(plan, flight, report, cost, out: Path, meta: dict, info: dict, atomic_write) -> int:
-    """report.json, the onboard logs (flightlog-<uav>.bin), plots, the printed table; exit code 0 (all pass) or 1."""
+    """report.json, the onboard logs (flightlog-<uav>.BIN), plots, the printed table; exit code 0 (all pass) or 1."""
     written = []
     for u, data in (info.pop("log_bytes", None) or {}).items():
-        atomic_write(out / f"flightlog-{u}.bin", lambda t, data=data: t.write_bytes(data))
-        written.append(f"flightlog-{u}.bin")
+        atomic_write(out / f"flightlog-{u}.BIN", lambda t, data=data: t.write_bytes(data))
+        written.append(f"flightlog-{u}.BIN")
     failsafe = {c.name.removeprefix("offboard_held_"): c.detail for c in report.checks
                 if c.name.startswith("offboard_held_") and not c.passed}
     doc = {"format": "a2g-isac-run-report", "version": 2, "scheme": plan.scheme, "control": flight.control,

@@ -34,15 +34,17 @@ the PX4 stream rule and the loss failsafes are in :mod:`sim.vehicle_offboard`.
 time since boot, ns) and ts1 echoed, so a ground station aligns its reference time with the
 clock that ``time_boot_ms`` and the flight use.
 
-**Onboard log** (:mod:`sim.flightlog`, served by
-:class:`mavlink_bridge.log_server.LogServer` on LOG_REQUEST_LIST/DATA/END, wall-clock
-pacing like the other servers): log 1 from boot, then a new log at every arming (PX4's
-SDLOG_MODE "from arming", ArduPilot's per-arm logs; the last :data:`LOGS_KEPT` are
-offered, the newest has the highest id), each with the *true* state at every
+**Onboard log** (:mod:`sim.flightlog`: a DataFlash ``.BIN`` log, the format ArduPilot
+writes, served by :class:`mavlink_bridge.log_server.LogServer` on LOG_REQUEST_LIST/DATA/END,
+wall-clock pacing like the other servers): log 1 from boot, then a new log at every arming
+(PX4's SDLOG_MODE "from arming", ArduPilot's per-arm logs; the last :data:`LOGS_KEPT` are
+offered, the newest has the highest id), each with the state at every
 :data:`LOG_PERIOD_S` grid point of simulated time (the flight is stepped exactly to each
-grid point): position, velocity, mode code (:data:`sim.modes.LOG_MODE_CODES`; 3 =
-failsafe hold, 4 = geofence hold), current mission seq, beam-table slot in use and the
-armed, crashed and outside-the-geofence flags.  The
+grid point): true position and velocity (SIM2), the estimate (POS; today the truth),
+the behaviour code (:data:`sim.modes.LOG_MODE_CODES`; 3 = failsafe hold, 4 = geofence
+hold), current mission seq, beam-table slot in use and the crashed and
+outside-the-geofence flags (A2GV), MODE and ARM where they change, the parameters at the
+start and PARM where one is set (docs/flight-log.md).  The
 slot in use is n (1..N, the table's slot numbers) while the time since the *slot clock
 start* lies in ((n-1) dt, n dt] (dt = the table's slot length; so at t0 + n dt it is n, the
 instant the verifier samples slot n), -1 outside or without a table.  The slot clock
@@ -73,8 +75,8 @@ import numpy as np
 from . import multirotor as mr
 from .kinematics import FlightState, Limits, Route, fast_replace, step
 from .local_frame import LocalFrame
-from .modes import CONVENTIONS, HOLD, LOG_FAILSAFE_HOLD, LOG_FENCE_HOLD, LOG_MODE_CODES, MISSION, OFFBOARD
-from .params import ParamServer
+from .modes import CONVENTIONS, HOLD, LOG_FAILSAFE_HOLD, LOG_FENCE_HOLD, LOG_MODE_CODES, MISSION, OFFBOARD, dataflash_mode
+from .params import ParamServer, param_name
 from .vehicle_commands import ARM_FORCE_MAGIC, CommandsMixin
 from .vehicle_messages import STREAMABLE, MessagesMixin, TelemetryBudget, _Stream, clamp_interval
 from .vehicle_offboard import OFFBOARD_STREAM_MAX_GAP_S, OFFBOARD_STREAM_MIN_S, OffboardMixin
@@ -182,7 +184,7 @@ class Vehicle(OffboardMixin, CommandsMixin, SafetyMixin, MessagesMixin):
         self._failsafe_hold = False
         self._slot_t0: float | None = None  # beam-slot clock start (module docstring)
         # onboard log
-        self.flightlog = _default_recorder(config)
+        self.flightlog = self._new_recorder()
         self.log_id = LOG_ID
         self._old_logs: list[tuple[int, bytes]] = []  # finished logs (id, bytes), oldest first
         self.log_server = self.protocols.log
@@ -413,7 +415,17 @@ class Vehicle(OffboardMixin, CommandsMixin, SafetyMixin, MessagesMixin):
     def _record(self, t: float) -> None:
         self.flightlog.record(t, self.flight.pos_m, self.flight.vel_mps, self.log_mode_code,
                               max(0, min(int(self.current_seq), 65535)), self.beam_slot_at(t), self.armed,
-                              self.crashed, self._fence_out)
+                              self.crashed, self._fence_out, dataflash_mode=dataflash_mode(self.conv, self.mode))
+
+    def _new_recorder(self):
+        """An onboard log recorder with the vehicle's home, parameters and mode convention."""
+        from .flightlog import FlightLogRecorder
+
+        cfg, p = self.cfg, self.params
+        params = [(n, p[n], float(p.definition(n).default)) for n in p.names()]
+        return FlightLogRecorder(LOG_PERIOD_S, sysid=cfg.sysid, compid=cfg.compid, home_lat_deg=cfg.home_lat_deg,
+                                 home_lon_deg=cfg.home_lon_deg, home_alt_m=cfg.home_alt_m,
+                                 label=f"sysid {cfg.sysid}", params=params, convention=cfg.autopilot)
 
     def logs(self) -> list:
         """What the log server offers: [(id, time_utc_s, bytes)], the finished logs and the current one (0 = no UTC)."""
@@ -427,7 +439,7 @@ class Vehicle(OffboardMixin, CommandsMixin, SafetyMixin, MessagesMixin):
             return
         self._old_logs = (self._old_logs + [(self.log_id, self.flightlog.to_bytes())])[-LOGS_KEPT:]
         self.log_id += 1
-        self.flightlog = _default_recorder(self.cfg)
+        self.flightlog = self._new_recorder()
         self._log_start_s = math.ceil(self._sim_now / LOG_PERIOD_S - 1e-9) * LOG_PERIOD_S
 
     # ------------------------------------------------------------------ receive
@@ -471,9 +483,13 @@ class Vehicle(OffboardMixin, CommandsMixin, SafetyMixin, MessagesMixin):
         if t in ("COMMAND_LONG", "COMMAND_INT"):
             return self._command(msg, src)
         if t.startswith("PARAM_"):
+            name = param_name(msg.param_id) if t == "PARAM_SET" else ""
+            before = self.params[name] if name in self.params.names() else None
             out = self.params.handle(msg)
             if t == "PARAM_SET":
                 self._params_changed()
+                if self.flightlog is not None and before is not None and self.params[name] != before:
+                    self.flightlog.param(self._sim_now, name, self.params[name], self.params.definition(name).default)
             return out
         if t == "SET_MODE":
             mode = self.conv.from_custom_mode(int(msg.custom_mode))
@@ -487,13 +503,3 @@ class Vehicle(OffboardMixin, CommandsMixin, SafetyMixin, MessagesMixin):
             return [self.m.MAVLink_timesync_message(int(round(self._sim_now * 1e9)), msg.ts1)]
         self.stats["ignored"] += 1
         return []
-
-
-def _default_recorder(config: VehicleConfig):
-    """The onboard log recorder (its log is served by the bridge's LogServer in ``Vehicle.protocols``)."""
-    from .flightlog import FlightLogRecorder
-
-    return FlightLogRecorder(LOG_PERIOD_S, sysid=config.sysid, compid=config.compid, home_lat_deg=config.home_lat_deg,
-                             home_lon_deg=config.home_lon_deg, home_alt_m=config.home_alt_m,
-                             label=f"a2g-isac sysid {config.sysid}")
-

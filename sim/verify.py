@@ -288,19 +288,21 @@ def _max_tel_speed(track: FlownTrack, t_lo: float, t_hi: float) -> float:
 
 
 def beam_slot_check(log, uav: str, t0_s: float, dt_s: float, n_slots: int) -> Check:
-    """The beam-table slot the vehicle applied (log column ``beam_slot``) against the schedule.
+    """The beam-table slot the vehicle applied against the schedule.
 
-    Slot n (1..N) is the transmission at u[n], applied while the UAV flies the interval
-    ((n - 1) dt, n dt] after t0; checked at the middle of each interval.  Value: number
-    of slots whose applied beam-table slot differs.
+    ``log``: anything that answers ``slot_at(times_s)`` on the vehicle's clock -- a
+    :class:`sim.flightlog.FlightLog` with its ``beam_slot`` column (our emulator) or the
+    payload's :class:`sim.beamlog.BeamLog`.  Slot n (1..N) is the transmission at u[n],
+    applied while the UAV flies the interval ((n - 1) dt, n dt] after t0; checked at the
+    middle of each interval.  Value: number of slots whose applied beam-table slot differs.
     """
     if log is None or not len(log):
         return Check(f"beam_slot_schedule_{uav}", math.nan, 0.0, "<=", "slots", "no onboard log")
     mids = t0_s + (np.arange(1, n_slots + 1) - 0.5) * dt_s
-    k = np.clip(np.searchsorted(log.t_s, mids), 0, len(log.t_s) - 1)
-    got = np.asarray(log.beam_slot)[k].astype(int)
+    got = np.asarray(log.slot_at(mids)).astype(int)
     bad = np.flatnonzero(got != np.arange(1, n_slots + 1))
-    detail = f"applied slot at mid-slot times, {n_slots} slots"
+    what = "payload beam log" if hasattr(log, "switch_s") else "onboard log"
+    detail = f"applied slot at mid-slot times, {n_slots} slots ({what})"
     if bad.size:
         detail += f"; first mismatch slot {bad[0] + 1}: applied {got[bad[0]]}"
     return Check(f"beam_slot_schedule_{uav}", float(bad.size), 0.0, "<=", "slots", detail)
@@ -336,7 +338,8 @@ def failsafe_check(uav: str, t0_s: float, t_end_s: float, log=None, offboard_mod
 def safety_checks(log, uav: str, t0_s: float) -> tuple[Check, ...]:
     """What the onboard log says about safety over the whole log: ``no_crash_{uav}`` and ``geofence_{uav}``.
 
-    From the record flags (:mod:`sim.flightlog`: bit 1 crashed, bit 2 outside the geofence).
+    From the log's ``crashed`` and ``fence_breach`` columns (:class:`sim.flightlog.FlightLog`: our
+    emulator's A2GV flags, ArduPilot's CRASH_CHECK and FAILSAFE_FENCE errors).
     ``no_crash``: 1 if the vehicle crashed (must be 0); ``geofence``: seconds spent outside
     the fence while armed and airborne (must be 0).  The detail names the vehicle and the
     first time (vehicle clock, and relative to t0).  No log: no checks (nothing to tell).
@@ -384,7 +387,8 @@ def verify_flight(plan: Plan, flight: Flight, tol: Tolerances | None = None) -> 
         log = flight.logs.get(uav)
         extra += safety_checks(log, uav, flight.t0_s)
         if flight.source == "onboard log":
-            extra.append(beam_slot_check(log, uav, flight.t0_s, sc.dt_s, sc.n_slots))
+            beams = flight.beam_logs.get(uav)  # the payload's own record, where there is one
+            extra.append(beam_slot_check(beams if beams is not None else log, uav, flight.t0_s, sc.dt_s, sc.n_slots))
             tel = flight.telemetry.get(uav)
             if tel is not None:
                 extra.append(Check(f"telemetry_gap_{uav}", _max_gap(tel, t_lo, t_hi), tol.telemetry_gap_frac_dt * sc.dt_s,

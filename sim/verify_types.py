@@ -226,7 +226,9 @@ class Flight:
     "lockstep").  ``tables``: uav -> beam table read back.  ``complete``: uav -> mission
     reported COMPLETE (mission control).  ``telemetry``: uav -> the live telemetry track
     (secondary: informational gap statistic).  ``logs``: uav -> :class:`sim.flightlog.FlightLog`
-    (shifted like the tracks) or None.  ``streams`` / ``timesync``: uav -> dicts from the
+    (shifted like the tracks) or None.  ``beam_logs``: uav -> the payload's
+    :class:`sim.beamlog.BeamLog` (shifted likewise), checked instead of the flight log's
+    ``beam_slot`` column where present.  ``streams`` / ``timesync``: uav -> dicts from the
     offboard streamer and TIMESYNC.  ``offboard_mode``: the log's mode code of the offboard
     mode (None: unknown, then the failsafe is judged from the heartbeats the streamer saw).
     ``checks``: extra checks made while flying (read-back, clock alignment).
@@ -245,6 +247,7 @@ class Flight:
     timesync: dict = field(default_factory=dict)
     offboard_mode: int | None = None
     checks: tuple = ()
+    beam_logs: dict = field(default_factory=dict)
 
     @property
     def uavs(self) -> tuple:

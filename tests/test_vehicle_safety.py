@@ -318,7 +318,6 @@ def test_flying_into_the_ground_is_a_crash_and_the_start_warns_of_it():
 
 def test_verify_flight_fails_on_a_crash_naming_the_vehicle_and_the_time(case1):
     from planner.schemes import get_scheme
-    from sim.flightlog import FLAG_CRASHED, FLAG_FENCE_BREACH
     from sim.lockstep import fly_lockstep
     from sim.verify import Flight, verify_flight
 
@@ -330,10 +329,11 @@ def test_verify_flight_fails_on_a_crash_naming_the_vehicle_and_the_time(case1):
     assert rep.check("no_crash_alice").passed and rep.check("geofence_jack").passed
     log = f.logs["jack"]
     k = int(np.searchsorted(log.t_s, f.t0_s + 4.0))
-    flags = np.array(log.flags)
-    flags[k:] |= FLAG_CRASHED
-    flags[k - 10:k] |= FLAG_FENCE_BREACH
-    bad = dataclasses.replace(flight, logs={**f.logs, "jack": dataclasses.replace(log, flags=flags)})
+    crashed, outside = np.array(log.crashed), np.array(log.fence_breach)
+    crashed[k:] = True
+    outside[k - 10:k] = True
+    bad = dataclasses.replace(flight, logs={**f.logs, "jack": dataclasses.replace(log, crashed=crashed,
+                                                                                 fence_breach=outside)})
     rep = verify_flight(plan, bad)
     assert not rep.passed
     c, g = rep.check("no_crash_jack"), rep.check("geofence_jack")
