@@ -10,7 +10,9 @@ skipping); this module only
 * refuses an ``FMT`` whose declared length disagrees with its format string before
   DFReader acts on it (DFReader's indexer advances by the declared length, so a length
   of 0 would never finish), and uses DFReader's Python indexer on every install (the
-  optional Cython one prints from C and treats a malformed FMT differently);
+  optional Cython one prints from C and treats a malformed FMT differently), and skips
+  DFReader's search for a GPS time base (callers read ``TimeUS``; without GPS messages the
+  search parses the whole log a second time);
 * turns every exception of DFReader into :class:`DataFlashReadError` naming what failed;
 * collects the messages of the requested types as numpy columns: each column scaled the
   way DFReader scales it (``L`` in degrees, ``c``/``C``/``e``/``E`` x 0.01), text as
@@ -160,6 +162,12 @@ def _reader_class():
         def init_arrays(self, progress_callback=None):
             self.formats = _Formats(self.formats)
             return super().init_arrays(progress_callback)
+
+        def init_clock(self):
+            # the messages' TimeUS is what callers read; DFReader's search for a GPS time base would parse a
+            # log without GPS messages (ours) a second time, end to end
+            self.init_clock_usec()
+            self._rewind(keep_messages=True)
 
         def init_arrays_fast(self, progress_callback=None):
             # DFReader's Python indexer on every install: the optional Cython one prints from C (not

@@ -19,6 +19,7 @@ import numpy as np
 
 from mavlink_bridge.dataflash_read import DataFlashReadError, read_dataflash
 
+from .flightlog_read import first_text
 from .flightlog_types import FlightLogError, readonly
 
 __all__ = ["BeamLog", "read_beam_log"]
@@ -83,7 +84,7 @@ def read_beam_log(data: bytes) -> BeamLog:
                    t0_s=readonly(b["T0US"][order].astype(float) / 1e6), clock_s=readonly(clock[corder]),
                    clock_offset_s=readonly(c["OffsUS"][corder].astype(float) / 1e6),
                    clock_rtt_s=readonly(c["RttUS"][corder].astype(float) / 1e6),
-                   label=str(lt["MSG"]["Message"][0]) if lt.has("MSG") else "")
+                   label=first_text(lt, "MSG", "Message"))
 
 
 def _columns(lt, name: str, columns) -> dict:

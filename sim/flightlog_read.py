@@ -23,7 +23,9 @@ this module turns the messages into the columns verification needs, vectorised:
   hold, which counts as failsafe hold (3) when the mode was entered for a failsafe
   (MODE.Rsn) and as geofence hold (4) when for a fence breach.
 * **safety**: our emulator's A2GV.Flags; ArduPilot's ERR messages (CRASH_CHECK: crashed
-  from then on; FAILSAFE_FENCE: outside the fence until the error is resolved).
+  from then on; FAILSAFE_FENCE: outside the fence until the error is resolved, and at
+  least the first sample at or after the breach, so a breach shorter than a sample period
+  still shows).
   Arming: ARM (ArduPilot writes it on each transition), else EV ARMED / DISARMED.
 """
 
@@ -72,7 +74,7 @@ def read_flight_log(data: bytes, origin: Origin | None = None) -> FlightLog:
     except DataFlashReadError as e:
         raise FlightLogError(f"flight log: {e}") from None
     emulator = "A2GV" in lt.formats
-    label = str(lt["MSG"]["Message"][0]) if lt.has("MSG") else ""
+    label = first_text(lt, "MSG", "Message")
     if not emulator and label.startswith(_NOT_COPTER):
         raise FlightLogError(f"flight log of {label!r}: only ArduCopter's mode numbers are mapped")
     has_truth, has_est = lt.has("SIM2"), lt.has("POS")
@@ -84,16 +86,17 @@ def read_flight_log(data: bytes, origin: Origin | None = None) -> FlightLog:
     frame = origin if origin is not None else (ekf or home)
     if frame is None and not emulator and has_truth:  # an ArduPilot log without ORGN: SITL's home, if SIM says it
         frame = _sitl_home(lt, _need(lt, "SIM2", ("TimeUS", "PN", "PE", "PD")))
-    own_frame = emulator and home is not None and (origin is None or _same_point(origin, home))
-    if emulator and origin is not None and home is None:
+    ref = (home or ekf) if emulator else None  # our emulator's SIM2 is relative to its home (= its EKF origin)
+    own_frame = ref is not None and (origin is None or _same_point(origin, ref))
+    if emulator and origin is not None and ref is None:
         raise FlightLogError("flight log: no ORGN (home) message, so its positions cannot be put relative to the "
                              "origin given")
 
     truth = est = vel = None
     if has_truth:
-        t, truth, vel = _truth(lt, emulator, home, frame, own_frame)
+        t, truth, vel = _truth(lt, emulator, ref if emulator else home, frame, own_frame)
     if has_est:
-        t_est, est_m = _estimate(lt, frame, home if own_frame else None)
+        t_est, est_m = _estimate(lt, frame, ref if own_frame else None)
         if truth is None:
             t, vel = t_est, _estimate_velocity(lt, t_est, est_m)
         else:
@@ -103,13 +106,14 @@ def read_flight_log(data: bytes, origin: Origin | None = None) -> FlightLog:
     pos = truth if truth is not None else est
     cols = _emulator_columns(lt, t) if emulator else _ardupilot_columns(lt, t)
     sysid = _sysid(lt)
-    dropped = int(np.max(lt["DSF"]["Dp"])) if lt.has("DSF") and "Dp" in lt["DSF"] else 0
+    dsf = _numeric(lt, "DSF", ("Dp",))
+    dropped = int(np.nanmax(dsf["Dp"])) if dsf is not None and np.isfinite(np.nanmax(dsf["Dp"])) else 0
     return FlightLog(t_s=readonly(t), pos_m=readonly(pos), vel_mps=readonly(vel), **{k: readonly(v) for k, v in cols.items()},
                      truth_pos_m=readonly(truth) if truth is not None else None,
                      estimate_pos_m=readonly(est) if est is not None else None,
                      source="truth" if truth is not None else "estimate",
                      autopilot=AUTOPILOT_EMULATOR if emulator else AUTOPILOT_ARDUPILOT, origin=frame, home=home,
-                     period_s=float(np.median(np.diff(t))) if len(t) > 1 else 0.0, sysid=sysid, label=label,
+                     period_s=_period(t), sysid=sysid, label=label,
                      dropped_messages=dropped)
 
 
@@ -175,9 +179,9 @@ def _estimate(lt, frame, own_home):
 
 def _estimate_velocity(lt, t, pos) -> np.ndarray:
     """ENU m/s on the estimate's times: XKF1 (core 0) when logged, else differences of the positions."""
-    if lt.has("XKF1") and {"TimeUS", "VN", "VE", "VD"} <= set(lt["XKF1"]):
-        x = lt["XKF1"]
-        core0 = x["C"] == 0 if "C" in x else np.ones(len(x["TimeUS"]), bool)
+    x = _numeric(lt, "XKF1", ("TimeUS", "VN", "VE", "VD"))
+    if x is not None:
+        core0 = x["C"] == 0 if "C" in x and x["C"].dtype != object else np.ones(len(x["TimeUS"]), bool)
         tk = x["TimeUS"][core0].astype(float) / 1e6
         if len(tk):
             return np.stack([np.interp(t, tk, v) for v in (x["VE"][core0], x["VN"][core0], -x["VD"][core0])], axis=1)
@@ -188,7 +192,11 @@ def _estimate_velocity(lt, t, pos) -> np.ndarray:
 
 # --- step columns ------------------------------------------------------------------------------------
 def _emulator_columns(lt, t) -> dict:
-    a = _need(lt, "A2GV", ("TimeUS", "Seq", "Slot", "Flags", "Beh"))
+    if not lt.has("A2GV"):  # declared, none written yet (a log cut before its first A2GV)
+        a = {"TimeUS": np.zeros(0), "Seq": np.zeros(0, int), "Slot": np.zeros(0, int), "Flags": np.zeros(0, int),
+             "Beh": np.zeros(0, int)}
+    else:
+        a = _need(lt, "A2GV", ("TimeUS", "Seq", "Slot", "Flags", "Beh"))
     ta = a["TimeUS"].astype(float) / 1e6
     flags = _hold(ta, a["Flags"].astype(int), t, 0)
     return {"mode": _hold(ta, a["Beh"], t, 0).astype(np.uint8), "seq": _hold(ta, a["Seq"], t, -1).astype(np.int32),
@@ -202,8 +210,9 @@ def _ardupilot_columns(lt, t) -> dict:
         m = _need(lt, "MODE", ("TimeUS", "ModeNum", "Rsn"))
         mode = _hold(m["TimeUS"].astype(float) / 1e6, behaviour_codes(m["ModeNum"], m["Rsn"]), t, 0).astype(np.uint8)
     seq = np.full(len(t), -1, np.int32)
-    if lt.has("CMD") and {"TimeUS", "CNum"} <= set(lt["CMD"]):
-        seq = _hold(lt["CMD"]["TimeUS"].astype(float) / 1e6, lt["CMD"]["CNum"], t, -1).astype(np.int32)
+    cmd = _numeric(lt, "CMD", ("TimeUS", "CNum"))
+    if cmd is not None:
+        seq = _hold(cmd["TimeUS"].astype(float) / 1e6, cmd["CNum"], t, -1).astype(np.int32)
     crashed = fence = np.zeros(len(t), bool)
     if lt.has("ERR"):
         err = _need(lt, "ERR", ("TimeUS", "Subsys", "ECode"))
@@ -213,17 +222,21 @@ def _ardupilot_columns(lt, t) -> dict:
             crashed = t >= np.min(te[crash])
         f = err["Subsys"] == ERR_FAILSAFE_FENCE
         if np.any(f):
-            fence = _hold(te[f], (err["ECode"][f] != 0).astype(int), t, 0).astype(bool)
+            out = err["ECode"][f] != 0
+            fence = _hold(te[f], out.astype(int), t, 0).astype(bool)
+            # a breach resolved before the next sample still marks that sample (none falls between samples)
+            k = np.searchsorted(t, te[f][out], side="left")
+            fence[k[k < len(t)]] = True
     return {"mode": mode, "seq": seq, "beam_slot": np.full(len(t), -1, np.int16), "armed": _armed(lt, t),
             "crashed": crashed, "fence_breach": fence}
 
 
 def _armed(lt, t) -> np.ndarray:
     """Armed at each time: ARM transitions (before the first, the state it left), else EV ARMED/DISARMED."""
-    if lt.has("ARM") and {"TimeUS", "ArmState"} <= set(lt["ARM"]):
-        ta, state = lt["ARM"]["TimeUS"].astype(float) / 1e6, lt["ARM"]["ArmState"].astype(int) != 0
-    elif lt.has("EV") and {"TimeUS", "Id"} <= set(lt["EV"]):
-        ev = lt["EV"]
+    arm, ev = _numeric(lt, "ARM", ("TimeUS", "ArmState")), _numeric(lt, "EV", ("TimeUS", "Id"))
+    if arm is not None:
+        ta, state = arm["TimeUS"].astype(float) / 1e6, arm["ArmState"].astype(int) != 0
+    elif ev is not None:
         sel = np.isin(ev["Id"], [_EV_ARMED, _EV_DISARMED])
         ta, state = ev["TimeUS"][sel].astype(float) / 1e6, ev["Id"][sel] == _EV_ARMED
     else:
@@ -248,6 +261,8 @@ def _hold(t_events, values, t, before):
 
 def _need(lt, name: str, columns) -> dict:
     """The columns of ``name``, numeric, or a FlightLogError naming what is missing."""
+    if not lt.has(name):
+        raise FlightLogError(f"flight log: no {name} messages")
     cols = lt[name]
     for c in columns:
         if c not in cols:
@@ -255,6 +270,25 @@ def _need(lt, name: str, columns) -> dict:
         if cols[c].dtype == object:
             raise FlightLogError(f"flight log: {name}.{c} is text, not a number")
     return cols
+
+
+def _period(t: np.ndarray) -> float:
+    """The median sample period, from whole microseconds (so a 50 Hz grid reads exactly 0.02 s)."""
+    return float(np.median(np.diff(np.rint(t * 1e6)))) / 1e6 if len(t) > 1 else 0.0
+
+
+def _numeric(lt, name: str, columns) -> dict | None:
+    """The columns of ``name`` when the log has its messages with these columns, all numeric; else None."""
+    cols = lt[name] if lt.has(name) else None
+    if cols is None or any(c not in cols or cols[c].dtype == object for c in columns):
+        return None
+    return cols
+
+
+def first_text(lt, name: str, column: str) -> str:
+    """The first ``name.column`` text of the log ("" if none)."""
+    col = lt[name].get(column) if lt.has(name) else None
+    return str(col[0]) if col is not None and len(col) else ""
 
 
 def _times(time_us: np.ndarray, name: str) -> np.ndarray:
@@ -294,9 +328,9 @@ def _same_point(a: Origin, b: Origin) -> bool:
 
 
 def _sysid(lt) -> int:
-    if not lt.has("PARM") or not {"Name", "Value"} <= set(lt["PARM"]):
+    p = lt["PARM"] if lt.has("PARM") else {}
+    if "Name" not in p or "Value" not in p or p["Value"].dtype == object:
         return 0
-    p = lt["PARM"]
     for name in ("MAV_SYS_ID", "SYSID_THISMAV"):
         i = np.flatnonzero(p["Name"] == name)
         if i.size and np.isfinite(p["Value"][i[0]]) and 0 <= p["Value"][i[0]] <= 255:

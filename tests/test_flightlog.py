@@ -1,43 +1,54 @@
-"""The onboard flight log and the MAVLink log protocol: the recorder and its binary format alone,
-the log server and the GCS operations on a fake clock, then a server <-> GCS pair through real
-codecs over lossy, duplicating, reordering links, and one loopback-UDP download."""
+"""The onboard flight log and the MAVLink log protocol: the recorder and its DataFlash log read back through
+pymavlink's DFReader (and mavlogdump), the log server and the GCS operations on a fake clock, then a server <-> GCS
+pair through real codecs over lossy, duplicating, reordering links, and one loopback-UDP download.  ArduPilot's own
+logs through the same reader: tests/test_flightlog_ardupilot.py."""
 
 import math
+import os
 import random
 import select
 import socket
+import struct
+import subprocess
+import sys
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from mavlink_bridge import dialect
+from mavlink_bridge.dataflash_read import read_dataflash
+from mavlink_bridge.geodesy import Origin, geodetic2enu
+from mavlink_bridge.log_formats import PAYLOAD_FORMATS, VEHICLE_FORMATS
 from mavlink_bridge.log_protocol import (LOG_DATA_BYTES, TO_END, LogDownloadOp, LogEntry, LogError, LogFetchOp,
                                          LogListOp, LogResult, LogServer, missing_runs)
 from mavlink_bridge.mission_protocol import Result, Timeouts
-from sim.flightlog import (HEADER_DTYPE, RECORD_DTYPE, FlightLogError, FlightLogRecorder, read_flight_log)
+from sim.flightlog import AUTOPILOT_EMULATOR, FlightLogError, FlightLogRecorder, read_flight_log
 
 M = dialect.load()
 V = (1, 1)
 GCS = (255, 190)
 FAST = Timeouts(default_s=0.2, item_s=0.05, retries=5)
+HOME = (-35.363261, 149.165230, 584.0)
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def flown(seconds=30.0, period_s=0.02, **kw):
     """A recorder after a made-up flight: a 10 m/s leg east, climbing, the vehicle stepping to the grid."""
-    rec = FlightLogRecorder(period_s, sysid=1, compid=1, home_lat_deg=-35.363261, home_lon_deg=149.165230,
-                            home_alt_m=584.0, label="alice", **kw)
+    rec = FlightLogRecorder(period_s, sysid=1, compid=1, home_lat_deg=HOME[0], home_lon_deg=HOME[1],
+                            home_alt_m=HOME[2], label="alice", **kw)
     while rec.next_due_s <= seconds + 1e-9:
         t = rec.next_due_s
-        rec.record(t, (10.0 * t, 0.5 * t, min(t, 20.0)), (10.0, 0.5, 1.0 if t < 20 else 0.0), 3, int(t // 5),
-                   int(t // 0.5) if t > 1 else -1, t > 0.5)
+        rec.record(t, (10.0 * t, 0.5 * t, min(t, 20.0)), (10.0, 0.5, 1.0 if t < 20 else 0.0), 2 if t > 2 else 0,
+                   int(t // 5), int(t // 0.5) if t > 1 else -1, t > 0.5)
     return rec
 
 
-# --- recorder and format ----------------------------------------------------------------------------
+# --- recorder, and its DataFlash log read back ----------------------------------------------------------
 def test_records_land_on_the_grid_when_the_vehicle_steps_to_next_due():
     rec = FlightLogRecorder(0.02)
     rng = random.Random(4)
@@ -48,8 +59,8 @@ def test_records_land_on_the_grid_when_the_vehicle_steps_to_next_due():
         rec.record(t, (t, 0, 0), (1, 0, 0), 0, 0, -1, True)
     log = read_flight_log(rec.to_bytes())
     k = np.arange(len(log))
-    assert len(log) == 501 and np.array_equal(log.t_s, k * 0.02)  # exactly the grid 0..10 s, one record per point
-    assert 1.0 / log.period_s == 50.0
+    assert len(log) == 501 and np.array_equal(np.rint(log.t_s * 1e6), k * 20_000)  # the grid 0..10 s, whole us
+    assert log.period_s == 0.02 and log.source == "truth" and log.autopilot == AUTOPILOT_EMULATOR
 
 
 def test_calls_between_grid_points_are_ignored_and_a_jump_keeps_one_record():
@@ -62,31 +73,33 @@ def test_calls_between_grid_points_are_ignored_and_a_jump_keeps_one_record():
     assert np.allclose(read_flight_log(rec.to_bytes()).t_s, [0.0, 0.1])
 
 
-_finite = st.floats(-1e6, 1e6, allow_nan=False)
-_state = st.tuples(st.tuples(_finite, _finite, _finite), st.tuples(_finite, _finite, _finite), st.integers(0, 255),
-                   st.integers(0, 65535), st.integers(-1, 32767), st.booleans())
+_coord = st.floats(-5e4, 5e4, allow_nan=False)
+_state = st.tuples(st.tuples(_coord, _coord, st.floats(0, 5e3)), st.tuples(_coord, _coord, _coord),
+                   st.integers(0, 4), st.integers(0, 65535), st.integers(-1, 32767), st.booleans(), st.booleans(),
+                   st.booleans())
 
 
-@settings(max_examples=60, deadline=None)
-@given(states=st.lists(_state, max_size=40), period=st.sampled_from([0.02, 0.01, 0.004]),
+@settings(max_examples=40, deadline=None)
+@given(states=st.lists(_state, min_size=1, max_size=30), period=st.sampled_from([0.02, 0.01, 0.004]),
        sysid=st.integers(0, 255), label=st.text(st.characters(min_codepoint=32, max_codepoint=126), max_size=24))
-def test_to_bytes_and_read_round_trip_exactly(states, period, sysid, label):
-    rec = FlightLogRecorder(period, sysid=sysid, compid=1, home_lat_deg=12.5, home_lon_deg=-7.25, home_alt_m=3.0,
-                            label=label)
-    for pos, vel, mode, seq, slot, armed in states:
-        assert rec.record(rec.next_due_s, pos, vel, mode, seq, slot, armed)
-    data = rec.to_bytes()
-    assert len(data) == 80 + 52 * len(states)
-    log = read_flight_log(data)
-    assert len(log) == len(states) and log.sysid == sysid and log.compid == 1 and log.label == label
-    assert (log.home_lat_deg, log.home_lon_deg, log.home_alt_m, log.period_s) == (12.5, -7.25, 3.0, period)
-    if states:
-        pos, vel, mode, seq, slot, armed = (np.array(c) for c in zip(*states))
-        assert np.array_equal(log.pos_m, pos)  # float64: exact
-        assert np.array_equal(log.vel_mps, vel.astype(np.float32))
-        assert np.array_equal(log.mode, mode) and np.array_equal(log.seq, seq)
-        assert np.array_equal(log.beam_slot, slot) and np.array_equal(log.armed, armed)
-    assert not log.capped and read_flight_log(data).t_s.flags.writeable is False
+def test_what_was_recorded_reads_back_through_dfreader_to_the_documented_precision(states, period, sysid, label):
+    rec = FlightLogRecorder(period, sysid=sysid, compid=1, home_lat_deg=HOME[0], home_lon_deg=HOME[1],
+                            home_alt_m=HOME[2], label=label)
+    for pos, vel, mode, seq, slot, armed, crashed, outside in states:
+        assert rec.record(rec.next_due_s, pos, vel, mode, seq, slot, armed, crashed, outside)
+    log = read_flight_log(rec.to_bytes())
+    pos, vel, mode, seq, slot, armed, crashed, outside = (np.array(c) for c in zip(*states))
+    assert len(log) == len(states) and log.sysid == sysid and log.label == f"a2g-isac emulator: {label}".rstrip(": ")
+    assert np.array_equal(log.t_s, np.rint(np.arange(len(states)) * period * 1e6) / 1e6)  # whole microseconds
+    assert np.array_equal(log.pos_m, pos) and np.array_equal(log.truth_pos_m, pos)  # SIM2: float64, exact
+    assert np.array_equal(log.vel_mps, vel.astype(np.float32))  # SIM2 velocity: float32
+    assert np.array_equal(log.mode, mode) and np.array_equal(log.seq, seq) and np.array_equal(log.beam_slot, slot)
+    assert np.array_equal(log.armed, armed) and np.array_equal(log.crashed, crashed)
+    assert np.array_equal(log.fence_breach, outside)
+    est = log.estimate_pos_m  # POS: degE7 (<= 0.56 cm north, less east) and float32 AMSL altitude
+    assert np.all(np.abs(est[:, :2] - pos[:, :2]) <= 0.0056)
+    assert np.all(np.abs(est[:, 2] - pos[:, 2]) <= 2.0 ** -24 * (HOME[2] + pos[:, 2]) + 1e-9)
+    assert log.origin == Origin(*HOME) and log.home == Origin(*HOME) and log.t_s.flags.writeable is False
 
 
 def test_a_long_log_grows_past_the_first_chunk_and_keeps_every_record():
@@ -95,34 +108,65 @@ def test_a_long_log_grows_past_the_first_chunk_and_keeps_every_record():
     assert len(log) == len(rec) == 10001
     assert np.allclose(log.pos_m[:, 0], 10.0 * log.t_s) and log.pos_m[-1, 2] == 20.0
     assert log.armed[0] == False and log.armed[-1] == True  # noqa: E712
-    assert "10001 records at 50 Hz" in repr(log)
+    assert "10001 truth samples at 50 Hz" in repr(log)
 
 
-def test_the_cap_stops_recording_and_says_so():
-    rec = FlightLogRecorder(0.02, max_records=5)
+def test_packing_is_incremental_and_the_bytes_are_the_same_as_packing_at_once():
+    a, b = flown(3.0), flown(3.0)
+    a.to_bytes()  # packs the first 151 records now, the rest later
+    while a.next_due_s <= 6.0 + 1e-9:
+        t = a.next_due_s
+        for r in (a, b):
+            r.record(t, (1.0, 2.0, 3.0), (0.0, 0.0, 0.0), 1, 7, 3, True)
+    assert a.to_bytes() == b.to_bytes() and a.to_bytes() is a.to_bytes()  # cached until something new
+
+
+def test_the_cap_stops_recording_and_the_log_says_what_was_dropped():
+    rec = FlightLogRecorder(0.02, max_records=5, home_lat_deg=HOME[0], home_lon_deg=HOME[1], home_alt_m=HOME[2])
     kept = [rec.record(rec.next_due_s, (0, 0, 0), (0, 0, 0), 0, 0, -1, False) for _ in range(8)]
     assert kept == [True] * 5 + [False] * 3 and rec.capped and rec.dropped == 3 and len(rec._buf) == 5
     log = read_flight_log(rec.to_bytes())
-    assert len(log) == 5 and log.capped and log.dropped == 3
+    assert len(log) == 5 and log.dropped_messages == 9  # DSF.Dp: POS, SIM2, A2GV of 3 grid points
+    assert "9 messages dropped" in repr(log)
     assert FlightLogRecorder(0.02).max_records == 360000  # 2 h at 50 Hz by default
 
 
-def test_truncated_and_foreign_data_raise_errors_that_say_what_is_wrong():
-    data = flown(1.0).to_bytes()
-    with pytest.raises(FlightLogError, match="shorter than the 80-byte header"):
-        read_flight_log(data[:40])
-    with pytest.raises(FlightLogError, match="shorter than the 80-byte header"):
-        read_flight_log(b"")
-    with pytest.raises(FlightLogError, match=r"expected b'A2GLOG'"):
-        read_flight_log(b"ULog\x01\x12" + data[6:])
-    with pytest.raises(FlightLogError, match="version 7"):
-        read_flight_log(data[:6] + (7).to_bytes(2, "little") + data[8:])
-    with pytest.raises(FlightLogError, match=r"truncated: the header says 51 records .* \(50 complete records\)"):
-        read_flight_log(data[:-10])
-    with pytest.raises(FlightLogError, match="trailing bytes"):
-        read_flight_log(data + b"\x00")
-    assert isinstance(FlightLogError("x"), ValueError)
-    assert len(read_flight_log(data[:-10], allow_truncated=True)) == 50
+def test_modes_arming_and_parameter_changes_are_written_where_they_change():
+    rec = flown(1.0, params=[("SIM_START_T", 0.0, 0.0)])
+    rec.param(1.0, "SIM_START_T", 12.5, 0.0)
+    lt = read_dataflash(rec.to_bytes(), ["MODE", "ARM", "PARM", "ORGN", "MSG"])
+    assert lt["MODE"]["TimeUS"].tolist() == [0] and lt["MODE"]["Mode"].tolist() == [5]  # hold: LOITER, no change
+    assert lt["ARM"]["TimeUS"].tolist() == [0, 520_000] and lt["ARM"]["ArmState"].tolist() == [0, 1]
+    assert lt["ARM"]["Method"].tolist() == [100, 1]  # the state at the log's start, then a MAVLink arming
+    assert list(lt["PARM"]["Name"]) == ["MAV_SYS_ID", "SIM_START_T", "SIM_START_T"]
+    assert lt["PARM"]["Value"].tolist() == [1.0, 0.0, 12.5] and lt["PARM"]["TimeUS"].tolist()[-1] == 1_000_000
+    assert lt["ORGN"]["Type"].tolist() == [0, 1] and lt["ORGN"]["Lat"].tolist() == [HOME[0]] * 2
+    assert list(lt["MSG"]["Message"]) == ["a2g-isac emulator: alice",
+                                          "MODE.Mode: ArduCopter mode number; MODE.ModeNum: PX4's nav_state"]
+
+
+def test_an_emulator_log_read_relative_to_another_origin_goes_through_geodetic_coordinates():
+    rec = flown(10.0)
+    own = read_flight_log(rec.to_bytes())
+    same = read_flight_log(rec.to_bytes(), origin=Origin(*HOME))
+    assert np.array_equal(own.pos_m, same.pos_m)  # the log's home: its own frame, as recorded
+    other = Origin(HOME[0] + 1e-4, HOME[1] - 2e-4, 580.0)  # 11 m south... of it, 18 m east, 4 m lower
+    moved = read_flight_log(rec.to_bytes(), origin=other)
+    assert moved.origin == other
+    e, n, u = geodetic2enu(HOME[0], HOME[1], HOME[2], other)  # where home is in the other frame
+    assert np.allclose(moved.pos_m[0], (e, n, u), atol=1e-6)
+    d = moved.pos_m - own.pos_m
+    assert np.allclose(d, d[0], atol=0.01)  # a shift (100 m of flight: rotation and curvature below 1 cm)
+    assert np.allclose(moved.estimate_pos_m, moved.truth_pos_m, atol=0.01)
+
+
+def test_a_log_without_home_has_no_estimate_and_refuses_another_origin():
+    rec = FlightLogRecorder(0.02)
+    rec.record(0.0, (1.0, 2.0, 3.0), (0.0, 0.0, 0.0), 0, 0, -1, False)
+    log = read_flight_log(rec.to_bytes())
+    assert log.origin is None and log.estimate_pos_m is None and np.array_equal(log.pos_m, [[1.0, 2.0, 3.0]])
+    with pytest.raises(FlightLogError, match="no ORGN"):
+        read_flight_log(rec.to_bytes(), origin=Origin(*HOME))
 
 
 def test_bad_inputs_are_refused_with_the_allowed_range():
@@ -132,6 +176,8 @@ def test_bad_inputs_are_refused_with_the_allowed_range():
     with pytest.raises(ValueError, match="mode 300"):
         rec.record(0.0, (0, 0, 0), (0, 0, 0), 300, 0, -1, False)
     assert rec.next_due_s == 0.0  # the refused call did not consume the grid point
+    with pytest.raises(ValueError, match="label"):
+        FlightLogRecorder(label="x" * 60)
 
 
 def test_track_and_window_feed_verify():
@@ -140,26 +186,103 @@ def test_track_and_window_feed_verify():
     assert len(tr) == len(log) and np.array_equal(tr.enu_m, log.pos_m) and tr.vel_mps.dtype == float
     w = log.window(2.0, 3.0)
     assert w.t_s[0] == pytest.approx(2.0) and w.t_s[-1] == pytest.approx(3.0) and len(w) == 51
-    assert w.sysid == log.sysid and w.label == "alice"
+    assert w.sysid == log.sysid and w.label == log.label and len(w.estimate_pos_m) == 51
+    assert log.slot_at([0.0, 1.25, 100.0]).tolist() == [-1, 2, 20]  # the latest row at or before; the last after
 
 
-def test_the_documented_layout_reads_with_plain_numpy():
-    # written from the table in docs/flight-log.md, independently of the module's dtypes
-    header = np.dtype({"names": ["magic", "version", "header_size", "record_size", "sysid", "count", "period_s",
-                                 "home_lat_deg"],
-                       "formats": ["S6", "<u2", "<u2", "<u2", "u1", "<u4", "<f8", "<f8"],
-                       "offsets": [0, 6, 8, 10, 12, 24, 16, 32], "itemsize": 80})
-    record = np.dtype({"names": ["t_s", "pos_m", "vel_mps", "seq", "beam_slot", "mode", "flags"],
-                       "formats": ["<f8", ("<f8", 3), ("<f4", 3), "<u2", "<i2", "u1", "u1"],
-                       "offsets": [0, 8, 32, 44, 46, 48, 49], "itemsize": 52})
-    assert header.itemsize == HEADER_DTYPE.itemsize and record.itemsize == RECORD_DTYPE.itemsize
-    data = flown(2.0).to_bytes()
-    h = np.frombuffer(data, header, count=1)[0]
-    rec = np.frombuffer(data, record, count=int(h["count"]), offset=int(h["header_size"]))
-    log = read_flight_log(data)
-    assert h["magic"] == b"A2GLOG" and h["sysid"] == 1 and h["home_lat_deg"] == -35.363261
-    assert np.array_equal(rec["pos_m"], log.pos_m) and np.array_equal(rec["t_s"], log.t_s)
-    assert np.array_equal(rec["flags"] & 1, log.armed) and np.array_equal(rec["beam_slot"], log.beam_slot)
+# --- malformed input ---------------------------------------------------------------------------------
+def test_malformed_logs_raise_flight_log_errors_that_say_what_is_wrong():
+    data = flown(1.0).to_bytes()
+    for bad, what in [(b"", "empty"), (b"ULog\x01\x12" + data[6:], "not a DataFlash log"),
+                      (data[:500], "no SIM2 \\(true state\\) or POS"),
+                      (data[:89] + b"\xa3\x95\x80" + struct.pack("<BB4s16s64s", 7, 0, b"XXXX", b"", b"") + data[89:],
+                       "FMT of 'XXXX' \\(type 7\\) declares 0 bytes per message; its format '' needs 3")]:
+        with pytest.raises(FlightLogError, match=what):
+            read_flight_log(bad)
+    assert isinstance(FlightLogError("x"), ValueError)
+    log = read_flight_log(data[:-10])  # a cut-off tail: the complete messages are read
+    assert len(log) == len(read_flight_log(data)) and log.mode[-1] == log.mode[-2]
+    rec = flown(1.0)
+    back = rec.to_bytes()
+    t = np.rint(rec.records()["t_s"] * 1e6).astype(np.uint64)
+    i = back.index(struct.pack("<Q", int(t[10])), len(back) // 3)  # a SIM2/POS time set back
+    with pytest.raises(FlightLogError, match=r"TimeUS goes back"):
+        read_flight_log(back[:i] + struct.pack("<Q", 0) + back[i + 8:])
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(data=st.one_of(st.binary(max_size=600), st.binary(max_size=400).map(lambda b: b"\xa3\x95\x80" + b)))
+def test_random_bytes_give_a_flight_log_error_and_nothing_else(data):
+    try:
+        read_flight_log(data)
+    except FlightLogError:
+        pass
+
+
+@pytest.fixture(scope="module")
+def short_log():
+    return flown(1.0).to_bytes()
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
+                                                                  HealthCheck.too_slow])
+@given(edits=st.lists(st.tuples(st.floats(0, 1, exclude_max=True), st.integers(0, 255)), min_size=1, max_size=8),
+       cut=st.floats(0.05, 1.0))
+def test_a_corrupted_emulator_log_reads_or_fails_with_a_flight_log_error(short_log, edits, cut):
+    data = bytearray(short_log[:max(3, int(len(short_log) * cut))])
+    for where, value in edits:
+        data[int(where * len(data))] = value
+    try:
+        log = read_flight_log(bytes(data))
+    except FlightLogError:
+        return
+    assert len(log.t_s) == len(log.pos_m) == len(log.mode) == len(log.armed)
+
+
+# --- what users see: tools and docs ------------------------------------------------------------------------
+def test_mavlogdump_prints_the_emulator_log(tmp_path):
+    rec = flown(2.0)
+    path = tmp_path / "flightlog-alice.BIN"
+    path.write_bytes(rec.to_bytes())
+    tool = Path(sys.executable).parent / "mavlogdump.py"
+    if not tool.exists():
+        pytest.skip(f"pymavlink's mavlogdump.py is not installed next to {sys.executable}")
+    out = subprocess.run([sys.executable, str(tool), "--types", "POS", str(path)], capture_output=True, text=True,
+                         timeout=60, check=True).stdout
+    lines = [ln for ln in out.splitlines() if " POS {" in ln]
+    assert len(lines) == len(rec) == 101
+    assert "Lat : -35.363261, Lng : 149.16523, Alt : 584.0" in lines[0]
+    verbose = subprocess.run([sys.executable, str(tool), "--types", "SIM2", "--verbose", str(path)],
+                             capture_output=True, text=True, timeout=60, check=True).stdout
+    assert "PN" in verbose and "m/s" in verbose  # units from FMTU
+
+
+def test_every_message_we_write_is_documented_with_its_columns():
+    doc = (ROOT / "docs" / "flight-log.md").read_text()
+    for f in {f.name: f for f in VEHICLE_FORMATS + PAYLOAD_FORMATS}.values():
+        row = next((ln for ln in doc.splitlines() if ln.startswith(f"| `{f.name}` |")), None)
+        assert row is not None, f"docs/flight-log.md has no row for {f.name}"
+        for col in f.columns:
+            assert f"`{col}`" in row, f"docs/flight-log.md: {f.name} row lacks column {col}"
+
+
+# --- the vehicle's logs: one per arming, ArduPilot's mode numbers ------------------------------------------
+def test_each_arming_starts_a_log_that_begins_armed_in_the_vehicle_s_mode_numbers():
+    from mavlink_bridge.mission_protocol import Output  # noqa: F401  (the vehicle needs the bridge)
+    from sim.vehicle import Vehicle, VehicleConfig
+
+    for autopilot, mode, num in (("px4", 5, 4), ("ardupilot", 5, 5)):  # AUTO.LOITER = LOITER, nav_state 4
+        v = Vehicle(VehicleConfig(sysid=3, autopilot=autopilot, start_enu_m=(0, 0, 10)), M)
+        v.tick(1.0, 1.0)
+        assert v._cmd_arm([1, 0, 0, 0, 0, 0, 0], []) == M.MAV_RESULT_ACCEPTED
+        v.tick(2.0, 2.0)
+        (_, _, boot), (_, _, armed) = v.logs()
+        b = read_dataflash(boot, ["ARM", "MODE"])
+        a = read_dataflash(armed, ["ARM", "MODE"])
+        assert b["ARM"]["ArmState"].tolist() == [0] and a["ARM"]["ArmState"].tolist() == [1]
+        assert a["ARM"]["TimeUS"][0] == 1_000_000 and a["ARM"]["Method"].tolist() == [1]
+        assert (a["MODE"]["Mode"][0], a["MODE"]["ModeNum"][0]) == (mode, num)
+        assert read_flight_log(armed).armed.all() and read_flight_log(armed).sysid == 3
 
 
 # --- the log protocol: pure helpers and the server alone ---------------------------------------------
@@ -305,7 +428,7 @@ class Pair:
 
 @pytest.fixture(scope="module")
 def log_bytes():
-    return flown(60.0).to_bytes()  # 3,001 records, 156 kB: 1,735 LOG_DATA
+    return flown(60.0).to_bytes()  # 3,001 records, 312 kB: 3,463 LOG_DATA
 
 
 def test_a_multi_kilobyte_log_downloads_byte_exact_and_reads_back(log_bytes):
@@ -319,7 +442,7 @@ def test_a_multi_kilobyte_log_downloads_byte_exact_and_reads_back(log_bytes):
     assert pair.stats["log_data"] == math.ceil(len(log_bytes) / LOG_DATA_BYTES)
     assert srv._logs is None  # LOG_REQUEST_END ended the session
     log = read_flight_log(out.data)
-    assert len(log) == 3001 and log.label == "alice" and log.t_s[-1] == pytest.approx(60.0)
+    assert len(log) == 3001 and log.label == "a2g-isac emulator: alice" and log.t_s[-1] == pytest.approx(60.0)
 
 
 def test_twenty_percent_of_log_data_dropped_still_arrives_byte_exact(log_bytes):

@@ -85,7 +85,7 @@ def test_offboard_run_passes_from_the_onboard_logs_with_a_fifth_of_the_setpoints
         assert abs(rep["timesync"][u]["error_s"]) < 0.010
         from sim.flightlog import read_flight_log
 
-        flog = read_flight_log((out / f"flightlog-{u}.bin").read_bytes())  # the log since arming, 50 Hz
+        flog = read_flight_log((out / f"flightlog-{u}.BIN").read_bytes())  # the log since arming, 50 Hz
         assert flog.period_s == 0.02 and float(np.max(np.diff(flog.t_s))) <= 0.021 and flog.armed.all()
         assert len(flog) >= 10.0 / 0.02  # covers at least the T = 10 s flight
     assert "TIMESYNC alice: offset" in r.stdout
