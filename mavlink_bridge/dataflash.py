@@ -240,7 +240,7 @@ def pack(fmt: Format, *columns) -> np.ndarray:
             bad = ~np.isfinite(v)
             if bad.any():
                 i = int(np.flatnonzero(bad)[0])
-                raise DataFlashError(f"{fmt.name}.{name}: {a[i]!r} (row {i}) is not finite (an integer field)")
+                raise DataFlashError(f"{fmt.name}.{name}: {a[i].item()!r} (row {i}) is not finite (an integer field)")
             v = np.rint(v)
         else:
             v = a
@@ -248,7 +248,7 @@ def pack(fmt: Format, *columns) -> np.ndarray:
         bad = (v < lo) | (v > hi)
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
-            raise DataFlashError(f"{fmt.name}.{name}: {a[i]!r} (row {i}) out of range for format {kind!r}")
+            raise DataFlashError(f"{fmt.name}.{name}: {a[i].item()!r} (row {i}) out of range for format {kind!r}")
         out[name] = v.astype(out.dtype[name])
     return out
 
