@@ -173,7 +173,8 @@ class DataFlashWriter:
                 raise DataFlashError(f"{f.name}: duplicate message name or type id {f.type_id}")
             self._formats[f.name] = f
             self._chunks.append(HEAD + bytes([FMT_TYPE]) + _FMT_STRUCT.pack(
-                f.type_id, f.length, f.name.encode("ascii"), f.fmt.encode("ascii"), ",".join(f.columns).encode("ascii")))
+                f.type_id, f.length, f.name.encode("ascii"), f.fmt.encode("ascii"),
+                ",".join(f.columns).encode("ascii")))
         self._structs = {n: f.struct for n, f in self._formats.items()}
         self._heads = {n: HEAD + bytes([f.type_id]) for n, f in self._formats.items()}
         self.count = 0  # data messages written (FMT not counted)

@@ -60,7 +60,8 @@ class BeamLog:
 
     def shifted(self, offset_s: float) -> "BeamLog":
         """The same log with every time moved by ``offset_s`` (onto another vehicle's clock, as fly does)."""
-        return dataclasses.replace(self, switch_s=readonly(self.switch_s + offset_s), t0_s=readonly(self.t0_s + offset_s),
+        return dataclasses.replace(self, switch_s=readonly(self.switch_s + offset_s),
+                                   t0_s=readonly(self.t0_s + offset_s),
                                    clock_s=readonly(self.clock_s + offset_s))
 
 

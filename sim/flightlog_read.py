@@ -108,7 +108,8 @@ def read_flight_log(data: bytes, origin: Origin | None = None) -> FlightLog:
     sysid = _sysid(lt)
     dsf = _numeric(lt, "DSF", ("Dp",))
     dropped = int(np.nanmax(dsf["Dp"])) if dsf is not None and np.isfinite(np.nanmax(dsf["Dp"])) else 0
-    return FlightLog(t_s=readonly(t), pos_m=readonly(pos), vel_mps=readonly(vel), **{k: readonly(v) for k, v in cols.items()},
+    return FlightLog(t_s=readonly(t), pos_m=readonly(pos), vel_mps=readonly(vel),
+                     **{k: readonly(v) for k, v in cols.items()},
                      truth_pos_m=readonly(truth) if truth is not None else None,
                      estimate_pos_m=readonly(est) if est is not None else None,
                      source="truth" if truth is not None else "estimate",

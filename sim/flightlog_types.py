@@ -1,4 +1,4 @@
-"""What an onboard flight log says, as read back: :class:`FlightLog` (frozen, numpy columns) and :class:`FlightLogError`.
+"""An onboard flight log as read back: :class:`FlightLog` (frozen, numpy columns) and :class:`FlightLogError`.
 
 One type for every vehicle's log -- our emulator's and ArduPilot's DataFlash logs alike
 (:func:`sim.flightlog.read_flight_log` builds it; docs/flight-log.md).  Units: seconds

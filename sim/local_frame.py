@@ -119,7 +119,8 @@ class LocalFrame:
         theta = np.minimum(s / self.radius_m, math.pi)
         rho = self.radius_m * np.sin(theta)
         with np.errstate(invalid="ignore", divide="ignore"):
-            ue, un = np.where(s > 0, e_m / np.where(s > 0, s, 1.0), 0.0), np.where(s > 0, n_m / np.where(s > 0, s, 1.0), 0.0)
+            safe = np.where(s > 0, s, 1.0)
+            ue, un = np.where(s > 0, e_m / safe, 0.0), np.where(s > 0, n_m / safe, 0.0)
         e1, n1, u1 = ue * rho, un * rho, self.radius_m * (np.cos(theta) - 1.0)
         sp, cp, sl, cl = self._sp, self._cp, self._sl, self._cl
         x = self._p0[0] - sl * e1 - sp * cl * n1 + cp * cl * u1

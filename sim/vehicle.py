@@ -75,7 +75,8 @@ import numpy as np
 from . import multirotor as mr
 from .kinematics import FlightState, Limits, Route, fast_replace, step
 from .local_frame import LocalFrame
-from .modes import CONVENTIONS, HOLD, LOG_FAILSAFE_HOLD, LOG_FENCE_HOLD, LOG_MODE_CODES, MISSION, OFFBOARD, dataflash_mode
+from .modes import (CONVENTIONS, HOLD, LOG_FAILSAFE_HOLD, LOG_FENCE_HOLD, LOG_MODE_CODES, MISSION, OFFBOARD,
+                    dataflash_mode)
 from .params import ParamServer, param_name
 from .vehicle_commands import ARM_FORCE_MAGIC, CommandsMixin
 from .vehicle_messages import STREAMABLE, MessagesMixin, TelemetryBudget, _Stream, clamp_interval

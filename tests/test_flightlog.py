@@ -4,7 +4,6 @@ pair through real codecs over lossy, duplicating, reordering links, and one loop
 logs through the same reader: tests/test_flightlog_ardupilot.py."""
 
 import math
-import os
 import random
 import select
 import socket
@@ -268,17 +267,22 @@ def test_every_message_we_write_is_documented_with_its_columns():
 
 # --- the vehicle's logs: one per arming, ArduPilot's mode numbers ------------------------------------------
 def test_each_arming_starts_a_log_that_begins_armed_in_the_vehicle_s_mode_numbers():
-    from mavlink_bridge.mission_protocol import Output  # noqa: F401  (the vehicle needs the bridge)
     from sim.vehicle import Vehicle, VehicleConfig
 
     for autopilot, mode, num in (("px4", 5, 4), ("ardupilot", 5, 5)):  # AUTO.LOITER = LOITER, nav_state 4
         v = Vehicle(VehicleConfig(sysid=3, autopilot=autopilot, start_enu_m=(0, 0, 10)), M)
         v.tick(1.0, 1.0)
         assert v._cmd_arm([1, 0, 0, 0, 0, 0, 0], []) == M.MAV_RESULT_ACCEPTED
+        v.tick(1.5, 1.5)
+        (ps,) = dialect.parse(dialect.codec(3, 1), dialect.pack(dialect.codec(*GCS), M.MAVLink_param_set_message(
+            3, 1, b"SIM_START_T", 12.5, M.MAV_PARAM_TYPE_REAL32)))
+        v.receive(ps, 1.5, 1.5)
         v.tick(2.0, 2.0)
         (_, _, boot), (_, _, armed) = v.logs()
         b = read_dataflash(boot, ["ARM", "MODE"])
-        a = read_dataflash(armed, ["ARM", "MODE"])
+        a = read_dataflash(armed, ["ARM", "MODE", "PARM"])
+        start = a["PARM"]["Name"] == "SIM_START_T"
+        assert a["PARM"]["Value"][start].tolist() == [0.0, 12.5] and a["PARM"]["TimeUS"][start][-1] == 1_500_000
         assert b["ARM"]["ArmState"].tolist() == [0] and a["ARM"]["ArmState"].tolist() == [1]
         assert a["ARM"]["TimeUS"][0] == 1_000_000 and a["ARM"]["Method"].tolist() == [1]
         assert (a["MODE"]["Mode"][0], a["MODE"]["ModeNum"][0]) == (mode, num)

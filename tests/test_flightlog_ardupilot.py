@@ -115,7 +115,8 @@ def test_arming_and_the_fence_breach_come_from_arm_and_err(log, raw):
     first = log.t_s[np.argmax(log.fence_breach)]
     assert log.fence_breach.any() and breach <= first < breach + log.period_s + 1e-6 and not log.crashed.any()
     no_crash, fence = safety_checks(log, "alice", t0_s=40.0)
-    assert no_crash.passed and not fence.passed and "GEOFENCE: alice breached its geofence at t = 75.49 s" in fence.detail
+    assert no_crash.passed and not fence.passed
+    assert "GEOFENCE: alice breached its geofence at t = 75.49 s" in fence.detail
 
 
 def test_logs_of_other_ardupilot_vehicles_are_refused_by_name(data):
