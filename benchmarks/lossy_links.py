@@ -181,7 +181,7 @@ class SimVehicle:
         ms = MissionServer(sysid, 1, home_at_seq0=home_at_seq0, timeouts=timeouts)
         ms.set_home(int(round(scenario.origin_lat_deg * 1e7)), int(round(scenario.origin_lon_deg * 1e7)),
                     scenario.origin_alt_m)
-        ts = BeamTableServer(sysid, 1, timeouts=timeouts)
+        ts = BeamTableServer(sysid, 191, timeouts=timeouts)
         self.vehicle = Vehicle(cfg, dialect.load(), mission_server=ms, table_server=ts, sim_now=0.0,
                                wall_now=time.monotonic())
         self.stop = threading.Event()

@@ -24,7 +24,7 @@ It follows PX4's offboard rules (and ArduPilot's GUIDED ones):
    streaming on; a DENIED ack ends the operation (DENIED);
 3. **stream** the reference until the vehicle clock reaches ``t0 + duration + tail_s``
    (the reference continues as a hover at the end point after T);
-4. **hold**: DO_SET_MODE to AUTO.LOITER (PX4: 4 / 3) or LOITER (ArduPilot: 5), streaming
+4. **hold**: DO_SET_MODE to AUTO.LOITER (PX4: 4 / 3) or GUIDED (ArduPilot: 4, it holds the last setpoint), streaming
    the end state until the ack; then SUCCESS.
 
 Every setpoint is computed when it is sent, for the vehicle time ``clock.vehicle_s(now)``
@@ -61,6 +61,7 @@ from . import dialect
 from .command import CommandClient
 from .geodesy import Origin, enu_to_global, global_to_enu
 from .mission_protocol import NOTHING, Outcome, Output, Result, Timeouts
+from .timesync import ClockTracker
 
 __all__ = ["POSITION_IGNORE", "VELOCITY_IGNORE", "ACCELERATION_IGNORE", "FORCE_SET", "YAW_IGNORE", "YAW_RATE_IGNORE",
            "TYPE_MASK_PVA", "TYPE_MASK_PVA_YAW", "enu_to_ned", "ned_to_enu", "setpoint_local_ned",
@@ -215,10 +216,11 @@ def offboard_mode(autopilot: str = "generic") -> tuple[tuple[float, float, float
 
 
 def hold_mode(autopilot: str = "generic") -> tuple[tuple[float, float, float], int]:
-    """(DO_SET_MODE params 1-3, heartbeat custom_mode) of AUTO.LOITER (PX4/generic) or LOITER (ArduPilot)."""
+    """(DO_SET_MODE params 1-3, heartbeat custom_mode) of AUTO.LOITER (PX4/generic) or GUIDED (ArduPilot: it holds
+    the last setpoint; LOITER would follow the RC sticks, and SITL's default RC input lands the copter)."""
     flag = float(_m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
     if _check_autopilot(autopilot) == "ardupilot":
-        return (flag, float(ARDUPILOT_LOITER), 0.0), ARDUPILOT_LOITER
+        return (flag, float(ARDUPILOT_GUIDED), 0.0), ARDUPILOT_GUIDED
     return (flag, float(PX4_AUTO), float(PX4_AUTO_LOITER)), (PX4_AUTO << 16) | (PX4_AUTO_LOITER << 24)
 
 
@@ -240,6 +242,9 @@ class StreamReport:
     offboard_acked_s: float
     hold_acked_s: float
     left_offboard: tuple  # ((vehicle time, custom_mode), ...): heartbeats showing another mode while streaming
+    clock_resyncs: int = 0  # TIMESYNC replies taken during the stream (resync_s)
+    clock_max_step_s: float = 0.0  # largest correction they made to the vehicle time of "now"
+    clock_rate: float = math.nan  # vehicle seconds per GCS second at the end
 
     @property
     def failsafe(self) -> bool:
@@ -270,7 +275,7 @@ class OffboardStreamer:
                  autopilot: str = "generic", frame: str = "local_ned", origin: Origin | None = None,
                  drop_fraction: float = 0.0, seed: int = 0, cut_at_s: float | None = None,
                  cut_for_s: float = math.inf, timeouts: Timeouts = Timeouts(), yaw: float | None = None,
-                 lead_s: float | None = None):
+                 lead_s: float | None = None, to_local=None, resync_s: float | None = None):
         if not (rate_hz > 0 and max_wall_hz > 0):
             raise ValueError(f"rate_hz / max_wall_hz: got {rate_hz} / {max_wall_hz}; allowed: > 0")
         if not 0.0 <= drop_fraction < 1.0:
@@ -280,9 +285,13 @@ class OffboardStreamer:
         if prestream_s < 0 or tail_s < 0:
             raise ValueError("prestream_s and tail_s must be >= 0")
         self.reference = reference
+        self.to_local = to_local  # mission ENU -> the vehicle's local frame (its own origin), or None: the same
         self.target = (int(target[0]), int(target[1]))
         self.t0_s = float(t0_s)
         self.clock = clock
+        # resync_s: keep the clock map current with TIMESYNC during the stream (a vehicle clock that drifts, a SITL
+        # that runs slower than its speedup on a busy machine); None: the map TIMESYNC gave before the stream
+        self.tracker = None if resync_s is None else ClockTracker(clock, interval_s=float(resync_s))
         self.duration_s = float(duration_s if duration_s is not None else reference.duration_s)
         self.autopilot = _check_autopilot(autopilot)
         self.frame, self.origin, self.yaw = frame, origin, yaw
@@ -339,6 +348,11 @@ class OffboardStreamer:
         if (msg.get_srcSystem(), msg.get_srcComponent()) != self.target:
             return NOTHING
         kind = msg.get_type()
+        if kind == "TIMESYNC" and self.tracker is not None:
+            if self.tracker.receive(msg, now):
+                self.clock = self.tracker.clock
+                self.heard = True
+            return NOTHING
         if kind == "HEARTBEAT":
             self.heard = True
             if self.phase == "stream" and int(msg.custom_mode) != self._offboard_custom:
@@ -365,6 +379,10 @@ class OffboardStreamer:
             if out.done is not None:
                 res = self._command_done(out.done, now)
                 return Output(send=tuple(send) + res.send, done=res.done, handled=True)
+        if self.tracker is not None:
+            req = self.tracker.request(now)
+            if req is not None:
+                send.append(req)
         tv = self.clock.vehicle_s(now)
         if self.phase == "prestream" and tv >= self._stream_from_s + self.prestream_s and self._counts["sent"] >= 3:
             self.phase = "switch"
@@ -390,6 +408,8 @@ class OffboardStreamer:
     # --- internals ------------------------------------------------------------------------------
     def _set_deadline(self) -> None:
         d = [self._next_send]
+        if self.tracker is not None:
+            d.append(self.tracker.deadline)
         if self._cmd is not None and self._cmd.deadline is not None:
             d.append(self._cmd.deadline)
         self.deadline = min(d)
@@ -407,6 +427,8 @@ class OffboardStreamer:
             return None
         pos, vel, acc = (x[0] for x in self.reference.sample(t + self.lead_s))
         ms = int(round(tv * 1000.0))
+        if self.to_local is not None and self.frame == "local_ned":
+            pos = self.to_local(pos)
         if self.frame == "global_int":
             msg = setpoint_global_int(self._m, self.target, ms, pos, vel, acc, self.origin, yaw=self.yaw)
         else:
@@ -454,4 +476,6 @@ class OffboardStreamer:
     def report(self) -> StreamReport:
         return StreamReport(self.target, self.phase, self._counts["sent"], self._counts["dropped"], self._counts["cut"],
                             self.wall_hz / self.clock.rate, self.wall_hz, self._first_s, self._last_s, self._max_gap_s,
-                            self._max_gap_wall_s, self._acked["offboard"], self._acked["hold"], tuple(self._left))
+                            self._max_gap_wall_s, self._acked["offboard"], self._acked["hold"], tuple(self._left),
+                            0 if self.tracker is None else self.tracker.samples,
+                            0.0 if self.tracker is None else self.tracker.max_step_s, self.clock.rate)

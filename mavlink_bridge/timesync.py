@@ -26,10 +26,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from . import dialect
 from .mission_protocol import NOTHING, Outcome, Output, Result, Timeouts
 
-__all__ = ["ClockMap", "TimesyncSample", "TimesyncResult", "TimesyncOp"]
+__all__ = ["ClockMap", "TimesyncSample", "TimesyncResult", "TimesyncOp", "ClockTracker"]
 
 
 @dataclass(frozen=True)
@@ -171,3 +173,71 @@ class TimesyncOp:
                                    f"offset {best.offset_s:.6f} s, rtt {1e3 * best.rtt_s:.3f} ms, "
                                    f"{len(self._samples)}/{self.n} replies", heard=True, target=self.target)
         return Output(done=self.outcome, handled=True)
+
+
+class ClockTracker:
+    """Keeps a :class:`ClockMap` current during a long operation (a setpoint stream of a minute or more).
+
+    A vehicle's clock does not run at exactly the rate the GCS assumes: a real autopilot's crystal
+    drifts by ppm, and a SITL asked to run ``--speedup 4`` runs slower whenever its machine is busy.
+    The tracker sends a TIMESYNC request every ``interval_s`` (GCS seconds; :meth:`request`), takes
+    each reply (:meth:`receive`) as a sample ``vehicle = offset + rate * midpoint`` and refits offset
+    and rate by least squares over the last ``window`` samples whose round trip is within 1.5 x the
+    best one + 1 ms (NTP's rule: short round trips carry the truth).  With fewer than 3 good samples
+    it only shifts the offset.  ``max_step_s``: the largest jump an update made in the vehicle time
+    of "now" (a measure of how wrong the map had become); ``samples``: replies used.
+    """
+
+    def __init__(self, clock: ClockMap, *, interval_s: float = 0.5, window: int = 40, rate_tolerance: float = 0.3):
+        self.clock = clock
+        self.nominal_rate = float(clock.rate)
+        self.interval_s, self.window, self.rate_tolerance = float(interval_s), int(window), float(rate_tolerance)
+        self._sent: dict[int, float] = {}
+        self._samples: list[tuple[float, float, float]] = []  # (midpoint gcs s, vehicle s, rtt s)
+        self._next = -math.inf
+        self.samples = 0
+        self.max_step_s = 0.0
+        self._m = dialect.load()
+
+    @property
+    def deadline(self) -> float:
+        return self._next
+
+    def request(self, now: float):
+        """A TIMESYNC request if one is due (else None)."""
+        if now < self._next:
+            return None
+        self._next = now + self.interval_s
+        ts1 = int(round(now * 1e9))
+        while ts1 in self._sent:
+            ts1 += 1
+        self._sent[ts1] = now
+        if len(self._sent) > 64:  # replies that never came
+            for k in sorted(self._sent)[:-32]:
+                del self._sent[k]
+        return self._m.MAVLink_timesync_message(0, ts1)
+
+    def receive(self, msg, now: float) -> bool:
+        """Take a TIMESYNC reply (tc1 != 0) to one of our requests; True if it updated the clock."""
+        if msg.get_type() != "TIMESYNC" or int(msg.tc1) == 0:
+            return False
+        sent = self._sent.pop(int(msg.ts1), None)
+        if sent is None:
+            return False
+        self._samples = (self._samples + [(0.5 * (sent + now), int(msg.tc1) / 1e9, now - sent)])[-self.window:]
+        self.samples += 1
+        self._refit(now)
+        return True
+
+    def _refit(self, now: float) -> None:
+        s = np.array(self._samples)
+        good = s[s[:, 2] <= 1.5 * s[:, 2].min() + 1e-3]
+        rate = self.clock.rate
+        if len(good) >= 3 and np.ptp(good[:, 0]) > 1e-3:
+            b, a = np.polyfit(good[:, 0], good[:, 1], 1)
+            if abs(b / self.nominal_rate - 1.0) <= self.rate_tolerance:
+                rate = float(b)
+        offset = float(np.median(good[:, 1] - rate * good[:, 0]))
+        new = ClockMap(offset, rate)
+        self.max_step_s = max(self.max_step_s, abs(new.vehicle_s(now) - self.clock.vehicle_s(now)))
+        self.clock = new

@@ -35,19 +35,39 @@ __all__ = ["plan_targets", "VehicleTarget", "Payload", "VehicleReport", "UploadR
            "verify_downloads", "open_links", "upload_jobs", "check_plan_targets"]
 
 
+PAYLOAD_COMPID = 191  # MAV_COMP_ID_ONBOARD_COMPUTER: the component that owns the antenna array and its table
+PAYLOAD_SUFFIX = "/payload"  # link name of a payload reached on its own link: "<uav link>/payload"
+
+
 @dataclass(frozen=True)
 class VehicleTarget:
-    """Where one UAV is: ``name`` ("alice"/"jack"), connection string, ids, seq-0 convention."""
+    """Where one UAV is: ``name`` ("alice"/"jack"), the autopilot's connection string and ids, the seq-0
+    convention, and its payload component (DESIGN "Topology of a real UAV"): ``payload_compid`` (191), reached
+    on its own link ``payload_connection`` or, when that is None, on the autopilot's link (our emulator, or a
+    companion computer's router).  ``autopilot``: the profile the HEARTBEAT named (:mod:`.autopilots`)."""
 
     name: str
     connection: str
     sysid: int
     compid: int = 1
     home_at_seq0: bool = False
+    payload_connection: str | None = None
+    payload_compid: int = PAYLOAD_COMPID
+    autopilot: str = "generic"
 
     @property
     def label(self) -> str:
         return f"{self.name.capitalize()} (sysid {self.sysid})"
+
+    @property
+    def payload_label(self) -> str:
+        return f"{self.name.capitalize()}'s payload (sysid {self.sysid}, component {self.payload_compid})"
+
+    @property
+    def profile(self):
+        from .autopilots import profile_for
+
+        return profile_for(self.autopilot)
 
 
 @dataclass(frozen=True)
@@ -182,9 +202,10 @@ def _state_after_failure(results, upload: bool, expected: int) -> str:
 
 def verify_downloads(target: VehicleTarget, payload: Payload, mission_items, table_entries, table_crc: int,
                      plan_id: int | None = None) -> list[str]:
-    """Differences between what was uploaded and what came back (empty = verified)."""
+    """Differences between what was uploaded and what came back (empty = verified); the mission is compared
+    with what the target's autopilot stores for it (:meth:`.autopilots.AutopilotProfile.compare_mission`)."""
     out = []
-    diffs = compare_items(payload.mission, mission_items, skip_seq0=target.home_at_seq0)
+    diffs = target.profile.compare_mission(payload.mission, mission_items, skip_seq0=target.home_at_seq0)
     if diffs:
         out.append(f"{target.label}: mission verify: downloaded mission differs: " + "; ".join(diffs[:5])
                    + (f" (+{len(diffs) - 5} more)" if len(diffs) > 5 else ""))
@@ -221,12 +242,16 @@ def check_plan_targets(plan, targets) -> None:
 
 
 def open_links(targets, *, signing=None, name=lambda t: t.label) -> list[VehicleLink]:
-    """One :class:`VehicleLink` per target (signing link ids 0, 1, ...); closes what it opened on failure."""
+    """One :class:`VehicleLink` per target, and one more per payload on its own link (named
+    ``name(t) + PAYLOAD_SUFFIX``); signing link ids 0, 1, ...; closes what it opened on failure."""
     links = []
     try:
-        for i, t in enumerate(targets):
+        for t in targets:
             links.append(VehicleLink(name(t), t.connection, t.sysid, t.compid,
-                                     signing=None if signing is None else signing.with_link_id(i)))
+                                     signing=None if signing is None else signing.with_link_id(len(links))))
+            if t.payload_connection:
+                links.append(VehicleLink(name(t) + PAYLOAD_SUFFIX, t.payload_connection, t.sysid, t.payload_compid,
+                                         signing=None if signing is None else signing.with_link_id(len(links))))
     except BaseException:
         for link in links:  # do not leak the sockets already opened
             link.close()
@@ -234,29 +259,86 @@ def open_links(targets, *, signing=None, name=lambda t: t.label) -> list[Vehicle
     return links
 
 
+@dataclass(frozen=True)
+class VehicleJobs:
+    """One vehicle's operation factories: the autopilot's (fence parameters and items, mission; their
+    downloads) and the payload component's (the beam table; its download)."""
+
+    autopilot_upload: tuple
+    autopilot_verify: tuple
+    payload_upload: tuple
+    payload_verify: tuple
+
+    def queues(self, link: str, payload_link: str) -> dict:
+        """{link name: factories}.  A payload on the autopilot's own link (our emulator) gets its table before
+        the mission, which makes the staged table current (docs/mavlink.md, "Consistent pairs")."""
+        if payload_link == link:
+            return {link: list(self.payload_upload + self.autopilot_upload + self.autopilot_verify
+                               + self.payload_verify)}
+        return {link: list(self.autopilot_upload + self.autopilot_verify),
+                payload_link: list(self.payload_upload + self.payload_verify)}
+
+
 def upload_jobs(payload: Payload, target: VehicleTarget, *, timeouts: Timeouts = Timeouts(), upload: bool = True,
-                verify: bool = True) -> list:
-    """The operation factories of one vehicle: the fence (its altitude parameters and items, if the plan has
-    one), the table, the mission; then download fence, mission and table (verify; mission and table last)."""
+                verify: bool = True) -> VehicleJobs:
+    """The operation factories of one vehicle (:class:`VehicleJobs`): only common-dialect messages go to
+    the autopilot; the beam table goes to the payload component."""
     from .command import ParamSetOp
     from .items import MAV_MISSION_TYPE_FENCE
 
     tgt = (target.sysid, target.compid)
-    ops = []
+    ptgt = (target.sysid, target.payload_compid)
+    au, av, pu, pv = [], [], [], []
     if upload:
-        ops += [lambda name=name, value=value: ParamSetOp(name, value, tgt, timeouts=timeouts)
-                for name, value in payload.fence_params]
+        au += [lambda name=name, value=value: ParamSetOp(name, value, tgt, timeouts=timeouts)
+               for name, value in payload.fence_params]
         if payload.fence:
-            ops.append(lambda: upload_op(payload.fence, tgt, mission_type=MAV_MISSION_TYPE_FENCE, timeouts=timeouts))
-        # the table before the mission: the vehicle stages it, and the mission makes both current at once
-        ops += [lambda: table_upload_op(payload.table, tgt, timeouts=timeouts),
-                lambda: upload_op(payload.mission, tgt, timeouts=timeouts)]
+            au.append(lambda: upload_op(payload.fence, tgt, mission_type=MAV_MISSION_TYPE_FENCE, timeouts=timeouts))
+        au.append(lambda: upload_op(payload.mission, tgt, timeouts=timeouts))
+        pu.append(lambda: table_upload_op(payload.table, ptgt, timeouts=timeouts))
     if verify:
         if payload.fence:
-            ops.append(lambda: download_op(tgt, mission_type=MAV_MISSION_TYPE_FENCE, timeouts=timeouts))
-        ops += [lambda: download_op(tgt, timeouts=timeouts),
-                lambda: table_download_op(tgt, timeouts=timeouts)]
-    return ops
+            av.append(lambda: download_op(tgt, mission_type=MAV_MISSION_TYPE_FENCE, timeouts=timeouts))
+        av.append(lambda: download_op(tgt, timeouts=timeouts))
+        pv.append(lambda: table_download_op(ptgt, timeouts=timeouts))
+    return VehicleJobs(tuple(au), tuple(av), tuple(pu), tuple(pv))
+
+
+def _vehicle_report(t: VehicleTarget, p: Payload, jobs: VehicleJobs, results: dict, link: str, payload_link: str,
+                    upload: bool, verify: bool) -> VehicleReport:
+    """What one vehicle's queues did: errors of the first failed operation, else the read-back comparison."""
+    res: list[JobResult] = list(results.get(link, []))
+    if payload_link != link:
+        res += results.get(payload_link, [])
+    rep = VehicleReport(t, len(p.mission), len(p.table.entries), p.table.crc32, res, fence_items=len(p.fence),
+                        elapsed_s=sum(j.elapsed_s for j in res))
+    expected = len(jobs.autopilot_upload + jobs.autopilot_verify + jobs.payload_upload + jobs.payload_verify)
+    failed = [j.outcome for j in res if not j.outcome.ok]
+    by_op = {j.outcome.operation: j.outcome for j in res}
+    if failed:
+        o = failed[0]
+        who = t.payload_label if o.operation.startswith("beam table") else t.label
+        rep.errors.append(str(BeamTableError(who, o) if o.operation.startswith("beam table") else MissionError(who, o)))
+    elif len(res) < expected:  # a queue only stops on failure -- or at the overall deadline
+        rep.errors.append(f"{t.label}: only {len(res)} of {expected} operations ran")
+    elif verify:
+        dl_mission, dl_table = by_op["mission download"], by_op["beam table download"]
+        rep.downloaded_items = tuple(dl_mission.items)
+        meta = dl_table.meta
+        rep.downloaded_table = BeamTable(tuple(dl_table.items), p.table.n_slots, p.table.slot_s,
+                                         int(meta.get("mission_crc32", 0)), int(meta.get("plan_id", 0)))
+        rep.plan_id = rep.downloaded_table.plan_id
+        rep.mismatches = verify_downloads(t, p, dl_mission.items, dl_table.items, dl_table.checksum, rep.plan_id)
+        if p.fence:
+            dl_fence = by_op["fence download"]
+            rep.downloaded_fence = tuple(dl_fence.items)
+            diffs = compare_items(p.fence, dl_fence.items)
+            if diffs:
+                rep.mismatches.append(f"{t.label}: fence verify: downloaded fence differs: " + "; ".join(diffs[:5]))
+        rep.errors += rep.mismatches
+    if rep.errors:
+        rep.state = _state_after_failure(res, upload, expected)
+    return rep
 
 
 def upload_plan(plan, targets, *, signing=None, timeouts: Timeouts = Timeouts(), verify: bool = True,
@@ -300,54 +382,27 @@ def upload_plan(plan, targets, *, signing=None, timeouts: Timeouts = Timeouts(),
         names = {t.name: t.label for t in targets}
     else:
         names = {t.name: (t.name if t.name in gs.links else t.label) for t in targets}
-        unknown = [n for n in names.values() if n not in gs.links]
-        if unknown:
-            raise A2GError(f"upload_plan: the ground station has no link named {', '.join(unknown)}")
-    jobs = {names[t.name]: upload_jobs(payloads[t.name], t, timeouts=timeouts, upload=upload, verify=verify)
-            for t in targets}
+    pnames = {t.name: names[t.name] + PAYLOAD_SUFFIX if t.payload_connection else names[t.name] for t in targets}
+    unknown = [n for n in (*names.values(), *pnames.values()) if n not in gs.links]
+    if unknown:
+        raise A2GError(f"upload_plan: the ground station has no link named {', '.join(unknown)}")
+    jobs = {t.name: upload_jobs(payloads[t.name], t, timeouts=timeouts, upload=upload, verify=verify) for t in targets}
+    queues = {}
+    for t in targets:
+        queues.update(jobs[t.name].queues(names[t.name], pnames[t.name]))
     try:
         homes, no_home, silent = read_homes(gs, names, targets, Origin.from_scenario(plan.scenario),
                                             timeouts=timeouts, on_message=on_message)
         if silent:  # nothing goes to any vehicle while one of them cannot be reached: never half a pair
             return _unreachable(plan, targets, payloads, silent, raise_on_error)
         forced = check_plan_safe(plan, force=force, homes=homes, extra=no_home)
-        results = gs.run(jobs, progress=progress, on_result=on_result, attempts=attempts, on_message=on_message,
+        results = gs.run(queues, progress=progress, on_result=on_result, attempts=attempts, on_message=on_message,
                          deadline_s=deadline_s)
     finally:
         if own:
             gs.close()
-    reports = []
-    for t in targets:
-        p = payloads[t.name]
-        res: list[JobResult] = results[names[t.name]]
-        rep = VehicleReport(t, len(p.mission), len(p.table.entries), p.table.crc32, res, fence_items=len(p.fence),
-                            elapsed_s=sum(j.elapsed_s for j in res))
-        expected = len(jobs[names[t.name]])
-        if res and not res[-1].outcome.ok:
-            o = res[-1].outcome
-            err = (BeamTableError(t.label, o) if o.operation.startswith("beam table") else MissionError(t.label, o))
-            rep.errors.append(str(err))
-        elif len(res) < expected:  # a queue only stops on failure -- or at the overall deadline
-            rep.errors.append(f"{t.label}: only {len(res)} of {expected} operations ran")
-        elif verify:
-            dl_mission, dl_table = res[-2].outcome, res[-1].outcome
-            rep.downloaded_items = tuple(dl_mission.items)
-            meta = dl_table.meta
-            rep.downloaded_table = BeamTable(tuple(dl_table.items), p.table.n_slots, p.table.slot_s,
-                                             int(meta.get("mission_crc32", 0)), int(meta.get("plan_id", 0)))
-            rep.plan_id = rep.downloaded_table.plan_id
-            rep.mismatches = verify_downloads(t, p, dl_mission.items, dl_table.items, dl_table.checksum,
-                                              rep.plan_id)
-            if p.fence:
-                dl_fence = next(j.outcome for j in res if j.outcome.operation == "fence download")
-                rep.downloaded_fence = tuple(dl_fence.items)
-                diffs = compare_items(p.fence, dl_fence.items)
-                if diffs:
-                    rep.mismatches.append(f"{t.label}: fence verify: downloaded fence differs: " + "; ".join(diffs[:5]))
-            rep.errors += rep.mismatches
-        if rep.errors:
-            rep.state = _state_after_failure(res, upload, len(jobs[names[t.name]]))
-        reports.append(rep)
+    reports = [_vehicle_report(t, payloads[t.name], jobs[t.name], results, names[t.name], pnames[t.name], upload, verify)
+               for t in targets]
     if any(r.errors for r in reports):
         for r in reports:
             if not r.errors:

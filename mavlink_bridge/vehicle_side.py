@@ -52,12 +52,14 @@ class VehicleProtocols:
     def __init__(self, sysid: int, compid: int = 1, *, home_at_seq0: bool = False, timeouts: Timeouts = Timeouts(),
                  supported_commands=DEFAULT_MISSION_COMMANDS, max_speed_mps: float | None = None,
                  max_mission_items: int = 1000, max_table_entries: int = 4096, clear_allowed=None,
-                 log_provider=None):
+                 log_provider=None, table_compid: int | None = None):
         self.sysid, self.compid = int(sysid), int(compid)
         self.mission = MissionServer(sysid, compid, home_at_seq0=home_at_seq0, supported_commands=supported_commands,
                                      max_speed_mps=max_speed_mps, max_items=max_mission_items, timeouts=timeouts,
                                      clear_allowed=clear_allowed)
-        self.table = BeamTableServer(sysid, compid, max_entries=max_table_entries, timeouts=timeouts,
+        # the beam table belongs to the payload component (``table_compid``, e.g. 191) when one process plays both
+        self.table = BeamTableServer(sysid, compid if table_compid is None else table_compid, max_entries=max_table_entries,
+                                     timeouts=timeouts,
                                      clear_allowed=clear_allowed)
         self.log = None if log_provider is None else LogServer(sysid, compid, log_provider)
 

@@ -69,6 +69,12 @@ def register(sub) -> None:
     r.add_argument("--other-mode-cost", action=argparse.BooleanOptionalAction, default=True,
                    help="also fly the other control mode in the lockstep model and report what it costs (default on)")
     r.add_argument("--signing-key", metavar="FILE", help="sign the links to both vehicles with this key")
+    r.add_argument("--autopilot", default="emulator", choices=("emulator", "ardupilot"),
+                   help="emulator = our emulated vehicles (default); ardupilot = two ArduCopter SITL copters started "
+                        "here (their own binary: --sitl or $A2G_ARDUPILOT_SITL) plus two payload components; see "
+                        "docs/ardupilot.md")
+    r.add_argument("--sitl", metavar="PATH", help="the ArduCopter SITL binary (--autopilot ardupilot; default "
+                                                  "$A2G_ARDUPILOT_SITL)")
     r.set_defaults(func=cmd_run)
 
     f = sub.add_parser(
@@ -88,7 +94,11 @@ def register(sub) -> None:
     key.add_argument("--signing-key", metavar="FILE", help="sign with this 32-byte key (raw or 64 hex digits)")
     key.add_argument("--signing-passphrase", metavar="TEXT", help="sign with SHA-256(TEXT) as the key")
     f.add_argument("--home-at-seq0", action=argparse.BooleanOptionalAction, default=None,
-                   help="mission read-back convention (default: the plan's mavlink.home_at_seq0)")
+                   help="mission read-back convention (default: the plan's mavlink.home_at_seq0; ArduPilot always "
+                        "keeps home at seq 0)")
+    f.add_argument("--alice-payload", metavar="CONN", help="Alice's payload component (the beam table) on its own "
+                   "link, e.g. udpin:127.0.0.1:14600 (default: on Alice's link, through a router or our emulator)")
+    f.add_argument("--jack-payload", metavar="CONN", help="Jack's payload component on its own link")
     f.set_defaults(func=cmd_fly)
 
 
@@ -113,6 +123,12 @@ def _flight_args(p) -> None:
     p.add_argument("--force", action="store_true",
                    help="fly a plan the pre-flight gate refuses (separation, speed, acceleration, jerk, geofence, home "
                         "distance); never one whose UAVs come closer than 5 m or with non-finite data")
+    p.add_argument("--end", default="land", choices=("land", "hold"),
+                   help="vehicles that take off (ArduCopter): land at the end (default; their logs are served only "
+                        "when disarmed) or hold at the landing spots")
+    p.add_argument("--airframe", default=None, metavar="NAME",
+                   help="airframe model the reference is pre-compensated for (planner.tracking.AIRFRAMES: "
+                        "arducopter-sitl, ideal; default arducopter-sitl for ArduPilot vehicles, none otherwise)")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
 
 

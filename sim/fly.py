@@ -1,28 +1,29 @@
 """The GCS path from a plan to a :class:`sim.verify.Flight`: :func:`fly_plan` and its :class:`FlyOptions`.
 
-Used by both commands of :mod:`sim.run` (``run``: emulated vehicles, with upload; ``fly``:
-any MAVLink endpoints, read back only).  It drives the bridge's uploader
-(:func:`mavlink_bridge.uploader.upload_plan`) and command, TIMESYNC, offboard and log
-operations over one :class:`mavlink_bridge.link.GroundStation`, and returns the frozen
-flight for :func:`sim.verify.verify_flight`; failures raise :class:`sim.procs.RunError`.
+Used by both commands of :mod:`sim.run` (``run``: vehicles we start, with upload; ``fly``: any
+MAVLink endpoints, read back only).  It drives the bridge's uploader
+(:func:`mavlink_bridge.uploader.upload_plan`) and command, TIMESYNC, offboard, flight and log
+operations over one :class:`mavlink_bridge.link.GroundStation`, and returns the frozen flight for
+:func:`sim.verify.verify_flight`; failures raise :class:`sim.procs.RunError` naming the vehicle and
+the step.  What differs per autopilot comes from its profile (:mod:`mavlink_bridge.autopilots`,
+picked by each HEARTBEAT's ``autopilot`` field).
 
 :func:`fly_plan`, on one ground station, per vehicle concurrently (docs/sim.md, "run"):
 
-1. wait for each vehicle's heartbeat (its autopilot type picks the mode numbers);
-2. upload mission and beamformer table (``run``) and read both back and compare (both):
-   the table is what the vehicles apply per slot, the mission is the mission-mode flight
-   plan and, in offboard control, the fallback and the record;
-3. arm; TIMESYNC each vehicle (offset and round trip reported; the alignment error --
-   against the known shared clock in ``run``, rtt/2 otherwise -- must be < 10 ms);
-4. pick a shared t0 on the vehicles' clocks far enough ahead for the pre-stream;
-5. **offboard**: stream both references (:class:`mavlink_bridge.offboard.OffboardStreamer`,
-   20 Hz of vehicle time: pre-stream, OFFBOARD, stream to t0 + T + 1 s, hold);
-   **mission**: SIM_START_T = t0 and MISSION_START on both, wait until both report
-   COMPLETE after t0 + T;
-6. download each vehicle's onboard flight log (LOG_* protocol,
-   :class:`mavlink_bridge.log_client.LogFetchOp`) and read it (:mod:`sim.flightlog`):
-   verification uses the log; the live telemetry is progress display and an
-   informational gap statistic.
+1. wait for each vehicle's heartbeat (its autopilot type picks the profile);
+2. upload mission (autopilot) and beamformer table (payload component) (``run``) and read both
+   back and compare with what that autopilot stores (both);
+3. vehicles that boot on the ground (ArduCopter, :mod:`sim.fly_guided`): their local frame's origin,
+   the limits the plan needs (set and read back), take-off, and the legs to the start and back;
+4. TIMESYNC each vehicle (offset and round trip reported; the alignment error must be < 10 ms) and
+   pick a shared t0 on the vehicles' clocks far enough ahead for the pre-stream (and the legs);
+5. **offboard**: stream every vehicle's reference (:class:`mavlink_bridge.offboard.OffboardStreamer`,
+   20 Hz of vehicle time, converted to each vehicle's own local frame; for an airframe with a model
+   the plan's reference pre-compensated, :func:`planner.tracking.compensate`);
+   **mission**: start both missions at t0 and wait until both report COMPLETE after t0 + T;
+6. land the vehicles that boot on the ground (their logs are served only when disarmed);
+7. download each vehicle's onboard flight log (LOG_* protocol) and read it (:mod:`sim.flightlog`):
+   verification uses the log; the live telemetry is progress display and an informational gap statistic.
 """
 
 from __future__ import annotations
@@ -42,13 +43,6 @@ MAV_CMD_SET_MESSAGE_INTERVAL = 511
 HEARTBEAT_WAIT_S = 60.0
 
 
-def _quick():
-    from mavlink_bridge.mission_protocol import Timeouts
-
-    return Timeouts(0.5, 0.25, 3)
-_AUTOPILOT_NAMES = {3: "ardupilot", 12: "px4"}  # MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_AUTOPILOT_PX4; else generic
-
-
 @dataclass(frozen=True)
 class FlyOptions:
     """How :func:`fly_plan` flies (see the module docstring).
@@ -57,6 +51,9 @@ class FlyOptions:
     vehicles).  ``true_clock``: the vehicles' clock if known (``run``: the shared simulated
     clock), to report TIMESYNC's error.  ``drop_fraction``/``seed``, ``cut_at_s``/``cut_for_s``:
     fault injection into the setpoint stream (tests).  ``dynamics``: recorded in the flight.
+    ``airframes``: {uav: planner.tracking.Airframe} to pre-compensate the reference for (None: per
+    profile, :data:`planner.tracking.AIRFRAMES` ``arducopter-sitl`` for ArduPilot, none otherwise).
+    ``end``: "land" or "hold" at the end (vehicles that boot on the ground).
     """
 
     control: str = "offboard"
@@ -77,235 +74,499 @@ class FlyOptions:
     require_logs: bool = False  # `run` (emulated vehicles, which always log): no log is a failed step, not a fallback
     telemetry_hz: float = 10.0
     force: bool = False  # send a plan the pre-flight gate refuses (planner.safety.check_plan_safe)
+    airframes: dict | None = None
+    end: str = "land"
 
 
-def _setpoint_lead(autopilot: str, opts) -> float | None:
+def _setpoint_lead(profile: str, opts) -> float | None:
     """How far ahead each setpoint samples the reference: half a period (the streamer's default) only
     for a vehicle that holds a setpoint until the next (PX4); an ArduPilot GUIDED target, and the ideal
     point mass, move on with the setpoint's own velocity, so a lead would count twice."""
-    return 0.0 if autopilot == "ardupilot" or opts.dynamics == "ideal" else None
-
-
-def _autopilot(msg) -> str:
-    return _AUTOPILOT_NAMES.get(int(msg.autopilot), "generic")
+    return 0.0 if profile == "ardupilot" or opts.dynamics == "ideal" else None
 
 
 def fly_plan(plan, gs, targets, opts: FlyOptions, *, upload: bool, on_message=None, log=lambda s: None,
              check_alive=lambda: None):
-    """Fly ``plan`` on the vehicles behind ``gs`` (links named by UAV).
-
-    Returns (:class:`sim.verify.Flight`, info) -- info: per-vehicle transfers, the
-    autopilot type each heartbeat claims, link statistics.
+    """Fly ``plan`` on the vehicles behind ``gs`` (links named by UAV; a payload on its own link as
+    ``<uav>/payload``).  Returns (:class:`sim.verify.Flight`, info) -- info: per-vehicle transfers, the
+    autopilot type each heartbeat claims, link statistics, what was flown around the mission.
 
     ``targets``: :class:`mavlink_bridge.uploader.VehicleTarget` per UAV.  ``upload``: upload
     mission and table first (``run``); otherwise only read back and compare (``fly``).
     ``check_alive()``: raises if a vehicle process died (``run``).  Raises :class:`RunError`.
     """
-    from mavlink_bridge.command import CommandClient, ParamSetOp, arm_op, mission_start_op
-    from mavlink_bridge.geodesy import Origin
-    from mavlink_bridge.timesync import TimesyncOp
-    from mavlink_bridge.uploader import upload_plan
+    s = _Session(plan, gs, targets, opts, on_message, log, check_alive)
+    s.wait_heartbeats()
+    s.request_telemetry()
+    checks, tables, transfers = s.upload_and_read_back(upload)
+    ground = s.prepare_ground() if s.ground else None
+    s.arm_airborne()
+    clocks, timesync, sync_checks = s.timesync()
+    checks += sync_checks
+    refs, frames, approach = s.references(ground)
+    t0_ref, t0 = s.pick_t0(clocks, approach)
+    streams, complete = {}, {}
+    if opts.control == "offboard":
+        s.schedule_beams(t0)
+        streams = s.stream(refs, frames, t0, clocks, approach)
+    else:
+        complete = s.fly_mission(t0, t0_ref, clocks)
+    if ground is not None:
+        s.finish_ground(ground, approach)
+    logs, raw_logs = s.download_logs() if opts.download_logs else ({}, {})
+    tracks, telemetry, logs, source = s.tracks(logs, t0, t0_ref)
+    from .verify_types import Flight
 
-    from .telemetry import TrackRecorder
-    from .verify_types import Check, Flight
+    info = {"transfers": transfers, "autopilot": dict(s.autopilot), "log_bytes": raw_logs,
+            "links": {name: dict(link.stats) for name, link in gs.links.items()}}
+    if ground is not None:
+        info["ground"] = {**ground.to_dict(), "approach": approach.to_dict() if approach is not None else None}
+    return Flight(opts.control, opts.dynamics, t0_ref, tracks, source, tables, complete=complete, telemetry=telemetry,
+                  logs=logs, streams=streams, timesync=timesync, offboard_mode=_offboard_log_code(),
+                  checks=tuple(checks)), info
 
-    sc = plan.scenario
-    targets = {t.name: t for t in targets}
-    uavs = tuple(targets)
-    origin = Origin.from_scenario(sc)
-    recs = {u: TrackRecorder(origin, targets[u].sysid) for u in uavs}
-    autopilot: dict[str, str] = {}
-    boot_seen: dict[str, tuple] = {}  # uav -> (GCS receive time, time_boot_ms s) of the last position sample
 
-    def feed(name, msg):
-        if name in recs:
-            recs[name].feed(msg)
-            if msg.get_srcSystem() == targets[name].sysid:
+@dataclass(frozen=True)
+class _Ground:
+    """What :meth:`_Session.prepare_ground` found and set on the vehicles that boot on the ground."""
+
+    origins: dict  # uav -> Origin of its local frame
+    hover: dict  # uav -> (3,) where it hovers after the take-off, mission frame
+    launch: dict  # uav -> (3,) where it took off, mission frame
+    params: dict  # uav -> {name: value} set from the plan
+    airframes: dict  # uav -> Airframe (with the vehicle's controller gains)
+
+    def to_dict(self) -> dict:
+        return {"params_set": self.params, "launch_m": {u: [round(float(x), 3) for x in v] for u, v in self.launch.items()},
+                "local_origin": {u: [o.lat_deg, o.lon_deg, o.alt_m] for u, o in self.origins.items()},
+                "airframes": {u: a.name for u, a in self.airframes.items()}}
+
+
+class _Session:
+    """One flight's GCS state: the plan, the links, what each vehicle said (see :func:`fly_plan`)."""
+
+    def __init__(self, plan, gs, targets, opts, on_message, log, check_alive):
+        from mavlink_bridge.geodesy import Origin
+
+        from .telemetry import TrackRecorder
+
+        self.plan, self.sc, self.gs, self.opts = plan, plan.scenario, gs, opts
+        self.targets = {t.name: t for t in targets}
+        self.uavs = tuple(self.targets)
+        self.origin = Origin.from_scenario(self.sc)
+        self.recs = {u: TrackRecorder(self.origin, self.targets[u].sysid) for u in self.uavs}
+        self.autopilot: dict[str, str] = {}
+        self.boot_seen: dict[str, tuple] = {}  # uav -> (GCS receive time, time_boot_ms s) of the last position
+        self.position: dict[str, object] = {}  # uav -> latest GLOBAL_POSITION_INT
+        self._on_message, self.log, self._check_alive = on_message, log, check_alive
+
+    # --- plumbing ---------------------------------------------------------------------------------
+    def feed(self, name, msg):
+        u = name.split("/")[0]
+        if u in self.recs:
+            self.recs[u].feed(msg)
+            if msg.get_srcSystem() == self.targets[u].sysid and msg.get_srcComponent() == self.targets[u].compid:
                 kind = msg.get_type()
                 if kind == "HEARTBEAT":
-                    autopilot.setdefault(name, _autopilot(msg))
+                    self.autopilot.setdefault(u, _autopilot_name(msg))
                 elif kind == "GLOBAL_POSITION_INT":
-                    boot_seen[name] = (time.monotonic(), msg.time_boot_ms / 1000.0)
-        if on_message is not None:
-            on_message(name, msg)
+                    self.boot_seen[u] = (time.monotonic(), msg.time_boot_ms / 1000.0)
+                    self.position[u] = msg
+        if self._on_message is not None:
+            self._on_message(name, msg)
 
-    def tgt(u):
-        return (targets[u].sysid, targets[u].compid)
+    def check_alive(self):
+        self._check_alive()
 
-    def run_jobs(jobs, what, *, attempts=3, deadline_s=60.0):
-        res = gs.run(jobs, on_message=feed, attempts=attempts, deadline_s=deadline_s)
-        check_alive()
-        for u in jobs:
-            r = res[u]
-            if len(r) != len(jobs[u]) or not r[-1].outcome.ok:
-                raise RunError(f"{targets[u].label}: {what}: " + (r[-1].outcome.message() if r else "nothing ran"))
+    def tgt(self, u):
+        return (self.targets[u].sysid, self.targets[u].compid)
+
+    def ptgt(self, u):
+        return (self.targets[u].sysid, self.targets[u].payload_compid)
+
+    def plink(self, u):
+        from mavlink_bridge.uploader import PAYLOAD_SUFFIX
+
+        return u + PAYLOAD_SUFFIX if self.targets[u].payload_connection else u
+
+    def profile(self, u):
+        return self.targets[u].profile
+
+    @property
+    def ground(self) -> tuple:
+        return tuple(u for u in self.uavs if self.profile(u).boots_on_ground)
+
+    def run_jobs(self, jobs, what, *, attempts=3, deadline_s=60.0):
+        res = self.gs.run(jobs, on_message=self.feed, attempts=attempts, deadline_s=deadline_s)
+        self.check_alive()
+        for name in jobs:
+            r = res[name]
+            u = name.split("/")[0]
+            who = self.targets[u].payload_label if "/" in name else self.targets[u].label
+            if len(r) != len(jobs[name]) or not r[-1].outcome.ok:
+                raise RunError(f"{who}: {what}: " + (r[-1].outcome.message() if r else "nothing ran"))
         return res
 
-    # -- 1. heartbeats ----------------------------------------------------------------------------
-    # a vehicle process needs a few seconds to start (imports) on a busy machine: wait up to 60 s
-    end = time.monotonic() + HEARTBEAT_WAIT_S
-    gs.pump(HEARTBEAT_WAIT_S, feed, until=lambda: len(autopilot) == len(uavs) or time.monotonic() > end)
-    check_alive()
-    silent = [targets[u].label for u in uavs if u not in autopilot]
-    if silent:
-        why = "; ".join(filter(None, (gs.links[u].diagnosis() for u in uavs if u not in autopilot)))
-        raise RunError(f"no heartbeat from {', '.join(silent)} within {HEARTBEAT_WAIT_S:g} s" + (f" ({why})" if why else ""))
+    # --- 1. heartbeats -----------------------------------------------------------------------------
+    def wait_heartbeats(self) -> None:
+        """Every vehicle's heartbeat within HEARTBEAT_WAIT_S (a vehicle process needs a few seconds to start);
+        each target then carries the profile its autopilot field names (and that autopilot's seq-0 rule)."""
+        end = time.monotonic() + HEARTBEAT_WAIT_S
+        self.gs.pump(HEARTBEAT_WAIT_S, self.feed, until=lambda: len(self.autopilot) == len(self.uavs) or time.monotonic() > end)
+        self.check_alive()
+        silent = [self.targets[u].label for u in self.uavs if u not in self.autopilot]
+        if silent:
+            why = "; ".join(filter(None, (self.gs.links[u].diagnosis() for u in self.uavs if u not in self.autopilot)))
+            raise RunError(f"no heartbeat from {', '.join(silent)} within {HEARTBEAT_WAIT_S:g} s" + (f" ({why})" if why else ""))
+        for u in self.uavs:
+            t = self.targets[u]
+            prof = _profile(self.autopilot[u])
+            self.targets[u] = dataclasses.replace(t, autopilot=prof.name, home_at_seq0=prof.home_at_seq0_for(t.home_at_seq0))
 
-    # -- 2. upload (run) and read back (both) ----------------------------------------------------
-    t_up = time.monotonic()
-    hz = telemetry_rate(sc.dt_s, opts.telemetry_hz, opts.clock_rate)
-    # GLOBAL_POSITION_INT at a rate whose interval divides dt; LOCAL_POSITION_NED off halves the traffic
-    # (best effort: a vehicle that refuses keeps its own rates; the log, not telemetry, is verified)
-    gs.run({u: [lambda u=u: CommandClient(MAV_CMD_SET_MESSAGE_INTERVAL, (33, 1e6 / hz), tgt(u),
-                                          name="SET_MESSAGE_INTERVAL"),
-                lambda u=u: CommandClient(MAV_CMD_SET_MESSAGE_INTERVAL, (32, -1), tgt(u), name="SET_MESSAGE_INTERVAL")]
-            for u in uavs}, on_message=feed, deadline_s=20.0)
-    check_alive()
-    report = upload_plan(plan, targets.values(), gs=gs, upload=upload, verify=True, on_message=feed,
-                         raise_on_error=False, deadline_s=120.0, force=opts.force)
-    for p in report.forced:
-        log(f"[fly] warning: flying despite (--force): {p.line()}")
-    check_alive()
-    checks = []
-    bad = [e for v in report.vehicles for e in v.errors]
-    if bad:  # a vehicle that does not hold this very plan is never flown
-        hint = "" if upload else " (upload the plan first: a2g-isac upload)"
-        raise RunError("; ".join(bad) + hint)
-    for v in report.vehicles:
-        u = v.target.name
-        mis = [m for m in v.mismatches if "mission verify" in m]
-        tab = [m for m in v.mismatches if "beam table verify" in m]
-        checks.append(Check(f"mission_readback_{u}", float(len(mis)), 0.0, "<=", "diffs",
-                            f"{v.mission_items} items downloaded and compared" + (f": {mis[0]}" if mis else "")))
-        checks.append(Check(f"table_readback_{u}", float(len(tab)), 0.0, "<=", "",
-                            f"{len(v.downloaded_table.entries)} entries, CRC32 {v.downloaded_table.crc32:08x} "
-                            f"(plan {v.table_crc32:08x})"))
-    tables = {v.target.name: v.downloaded_table for v in report.vehicles}
-    transfers = {v.target.name: [{"operation": j.outcome.operation, "attempts": j.attempts,
-                                  "elapsed_s": round(j.elapsed_s, 4)} for j in v.jobs] for v in report.vehicles}
-    log(f"[fly] {'uploaded, ' if upload else ''}read back and compared missions and tables in "
-        f"{time.monotonic() - t_up:.2f} s")
+    def request_telemetry(self) -> None:
+        """GLOBAL_POSITION_INT at a rate whose interval divides dt; LOCAL_POSITION_NED off halves the traffic
+        (best effort: a vehicle that refuses keeps its own rates; the log, not telemetry, is verified)."""
+        from mavlink_bridge.command import CommandClient
 
-    # -- 3. arm, TIMESYNC -------------------------------------------------------------------------
-    run_jobs({u: [lambda u=u: arm_op(tgt(u))] for u in uavs}, "arm")
-    ts_ops = {}
+        hz = telemetry_rate(self.sc.dt_s, self.opts.telemetry_hz, self.opts.clock_rate)
+        self.gs.run({u: [lambda u=u: CommandClient(MAV_CMD_SET_MESSAGE_INTERVAL, (33, 1e6 / hz), self.tgt(u),
+                                                   name="SET_MESSAGE_INTERVAL"),
+                         lambda u=u: CommandClient(MAV_CMD_SET_MESSAGE_INTERVAL, (32, -1), self.tgt(u),
+                                                   name="SET_MESSAGE_INTERVAL")]
+                     for u in self.uavs}, on_message=self.feed, deadline_s=20.0)
+        self.check_alive()
 
-    def ts_factory(u):
-        def make():
-            ts_ops[u] = TimesyncOp(tgt(u), samples=opts.timesync_samples, rate=opts.clock_rate)
-            return ts_ops[u]
-        return make
-    run_jobs({u: [ts_factory(u)] for u in uavs}, "TIMESYNC")
-    clocks, timesync = {}, {}
-    for u in uavs:
-        res = ts_ops[u].result
-        clocks[u] = res.clock
-        d = res.to_dict()
-        if opts.true_clock is not None:
-            d["error_s"] = res.offset_s - opts.true_clock.offset_s
-            value, how = abs(d["error_s"]), "measured offset - true offset (shared simulated clock)"
-        else:
-            value, how = res.uncertainty_s, "rtt / 2 (bound on the offset's error)"
-        # the TIMESYNC clock must be the clock of time_boot_ms (what setpoints and the log use)
-        if u in boot_seen:
-            t_rx, boot_s = boot_seen[u]
-            d["time_boot_disagreement_s"] = res.clock.vehicle_s(t_rx) - boot_s
-            slack = 0.5 * opts.clock_rate + 2.0 / hz
-            if abs(d["time_boot_disagreement_s"]) > slack:
-                raise RunError(f"{targets[u].label}: TIMESYNC says vehicle time {res.clock.vehicle_s(t_rx):.3f} s when "
-                               f"its telemetry said time_boot_ms = {boot_s:.3f} s: its TIMESYNC replies are not on "
-                               "its boot clock, so no setpoint or start time could be placed")
-        timesync[u] = d
-        checks.append(Check(f"timesync_{u}", value, TIMESYNC_LIMIT_S, "<=", "s",
-                            f"{how}; offset {res.offset_s:.6f} s, rtt {1e3 * res.rtt_s:.3f} ms"))
-        log(f"[fly] {u}: TIMESYNC offset {res.offset_s:+.6f} s, rtt {1e3 * res.rtt_s:.3f} ms"
-            + (f", error {1e3 * d['error_s']:+.3f} ms" if "error_s" in d else ""))
+    # --- 2. upload and read back -------------------------------------------------------------------
+    def upload_and_read_back(self, upload: bool):
+        from mavlink_bridge.uploader import upload_plan
 
-    # -- 4. shared t0 -------------------------------------------------------------------------------
-    ref_u = uavs[0]
-    lead_s = opts.prestream_s + 1.0 if opts.control == "offboard" else 2.0  # vehicle seconds
-    t_gcs = time.monotonic() + opts.start_margin_wall_s + lead_s / opts.clock_rate
-    t0_ref = float(math.ceil(clocks[ref_u].vehicle_s(t_gcs) * 10.0) / 10.0)
-    t0 = {u: clocks[u].vehicle_s(clocks[ref_u].gcs_s(t0_ref)) for u in uavs}
-    t_end_ref = t0_ref + sc.t_s
-    log(f"[fly] t0 = {t0_ref:.3f} s on {ref_u}'s clock ({opts.control} control, {opts.clock_rate:g}x)")
+        from .verify_types import Check
 
-    # -- 5. fly -----------------------------------------------------------------------------------------
-    streams = {}
-    complete = {}
-    # SIM_START_T (the emulator's scheduled start): the mission starts there, and the beam-table slot
-    # clock starts there in both controls (slot n applied in ((n-1) dt, n dt] after t0)
-    if opts.control == "offboard":
-        res = gs.run({u: [lambda u=u: ParamSetOp("SIM_START_T", t0[u], tgt(u), timeouts=_quick())] for u in uavs},
-                     on_message=feed, attempts=1, deadline_s=10.0)
+        t_up = time.monotonic()
+        report = upload_plan(self.plan, self.targets.values(), gs=self.gs, upload=upload, verify=True,
+                             on_message=self.feed, raise_on_error=False, deadline_s=120.0, force=self.opts.force)
+        for p in report.forced:
+            self.log(f"[fly] warning: flying despite (--force): {p.line()}")
+        self.check_alive()
+        bad = [e for v in report.vehicles for e in v.errors]
+        if bad:  # a vehicle that does not hold this very plan is never flown
+            raise RunError("; ".join(bad) + ("" if upload else " (upload the plan first: a2g-isac upload)"))
+        checks = []
+        for v in report.vehicles:
+            u = v.target.name
+            checks.append(Check(f"mission_readback_{u}", 0.0, 0.0, "<=", "diffs",
+                                f"{v.mission_items} items downloaded and compared as {v.target.autopilot} stores them"))
+            checks.append(Check(f"table_readback_{u}", 0.0, 0.0, "<=", "",
+                                f"{len(v.downloaded_table.entries)} entries from the payload component, CRC32 "
+                                f"{v.downloaded_table.crc32:08x} (plan {v.table_crc32:08x})"))
+        tables = {v.target.name: v.downloaded_table for v in report.vehicles}
+        transfers = {v.target.name: [{"operation": j.outcome.operation, "attempts": j.attempts,
+                                      "elapsed_s": round(j.elapsed_s, 4)} for j in v.jobs] for v in report.vehicles}
+        self.log(f"[fly] {'uploaded, ' if upload else ''}read back and compared missions and tables in "
+                 f"{time.monotonic() - t_up:.2f} s")
+        return checks, tables, transfers
+
+    # --- 3. vehicles that boot on the ground ---------------------------------------------------------
+    def prepare_ground(self) -> _Ground:
+        from planner.tracking import thrust_demand
+
+        from . import fly_guided as g
+
+        uavs = self.ground
+        origins = g.local_origins(self, uavs)
+        airframes = g.read_gains(self, uavs, self._airframes(uavs))
+        params = {}
         for u in uavs:
-            if not (res[u] and res[u][-1].outcome.ok):
-                log(f"[fly] {u}: SIM_START_T not set (not an emulated vehicle?): its beam slots start with OFFBOARD")
-    if opts.control == "offboard":
-        from mavlink_bridge.offboard import OffboardStreamer
+            ref = self.plan.reference(u)
+            t = ref.t_s
+            _, vel, acc = ref.sample(t)
+            lean = math.degrees(math.atan(float(max(thrust_demand(airframes[u], vel[:, :2], acc[:, :2]))) / 9.80665))
+            try:
+                params[u] = self.profile(u).limit_params(self.targets[u].label, v_max_mps=self.sc.v_max_mps * 1.05,
+                                                         a_max_mps2=self.sc.a_max_mps2, j_max_mps3=self.sc.j_max_mps3,
+                                                         lean_deg=lean)
+            except ValueError as e:
+                raise RunError(f"setting the limits the plan needs: {e}") from None
+        g.set_limits(self, uavs, params)
+        self.log("[fly] limits set and read back: " + "; ".join(
+            f"{u}: " + ", ".join(f"{k} {v:g}" for k, v in params[u].items()) for u in uavs))
+        launch = {u: self._position_enu(u) for u in uavs}
+        alt_rel = {u: (self.sc.h_a_m if u == "alice" else self.sc.h_j_m) + self.origin.alt_m - self._home_alt(u, origins)
+                   for u in uavs}
+        self._check_launch_spots(launch)
+        self.log(f"[fly] taking off: " + ", ".join(f"{u} to {alt_rel[u]:.1f} m" for u in uavs))
+        g.take_off(self, uavs, alt_rel)
+        hover = {u: self._position_enu(u) for u in uavs}
+        self.log("[fly] hovering after take-off at " + "; ".join(
+            f"{u} ({hover[u][0]:.1f}, {hover[u][1]:.1f}, {hover[u][2]:.1f}) m" for u in uavs))
+        return _Ground(origins, hover, launch, params, airframes)
+
+    def arm_airborne(self) -> None:
+        """Arm the vehicles that start in the air (our emulated ones hover at the start point); the others armed
+        for their take-off."""
+        from mavlink_bridge.command import arm_op
+
+        airborne = [u for u in self.uavs if not self.profile(u).boots_on_ground]
+        if airborne:
+            self.run_jobs({u: [lambda u=u: arm_op(self.tgt(u))] for u in airborne}, "arm")
+
+    def finish_ground(self, ground: _Ground, approach) -> None:
+        from . import fly_guided as g
+
+        if self.opts.end != "land":
+            self.log("[fly] holding at the landing spots (--end hold); the logs are downloaded after disarm only")
+            return
+        heights = {u: float(ground.hover[u][2] - ground.launch[u][2]) for u in self.ground}
+        self.log("[fly] landing")
+        g.land(self, self.ground, heights)
+
+    def _airframes(self, uavs) -> dict:
+        from planner.tracking import AIRFRAMES
+
+        given = self.opts.airframes or {}
+        return {u: given.get(u) or AIRFRAMES["arducopter-sitl" if self.profile(u).name == "ardupilot" else "ideal"]
+                for u in uavs}
+
+    def _position_enu(self, u, wait_s: float = 10.0):
+        """Where ``u`` is now (its latest GLOBAL_POSITION_INT), mission ENU (z above the mission's origin)."""
+        from mavlink_bridge.geodesy import geodetic2enu
+
+        t_ask = time.monotonic()
+        self.gs.pump(wait_s, self.feed, until=lambda: u in self.position and self.boot_seen[u][0] > t_ask)
+        if u not in self.position:
+            raise RunError(f"{self.targets[u].label}: no GLOBAL_POSITION_INT within {wait_s:g} s")
+        m = self.position[u]
+        e, n, up = geodetic2enu(m.lat / 1e7, m.lon / 1e7, m.alt / 1000.0, self.origin)
+        return (float(e), float(n), float(up))
+
+    def _home_alt(self, u, origins) -> float:
+        return float(origins[u].alt_m)
+
+    def _check_launch_spots(self, launch) -> None:
+        from .fly_guided import ApproachRefused
+
+        if len(launch) < 2:
+            return
+        a, j = (launch[u] for u in ("alice", "jack"))
+        d = math.hypot(a[0] - j[0], a[1] - j[1])
+        if d < self.sc.d_min_m:
+            raise ApproachRefused(f"the vehicles stand {d:.1f} m apart, closer than d_min = {self.sc.d_min_m:g} m: they "
+                                  "cannot take off together; move one of them")
+
+    # --- 4. clocks and t0 ----------------------------------------------------------------------------
+    def timesync(self):
+        from mavlink_bridge.timesync import TimesyncOp
+
+        from .verify_types import Check
 
         ops = {}
 
-        def stream_factory(u):
+        def factory(u):
             def make():
-                ops[u] = OffboardStreamer(
-                    plan.reference(u), tgt(u), t0[u], clocks[u], duration_s=sc.t_s, rate_hz=opts.rate_hz,
-                    prestream_s=opts.prestream_s, tail_s=opts.tail_s, autopilot=autopilot[u], frame=opts.frame,
-                    origin=origin, drop_fraction=opts.drop_fraction, seed=opts.seed + targets[u].sysid,
-                    cut_at_s=opts.cut_at_s, cut_for_s=opts.cut_for_s, lead_s=_setpoint_lead(autopilot[u], opts))
+                ops[u] = TimesyncOp(self.tgt(u), samples=self.opts.timesync_samples, rate=self.opts.clock_rate)
                 return ops[u]
             return make
-        budget = opts.start_margin_wall_s + (lead_s + sc.t_s + opts.tail_s) / opts.clock_rate + 30.0
-        res = gs.run({u: [stream_factory(u)] for u in uavs}, on_message=feed, attempts=1, deadline_s=budget)
-        check_alive()
-        for u in uavs:
+        self.run_jobs({u: [factory(u)] for u in self.uavs}, "TIMESYNC")
+        hz = telemetry_rate(self.sc.dt_s, self.opts.telemetry_hz, self.opts.clock_rate)
+        clocks, timesync, checks = {}, {}, []
+        for u in self.uavs:
+            res = ops[u].result
+            clocks[u] = res.clock
+            d = res.to_dict()
+            if self.opts.true_clock is not None:
+                d["error_s"] = res.offset_s - self.opts.true_clock.offset_s
+                value, how = abs(d["error_s"]), "measured offset - true offset (shared simulated clock)"
+            else:
+                value, how = res.uncertainty_s, "rtt / 2 (bound on the offset's error)"
+            if u in self.boot_seen:  # the TIMESYNC clock must be the clock of time_boot_ms (setpoints, the log)
+                t_rx, boot_s = self.boot_seen[u]
+                d["time_boot_disagreement_s"] = res.clock.vehicle_s(t_rx) - boot_s
+                if abs(d["time_boot_disagreement_s"]) > 0.5 * self.opts.clock_rate + 2.0 / hz:
+                    raise RunError(f"{self.targets[u].label}: TIMESYNC says vehicle time {res.clock.vehicle_s(t_rx):.3f} s "
+                                   f"when its telemetry said time_boot_ms = {boot_s:.3f} s: its TIMESYNC replies are not "
+                                   "on its boot clock, so no setpoint or start time could be placed")
+            timesync[u] = d
+            checks.append(Check(f"timesync_{u}", value, TIMESYNC_LIMIT_S, "<=", "s",
+                                f"{how}; offset {res.offset_s:.6f} s, rtt {1e3 * res.rtt_s:.3f} ms"))
+            self.log(f"[fly] {u}: TIMESYNC offset {res.offset_s:+.6f} s, rtt {1e3 * res.rtt_s:.3f} ms"
+                     + (f", error {1e3 * d['error_s']:+.3f} ms" if "error_s" in d else ""))
+        return clocks, timesync, checks
+
+    def references(self, ground):
+        """{uav: what is streamed} (the plan's reference, compensated where an airframe model applies, inside
+        the legs around the mission for vehicles that boot on the ground), {uav: frame map}, the approach."""
+        from . import fly_guided as g
+
+        refs, frames = {}, {}
+        for u in self.uavs:
+            ref = self.plan.reference(u)
+            if ground is not None and u in ground.airframes and ground.airframes[u].name != "ideal":
+                from planner.tracking import compensate
+
+                comp = compensate(ref, ground.airframes[u])
+                self.log(f"[fly] {u}: reference pre-compensated for airframe {ground.airframes[u].name}: the model's "
+                         f"largest error {comp.uncompensated_error_m:.2f} -> {comp.predicted_error_m:.2f} m")
+                ref = comp
+            refs[u] = ref
+            frames[u] = None if ground is None or u not in ground.origins else g.frame_map(self.origin, ground.origins[u])
+        approach = None
+        if ground is not None:
+            from planner.transit import TRANSIT_LIMITS
+
+            lim = (min(TRANSIT_LIMITS[0], self.sc.v_max_mps), min(TRANSIT_LIMITS[1], self.sc.a_max_mps2 or TRANSIT_LIMITS[1]),
+                   min(TRANSIT_LIMITS[2], self.sc.j_max_mps3 or TRANSIT_LIMITS[2]))
+            landing = {u: self._landing(u, ground) for u in self.uavs}
+            approach = g.approach(self.plan, refs, ground.hover, landing, limits=lim)
+            refs = approach.timelines
+            self.log(f"[fly] legs around the mission: from t0 {approach.start_s:+.1f} s to t0 + {approach.end_s:.1f} s, "
+                     f"{approach.order}, closest approach {approach.min_separation_m:.1f} m")
+        return refs, frames, approach
+
+    def _landing(self, u, ground):
+        """Above the landing spot: the end point moved as far from it as the launch spot is from the start."""
+        end = self.plan.reference(u).sample([self.sc.t_s])[0][0]
+        start = self.plan.reference(u).sample([0.0])[0][0]
+        return (end[0] + ground.launch[u][0] - start[0], end[1] + ground.launch[u][1] - start[1], end[2])
+
+    def pick_t0(self, clocks, approach):
+        ref_u = self.uavs[0]
+        before = 0.0 if approach is None else -approach.start_s
+        lead_s = (self.opts.prestream_s + 1.0 if self.opts.control == "offboard" else 2.0) + before  # vehicle seconds
+        t_gcs = time.monotonic() + self.opts.start_margin_wall_s + lead_s / self.opts.clock_rate
+        t0_ref = float(math.ceil(clocks[ref_u].vehicle_s(t_gcs) * 10.0) / 10.0)
+        t0 = {u: clocks[u].vehicle_s(clocks[ref_u].gcs_s(t0_ref)) for u in self.uavs}
+        self.log(f"[fly] t0 = {t0_ref:.3f} s on {ref_u}'s clock ({self.opts.control} control, {self.opts.clock_rate:g}x)")
+        return t0_ref, t0
+
+    # --- 5. fly ----------------------------------------------------------------------------------------
+    def schedule_beams(self, t0) -> None:
+        """SIM_START_T on our emulated vehicles: the beam-table slot clock starts at t0.  A vehicle without it
+        (a real autopilot) starts its slots with OFFBOARD."""
+        from mavlink_bridge.command import ParamSetOp
+        from mavlink_bridge.mission_protocol import Timeouts
+
+        emulated = [u for u in self.uavs if not self.profile(u).boots_on_ground]
+        if not emulated:
+            return
+        res = self.gs.run({u: [lambda u=u: ParamSetOp("SIM_START_T", t0[u], self.tgt(u), timeouts=Timeouts(0.5, 0.25, 3))]
+                           for u in emulated}, on_message=self.feed, attempts=1, deadline_s=10.0)
+        for u in emulated:
+            if not (res[u] and res[u][-1].outcome.ok):
+                self.log(f"[fly] {u}: SIM_START_T not set (not an emulated vehicle?): its beam slots start with OFFBOARD")
+
+    def stream(self, refs, frames, t0, clocks, approach) -> dict:
+        from mavlink_bridge.offboard import OffboardStreamer
+
+        ops = {}
+        end_s = self.sc.t_s if approach is None else approach.end_s
+
+        def factory(u):
+            def make():
+                ops[u] = OffboardStreamer(
+                    refs[u], self.tgt(u), t0[u], clocks[u], duration_s=end_s, rate_hz=self.opts.rate_hz,
+                    prestream_s=self.opts.prestream_s, tail_s=self.opts.tail_s, autopilot=self.autopilot[u],
+                    frame=self.opts.frame, origin=self.origin, drop_fraction=self.opts.drop_fraction,
+                    seed=self.opts.seed + self.targets[u].sysid, cut_at_s=self.opts.cut_at_s, cut_for_s=self.opts.cut_for_s,
+                    lead_s=_setpoint_lead(self.autopilot[u], self.opts), to_local=frames.get(u),
+                    resync_s=0.5 if self.profile(u).boots_on_ground else None)
+                return ops[u]
+            return make
+        lead_s = self.opts.prestream_s + 1.0 - (0.0 if approach is None else approach.start_s)
+        budget = self.opts.start_margin_wall_s + (lead_s + end_s + self.opts.tail_s) / self.opts.clock_rate + 30.0
+        res = self.gs.run({u: [factory(u)] for u in self.uavs}, on_message=self.feed, attempts=1, deadline_s=budget)
+        self.check_alive()
+        streams = {}
+        for u in self.uavs:
             streams[u] = ops[u].report.to_dict()
             r = res[u][-1].outcome if res[u] else None
             if r is None or not r.ok:
-                raise RunError(f"{targets[u].label}: {r.message() if r else 'offboard stream did not run'}")
-            s = ops[u].report
-            log(f"[fly] {u}: {s.sent} setpoints ({s.dropped} dropped, {s.cut} cut), max gap "
-                f"{1e3 * s.max_gap_s:.0f} ms" + (", LEFT OFFBOARD (failsafe)" if s.failsafe else ""))
-    else:
-        run_jobs({u: [lambda u=u: ParamSetOp("SIM_START_T", t0[u], tgt(u)),
-                      lambda u=u: mission_start_op(tgt(u))] for u in uavs}, "mission start")
+                raise RunError(f"{self.targets[u].label}: {r.message() if r else 'offboard stream did not run'}")
+            st = ops[u].report
+            self.log(f"[fly] {u}: {st.sent} setpoints ({st.dropped} dropped, {st.cut} cut), max gap "
+                     f"{1e3 * st.max_gap_s:.0f} ms" + (", LEFT OFFBOARD (failsafe)" if st.failsafe else "")
+                     + (f"; clock kept by {st.clock_resyncs} TIMESYNCs (rate {st.clock_rate:.4f}, largest correction "
+                        f"{1e3 * st.clock_max_step_s:.1f} ms)" if st.clock_resyncs else ""))
+        return streams
+
+    def fly_mission(self, t0, t0_ref, clocks) -> dict:
+        from mavlink_bridge.command import ParamSetOp, mission_start_op
+
+        ref_u = self.uavs[0]
+        self.run_jobs({u: [lambda u=u: ParamSetOp("SIM_START_T", t0[u], self.tgt(u)),
+                           lambda u=u: mission_start_op(self.tgt(u))] for u in self.uavs}, "mission start")
         now_ref = clocks[ref_u].vehicle_s(time.monotonic())
         if now_ref >= t0_ref:
             raise RunError(f"MISSION_START acknowledged after t0 = {t0_ref:g} s (vehicle clock); lower --speedup")
-        t_end = {u: t0[u] + sc.t_s + sc.dt_s for u in uavs}
+        t_end = {u: t0[u] + self.sc.t_s + self.sc.dt_s for u in self.uavs}
 
         def finished():
-            return all(recs[u].complete and recs[u].last_time_s >= t_end[u] for u in uavs)
-        wall = (t_end_ref - now_ref) / opts.clock_rate + 30.0
-        gs.pump(wall, feed, until=finished)
-        check_alive()
-        complete = {u: recs[u].complete for u in uavs}
+            return all(self.recs[u].complete and self.recs[u].last_time_s >= t_end[u] for u in self.uavs)
+        self.gs.pump((t0_ref + self.sc.t_s - now_ref) / self.opts.clock_rate + 30.0, self.feed, until=finished)
+        self.check_alive()
         if not finished():
-            log("[fly] warning: not every vehicle reported the mission complete in time")
-        gs.pump(2.0 / max(opts.clock_rate, 1.0), feed)  # let the log cover t0 + T + dt
+            self.log("[fly] warning: not every vehicle reported the mission complete in time")
+        self.gs.pump(2.0 / max(self.opts.clock_rate, 1.0), self.feed)  # let the log cover t0 + T + dt
+        return {u: self.recs[u].complete for u in self.uavs}
 
-    # -- 6. onboard logs ----------------------------------------------------------------------------------
-    logs, raw_logs = {}, {}
-    if opts.download_logs:
-        logs, raw_logs = _download_logs(gs, uavs, tgt, feed, log, check_alive)
-    shift = {u: t0_ref - t0[u] for u in uavs}  # onto the reference vehicle's clock
-    telemetry = {u: _shift_track(recs[u].track(), shift[u]) for u in uavs}
-    if logs and all(logs.get(u) is not None for u in uavs):
-        logs = {u: dataclasses.replace(logs[u], t_s=logs[u].t_s + shift[u]) if shift[u] else logs[u] for u in uavs}
-        tracks, source = {u: logs[u].track() for u in uavs}, "onboard log"
-    else:
-        if opts.require_logs:
-            missing = [targets[u].label for u in uavs if logs.get(u) is None]
+    # --- 7. logs -------------------------------------------------------------------------------------
+    def download_logs(self):
+        """Each vehicle's newest onboard log over the LOG_* protocol, read (None where unavailable)."""
+        from mavlink_bridge.log_client import LogFetchOp
+
+        from .flightlog import read_flight_log
+
+        t = time.monotonic()
+        ops = {}
+
+        def factory(u):
+            def make():
+                ops[u] = LogFetchOp(self.tgt(u))
+                return ops[u]
+            return make
+        res = self.gs.run({u: [factory(u)] for u in self.uavs}, on_message=self.feed, deadline_s=600.0)
+        self.check_alive()
+        out, raw = {}, {}
+        for u in self.uavs:
+            o = res[u][-1].outcome if res[u] else None
+            if o is None or not o.ok:
+                self.log(f"[fly] {u}: onboard log download failed: {o.message() if o else 'nothing ran'}")
+                out[u] = None
+                continue
+            raw[u] = o.data
+            try:
+                out[u] = read_flight_log(o.data)
+            except ValueError as e:
+                self.log(f"[fly] {u}: onboard log not readable: {e}")
+                out[u] = None
+        got = [u for u in self.uavs if out.get(u) is not None]
+        if raw:
+            self.log(f"[fly] downloaded {len(raw)} onboard log(s), {sum(len(b) for b in raw.values()) / 1024:.0f} KiB, "
+                     f"in {time.monotonic() - t:.2f} s ({len(got)} read)")
+        return out, raw
+
+    def tracks(self, logs, t0, t0_ref):
+        shift = {u: t0_ref - t0[u] for u in self.uavs}  # onto the reference vehicle's clock
+        telemetry = {u: _shift_track(self.recs[u].track(), shift[u]) for u in self.uavs}
+        if logs and all(logs.get(u) is not None for u in self.uavs):
+            logs = {u: dataclasses.replace(logs[u], t_s=logs[u].t_s + shift[u]) if shift[u] else logs[u] for u in self.uavs}
+            return {u: logs[u].track() for u in self.uavs}, telemetry, logs, "onboard log"
+        if self.opts.require_logs:
+            missing = [self.targets[u].label for u in self.uavs if logs.get(u) is None]
             raise RunError(f"downloading the onboard logs: none from {', '.join(missing)} (verification needs the "
                            "vehicles' own logs; the live telemetry may have gaps)")
-        tracks, source = telemetry, "telemetry"
-        if opts.download_logs:
-            log("[fly] warning: no onboard logs; verifying from the live telemetry")
-    return Flight(opts.control, opts.dynamics, t0_ref, tracks, source, tables, complete=complete, telemetry=telemetry,
-                  logs=logs, streams=streams, timesync=timesync, offboard_mode=_offboard_log_code(),
-                  checks=tuple(checks)), {"transfers": transfers, "autopilot": autopilot,
-                                          "links": {u: dict(gs.links[u].stats) for u in uavs},
-                                          "log_bytes": raw_logs}
+        if self.opts.download_logs:
+            self.log("[fly] warning: no onboard logs; verifying from the live telemetry")
+        return telemetry, telemetry, logs, "telemetry"
+
+
+def _profile(name: str):
+    from mavlink_bridge.autopilots import profile_for
+
+    return profile_for(name)
+
+
+def _autopilot_name(msg) -> str:
+    return {3: "ardupilot", 12: "px4"}.get(int(msg.autopilot), "generic")
 
 
 def _aligned_rate(dt_s: float, hz: float) -> float:
@@ -328,44 +589,7 @@ def _shift_track(track, shift_s: float):
 
 
 def _offboard_log_code():
-    """The onboard log's mode code of the offboard mode (sim.modes), or None if this build has none."""
-    try:
-        from . import modes
-    except ImportError:  # pragma: no cover
-        return None
-    for name in ("LOG_MODE_CODES", "MODE_CODES", "BEHAVIOUR_CODES"):
-        table = getattr(modes, name, None)
-        if isinstance(table, dict):
-            for k in ("offboard", "OFFBOARD"):
-                if k in table:
-                    return int(table[k])
-    code = getattr(modes, "OFFBOARD_CODE", None)
-    return None if code is None else int(code)
+    """The onboard log's mode code of the offboard mode."""
+    from .modes import LOG_MODE_CODES, OFFBOARD
 
-
-def _download_logs(gs, uavs, tgt, feed, log, check_alive) -> dict:
-    """Each vehicle's newest onboard log over the LOG_* protocol, read (None where unavailable)."""
-    try:
-        from mavlink_bridge.log_client import LogFetchOp
-
-        from .flightlog import read_flight_log
-    except ImportError as e:  # the log service is not in this build
-        log(f"[fly] onboard logs unavailable ({e})")
-        return {}, {}
-    t = time.monotonic()
-    res = gs.run({u: [lambda u=u: LogFetchOp(tgt(u))] for u in uavs}, on_message=feed, deadline_s=120.0)
-    check_alive()
-    out, raw = {}, {}
-    for u in uavs:
-        o = res[u][-1].outcome if res[u] else None
-        if o is None or not o.ok:
-            log(f"[fly] {u}: onboard log download failed: {o.message() if o else 'nothing ran'}")
-            out[u] = None
-            continue
-        out[u] = read_flight_log(o.data)
-        raw[u] = o.data
-    got = [u for u in uavs if out.get(u) is not None]
-    if got:
-        size = sum(len(res[u][-1].outcome.data) for u in got)
-        log(f"[fly] downloaded {len(got)} onboard log(s), {size / 1024:.0f} KiB, in {time.monotonic() - t:.2f} s")
-    return out, raw
+    return int(LOG_MODE_CODES[OFFBOARD])

@@ -24,7 +24,7 @@ import time
 
 from planner.errors import A2GError
 
-__all__ = ["VehicleProcesses", "vehicle_command", "RunError"]
+__all__ = ["VehicleProcesses", "vehicle_command", "payload_command", "RunError"]
 
 
 class RunError(A2GError):
@@ -66,6 +66,17 @@ def vehicle_command(sysid: int, connect: str, *, speedup: float, clock_epoch: fl
     return cmd
 
 
+def payload_command(sysid: int, connect: str, autopilot: str, *, log_dir: str | None = None,
+                    signing_key: str | None = None) -> list[str]:
+    """`a2g-isac payload`: the payload component of one vehicle (the beam table), between the GCS and its autopilot."""
+    cmd = [sys.executable, "-m", "sim.cli", "payload", "--sysid", str(sysid), "--connect", connect, "--autopilot", autopilot]
+    if log_dir:
+        cmd += ["--log-dir", str(log_dir)]
+    if signing_key:
+        cmd += ["--signing-key", str(signing_key)]
+    return cmd
+
+
 class VehicleProcesses:
     """Start vehicle processes; stop them all on exit (see the module docstring)."""
 
@@ -74,6 +85,7 @@ class VehicleProcesses:
         self.grace_s = grace_s
         self.log_dir = log_dir
         self._logs = []
+        self._paths: dict[str, str | None] = {}
 
     def __enter__(self):
         self._old_term = None
@@ -81,14 +93,19 @@ class VehicleProcesses:
             self._old_term = signal.signal(signal.SIGTERM, _raise_interrupt)
         return self
 
-    def start(self, name: str, cmd: list[str]) -> subprocess.Popen:
-        err = subprocess.DEVNULL
-        if self.log_dir is not None:
-            f = open(os.path.join(self.log_dir, f"vehicle-{name}.log"), "wb")
+    def start(self, name: str, cmd: list[str], *, cwd=None, log_path=None) -> subprocess.Popen:
+        """Start ``cmd`` as ``name``; its stderr (and, with ``log_path``, its stdout too) goes to
+        ``log_path`` or ``log_dir/vehicle-<name>.log``.  ``cwd``: its working directory."""
+        err = out = subprocess.DEVNULL
+        path = log_path or (os.path.join(self.log_dir, f"vehicle-{name}.log") if self.log_dir is not None else None)
+        if path is not None:
+            f = open(path, "wb")
             self._logs.append(f)
             err = f
+            out = f if log_path is not None else subprocess.DEVNULL
+        self._paths[name] = path
         env = dict(os.environ, MAVLINK20="1")
-        p = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err, env=env,
+        p = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=out, stderr=err, env=env, cwd=cwd,
                              preexec_fn=_pdeathsig if os.name == "posix" else None, close_fds=True)
         self.procs[name] = p
         return p
@@ -99,8 +116,8 @@ class VehicleProcesses:
     def check_alive(self) -> None:
         for name, p in self.procs.items():
             if p.poll() is not None:
-                raise RunError(f"vehicle {name} exited early with code {p.returncode}"
-                               + (f" (see {self.log_dir}/vehicle-{name}.log)" if self.log_dir else ""))
+                path = self._paths.get(name)
+                raise RunError(f"vehicle {name} exited early with code {p.returncode}" + (f" (see {path})" if path else ""))
 
     def stop(self) -> dict[str, int]:
         codes = {}

@@ -139,6 +139,13 @@ def run_mission(args) -> int:
         raise A2GError(f"--accel-limit: got {v}; allowed: a finite number >= 0 (m/s^2)")
     cut_at, cut_for = _parse_cut(getattr(args, "cut_stream", None))
     dyn_param = _dynamics_param(args.dynamics)
+    if getattr(args, "autopilot", "emulator") == "ardupilot":
+        from .sitl import find_sitl
+
+        find_sitl(args.sitl)  # a missing binary is a user error, before anything is planned or written
+        if args.control != "offboard":
+            raise A2GError("--control mission with --autopilot ardupilot: not flown by run (measured in "
+                           "benchmarks/ardupilot_mission_mode.py); use --control offboard")
     from planner.outputs import safe_basename
 
     out = Path(args.out or Path("out") / safe_basename(sc.name, "mission"))  # a name like ../../x stays in out/
@@ -164,9 +171,14 @@ def run_mission(args) -> int:
                       require_logs=True, force=force,
                       drop_fraction=float(getattr(args, "drop_setpoints", 0.0) or 0.0), cut_at_s=cut_at,
                       cut_for_s=cut_for)
-    flight, info = _fly_emulated(plan, out, opts, speedup=speedup, vehicle_params=dyn_param,
-                                 accel_max_mps2=args.accel_limit, signing_key_file=args.signing_key, signing_key=key,
-                                 log=log)
+    if getattr(args, "autopilot", "emulator") == "ardupilot":
+        opts = dataclasses.replace(opts, require_logs=True, end=getattr(args, "end", "land"),
+                                   airframes=_airframes(args, plan))
+        flight, info = _fly_sitl(plan, out, opts, sitl_path=args.sitl, speedup=speedup, log=log)
+    else:
+        flight, info = _fly_emulated(plan, out, opts, speedup=speedup, vehicle_params=dyn_param,
+                                     accel_max_mps2=args.accel_limit, signing_key_file=args.signing_key, signing_key=key,
+                                     log=log)
     from .verify import verify_flight
 
     report = verify_flight(plan, flight)
@@ -268,6 +280,67 @@ def _fly_emulated(plan, out_dir, opts: FlyOptions, *, speedup: float, vehicle_pa
     return flight, info
 
 
+def _airframes(args, plan):
+    """{uav: Airframe} from --airframe (None: the profile's default)."""
+    name = getattr(args, "airframe", None)
+    if name is None:
+        return None
+    from planner.tracking import AIRFRAMES
+
+    if name not in AIRFRAMES:
+        raise A2GError(f"--airframe: got {name!r}; allowed: {', '.join(AIRFRAMES)}")
+    return {u: AIRFRAMES[name] for u in ("alice", "jack")}
+
+
+def _fly_sitl(plan, out_dir, opts: FlyOptions, *, sitl_path, speedup: float, log):
+    """Start one ArduCopter SITL copter per UAV at its launch spot and its payload component, and :func:`fly_plan`
+    them (docs/ardupilot.md).  Working directories (eeprom, DataFlash logs, console output) stay in OUT/sitl-<uav>."""
+    from mavlink_bridge.geodesy import Origin, enu2geodetic
+    from mavlink_bridge.link import GroundStation
+    from mavlink_bridge.uploader import PAYLOAD_SUFFIX, VehicleTarget, open_links
+
+    from .fly_guided import launch_spots
+    from .procs import VehicleProcesses, payload_command
+    from .sitl import SitlCopter, defaults_for, find_sitl, free_instance, sitl_command
+
+    binary = find_sitl(sitl_path)
+    defaults = defaults_for(binary)
+    sc = plan.scenario
+    uavs = ("alice", "jack") if plan.jack_m is not None else ("alice",)
+    sysids = {"alice": sc.alice_sysid, "jack": sc.jack_sysid}
+    origin = Origin.from_scenario(sc)
+    spots = launch_spots(plan, uavs)
+    targets = [VehicleTarget(u, "udpin:127.0.0.1:0", sysids[u], 1, True, payload_connection="udpin:127.0.0.1:0",
+                             autopilot="ardupilot") for u in uavs]
+    links = open_links(targets, name=lambda t: t.name)
+    by_name = {link.name: link for link in links}
+    opts = dataclasses.replace(opts, clock_rate=speedup)
+    tlog_path = Path(out_dir) / "gcs.tlog"
+    tlog_path.unlink(missing_ok=True)
+    gs = GroundStation(links, tlog=str(tlog_path))
+    used = []
+    try:
+        with VehicleProcesses() as procs:
+            for u in uavs:
+                inst = free_instance(skip=used)
+                used.append(inst)
+                lat, lon, _ = enu2geodetic(spots[u][0], spots[u][1], 0.0, origin)
+                copter = SitlCopter(u, sysids[u], inst, (float(lat), float(lon), origin.alt_m, 0.0),
+                                    Path(out_dir) / f"sitl-{u}", by_name[u].transport.local_port, speedup)
+                procs.start(f"ArduCopter SITL {u}", sitl_command(binary, defaults, copter), cwd=copter.workdir,
+                            log_path=str(copter.workdir / "arducopter.log"))
+                procs.start(f"payload {u}", payload_command(
+                    sysids[u], f"udpout:127.0.0.1:{by_name[u + PAYLOAD_SUFFIX].transport.local_port}",
+                    copter.payload_connection, log_dir=str(copter.workdir)), log_path=str(copter.workdir / "payload.log"))
+            log(f"[run] started ArduCopter SITL ({binary.name}, {speedup:g}x) and a payload component for "
+                + ", ".join(f"{u} (sysid {sysids[u]}, launch ({spots[u][0]:.0f}, {spots[u][1]:.0f}) m)" for u in uavs))
+            flight, info = fly_plan(plan, gs, targets, opts, upload=True, log=log, check_alive=procs.check_alive)
+            info["exit_codes"] = procs.stop()
+    finally:
+        gs.close()
+    return flight, info
+
+
 def _finish(plan, flight, report, cost, out: Path, meta: dict, info: dict, atomic_write) -> int:
     """report.json, the onboard logs (flightlog-<uav>.bin), plots, the printed table; exit code 0 (all pass) or 1."""
     written = []
@@ -341,6 +414,8 @@ def fly_mission(args) -> int:
     plan = load_plan(args.plan)
     sc = plan.scenario
     targets = plan_targets(plan, args.alice, args.jack, args.home_at_seq0)
+    payloads = {"alice": getattr(args, "alice_payload", None), "jack": getattr(args, "jack_payload", None)}
+    targets = [dataclasses.replace(t, payload_connection=payloads.get(t.name)) for t in targets]
     check_plan_targets(plan, targets)
     from planner.safety import check_plan_safe
 
@@ -354,7 +429,8 @@ def fly_mission(args) -> int:
     t_wall = time.monotonic()
     opts = FlyOptions(control=args.control, clock_rate=args.clock_rate, rate_hz=args.setpoint_rate,
                       drop_fraction=float(getattr(args, "drop_setpoints", 0.0) or 0.0), cut_at_s=cut_at,
-                      cut_for_s=cut_for, force=bool(getattr(args, "force", False)))
+                      cut_for_s=cut_for, force=bool(getattr(args, "force", False)), end=getattr(args, "end", "land"),
+                      airframes=_airframes(args, plan))
     state = f"{args.signing_key}.gcs.state" if args.signing_key else None  # as `upload` (docs/mavlink.md, Signing)
     links = open_links(targets, signing=Signing(key, state_file=state) if key is not None else None,
                        name=lambda t: t.name)

@@ -80,6 +80,8 @@ from .vehicle_messages import STREAMABLE, MessagesMixin, TelemetryBudget, _Strea
 from .vehicle_offboard import OFFBOARD_STREAM_MAX_GAP_S, OFFBOARD_STREAM_MIN_S, OffboardMixin
 from .vehicle_safety import SafetyMixin
 
+PAYLOAD_COMPID = 191  # MAV_COMP_ID_ONBOARD_COMPUTER (mavlink_bridge.uploader.PAYLOAD_COMPID)
+
 __all__ = ["VehicleConfig", "Vehicle", "STREAMABLE", "ARM_FORCE_MAGIC", "OFFBOARD_STREAM_MIN_S",
            "OFFBOARD_STREAM_MAX_GAP_S", "LOG_PERIOD_S", "LOG_ID", "LOGS_KEPT", "MAX_SIM_EVENTS_PER_CALL"]
 
@@ -162,9 +164,10 @@ class Vehicle(OffboardMixin, CommandsMixin, SafetyMixin, MessagesMixin):
         self.reached: list[tuple[int, float]] = []  # (seq, simulated time) of every waypoint reached
         # the bridge's vehicle-side bundle (missions, beam tables, onboard logs); tests may inject machines
         self.protocols = VehicleProtocols(config.sysid, config.compid, home_at_seq0=config.home_at_seq0,
-                                          log_provider=self.logs)
+                                          log_provider=self.logs, table_compid=PAYLOAD_COMPID)
         self.protocols.mission.set_home(self.origin.lat_e7, self.origin.lon_e7, self.origin.alt_m)
         self.mission_server = self.protocols.mission if mission_server is None else mission_server
+        # the beam table is the payload component's (191): this process plays both components of the vehicle
         self.table_server = self.protocols.table if table_server is None else table_server
         if hasattr(self.table_server, "pair_with"):  # a mission and its beam table become current together
             self.table_server.pair_with(self.mission_server)
@@ -281,7 +284,7 @@ class Vehicle(OffboardMixin, CommandsMixin, SafetyMixin, MessagesMixin):
             out.append(self._home_position())
         out += flown
         for srv in self._servers():
-            out += self._server_output(srv.tick(wall_now))
+            out += self._server_output(srv.tick(wall_now), srv)
         return out
 
     def advance(self, sim_now: float, wall_now: float) -> list:
@@ -326,7 +329,15 @@ class Vehicle(OffboardMixin, CommandsMixin, SafetyMixin, MessagesMixin):
     def _servers(self):
         return [srv for srv in (self.mission_server, self.table_server, self.log_server) if srv is not None]
 
-    def _server_output(self, res) -> list:
+    def _payload_output(self, srv, msgs) -> list:
+        """Messages of the payload component's machines leave as component 191 (:func:`dialect.from_component`)."""
+        if srv is not self.table_server or getattr(srv, "compid", self.cfg.compid) == self.cfg.compid:
+            return list(msgs)
+        from mavlink_bridge.dialect import from_component
+
+        return [from_component(m, srv.compid) for m in msgs]
+
+    def _server_output(self, res, srv=None) -> list:
         """Apply a bridge machine's events; its MISSION_CURRENT is replaced by ours (with the mission state)."""
         from mavlink_bridge.mission_protocol import Cleared, CurrentSet, Stored
 
@@ -355,7 +366,8 @@ class Vehicle(OffboardMixin, CommandsMixin, SafetyMixin, MessagesMixin):
                     self._status(extra, self.m.MAV_SEVERITY_INFO, f"Geofence stored: {len(self.fence.zones)} zones")
                 for err in self.fence.errors:
                     self._status(extra, self.m.MAV_SEVERITY_ERROR, f"Geofence invalid: {err}")
-        return [self._mission_current() if msg.get_type() == "MISSION_CURRENT" else msg for msg in res.send] + extra
+        sent = [self._mission_current() if msg.get_type() == "MISSION_CURRENT" else msg for msg in res.send]
+        return self._payload_output(srv, sent) + extra
 
     def _refresh_tables(self) -> None:
         table = getattr(self.table_server, "table", None)
@@ -461,7 +473,7 @@ class Vehicle(OffboardMixin, CommandsMixin, SafetyMixin, MessagesMixin):
         for srv in self._servers():
             res = srv.receive(msg, wall_now)
             if res.handled or res.send or res.events:
-                return self._server_output(res)
+                return self._server_output(res, srv)
         if not self._for_us(msg):
             return []
         if t in ("SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT"):

@@ -37,7 +37,8 @@ __all__ = ["MessagesMixin", "STREAMABLE", "STREAM_MAX_WALL_HZ", "TLM_BUDGET_WALL
 STREAMABLE = {"GLOBAL_POSITION_INT": 33, "LOCAL_POSITION_NED": 32}
 # messages REQUEST_MESSAGE can produce
 _REQUESTABLE = {0: "HEARTBEAT", 1: "SYS_STATUS", 32: "LOCAL_POSITION_NED", 33: "GLOBAL_POSITION_INT",
-                42: "MISSION_CURRENT", 148: "AUTOPILOT_VERSION", 162: "FENCE_STATUS", 242: "HOME_POSITION",
+                42: "MISSION_CURRENT", 49: "GPS_GLOBAL_ORIGIN", 148: "AUTOPILOT_VERSION", 162: "FENCE_STATUS",
+                242: "HOME_POSITION",
                 245: "EXTENDED_SYS_STATE"}
 STATUSTEXT_LEN = 50  # characters in one STATUSTEXT
 STREAM_MAX_WALL_HZ = 50.0  # per stream, messages per wall second
@@ -134,7 +135,14 @@ class MessagesMixin:
                 "GLOBAL_POSITION_INT": lambda: self._telemetry("GLOBAL_POSITION_INT"),
                 "LOCAL_POSITION_NED": lambda: self._telemetry("LOCAL_POSITION_NED"),
                 "MISSION_CURRENT": self._mission_current, "AUTOPILOT_VERSION": self._autopilot_version,
-                "EXTENDED_SYS_STATE": self._extended_sys_state, "FENCE_STATUS": self._fence_status}[name]()
+                "EXTENDED_SYS_STATE": self._extended_sys_state, "FENCE_STATUS": self._fence_status,
+                "GPS_GLOBAL_ORIGIN": self._gps_global_origin}[name]()
+
+    def _gps_global_origin(self):
+        """The origin of the local frame (LOCAL_NED setpoints and telemetry): home, as an EKF origin."""
+        o = self.origin
+        return self.m.MAVLink_gps_global_origin_message(o.lat_e7, o.lon_e7, int(round(o.alt_m * 1000)),
+                                                        int(self._sim_now * 1e6))
 
     def _heartbeat(self):
         m = self.m

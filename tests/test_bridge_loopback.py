@@ -45,7 +45,7 @@ class SimVehicle:
         ms = MissionServer(sysid, 1, home_at_seq0=home_at_seq0, timeouts=timeouts)
         ms.set_home(int(round(scenario.origin_lat_deg * 1e7)), int(round(scenario.origin_lon_deg * 1e7)),
                     scenario.origin_alt_m)
-        ts = BeamTableServer(sysid, 1, timeouts=timeouts)
+        ts = BeamTableServer(sysid, 191, timeouts=timeouts)
         self.vehicle = Vehicle(cfg, dialect.load(), mission_server=ms, table_server=ts, sim_now=0.0,
                                wall_now=time.monotonic())
         self.stop = threading.Event()
@@ -291,7 +291,7 @@ class OutboundVehicle(SimVehicle):
         cfg = VehicleConfig(sysid=sysid, home_lat_deg=scenario.origin_lat_deg, home_lon_deg=scenario.origin_lon_deg,
                             home_alt_m=scenario.origin_alt_m)
         self.vehicle = Vehicle(cfg, dialect.load(), mission_server=MissionServer(sysid, 1, timeouts=timeouts),
-                               table_server=BeamTableServer(sysid, 1, timeouts=timeouts), sim_now=0.0,
+                               table_server=BeamTableServer(sysid, 191, timeouts=timeouts), sim_now=0.0,
                                wall_now=time.monotonic())
         self.stop = threading.Event()
         self.counters = {}

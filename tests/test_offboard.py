@@ -59,7 +59,7 @@ def test_mode_numbers_follow_px4_and_arducopter():
     assert offboard.offboard_mode("px4") == ((1.0, 6.0, 0.0), 6 << 16)
     assert offboard.offboard_mode("ardupilot") == ((1.0, 4.0, 0.0), 4)
     assert offboard.hold_mode("generic") == ((1.0, 4.0, 3.0), (4 << 16) | (3 << 24))
-    assert offboard.hold_mode("ardupilot")[1] == 5
+    assert offboard.hold_mode("ardupilot")[1] == 4  # GUIDED holds the last setpoint (LOITER follows the sticks)
 
 
 # --- a fake vehicle on a made-up clock --------------------------------------------------------------

@@ -261,7 +261,7 @@ class SignedVehicle:
         cfg = VehicleConfig(sysid=sysid, home_lat_deg=lat, home_lon_deg=lon, home_alt_m=alt)
         ms = MissionServer(sysid, 1, timeouts=FAST)
         ms.set_home(int(round(lat * 1e7)), int(round(lon * 1e7)), alt)
-        self.vehicle = Vehicle(cfg, dialect.load(), mission_server=ms, table_server=BeamTableServer(sysid, 1, timeouts=FAST),
+        self.vehicle = Vehicle(cfg, dialect.load(), mission_server=ms, table_server=BeamTableServer(sysid, 191, timeouts=FAST),
                                sim_now=0.0, wall_now=time.monotonic())
         self.stop = threading.Event()
         opened = threading.Event()

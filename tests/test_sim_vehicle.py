@@ -171,8 +171,8 @@ def test_uploaded_mission_and_table_fly_on_time_with_telemetry_and_item_reached(
     down = w.run_op(TransferClient.download(MISSION, (1, 1)))
     assert down.ok and len(down.items) == len(items)
     table = table_from_plan(plan, "alice")
-    assert w.run_op(table_upload_op(table, (1, 1))).ok
-    tdown = w.run_op(table_download_op((1, 1)))
+    assert w.run_op(table_upload_op(table, (1, 191))).ok
+    tdown = w.run_op(table_download_op((1, 191)))
     assert tdown.ok and tuple(tdown.items) == table.entries
     assert w.command(m.MAV_CMD_COMPONENT_ARM_DISARM, 1) == m.MAV_RESULT_ACCEPTED
     w.send(m.MAVLink_param_set_message(1, 1, b"SIM_START_T", 20.0, m.MAV_PARAM_TYPE_REAL32))

@@ -55,7 +55,7 @@ import tempfile
 import threading
 from pathlib import Path
 
-__all__ = ["NAME", "XML_PATH", "MSG_IDS", "load", "codec", "pack", "parse", "is_bad", "release",
+__all__ = ["NAME", "XML_PATH", "MSG_IDS", "load", "codec", "pack", "from_component", "parse", "is_bad", "release",
            "register_with_mavutil", "DialectError"]
 
 NAME = "a2g_isac"
@@ -178,12 +178,28 @@ def codec(source_system: int, source_component: int, signing=None, signing_times
     return mav
 
 
+def from_component(msg, compid: int):
+    """Mark ``msg`` to be sent as component ``compid`` of the packing system (one process playing two
+    components of a vehicle, e.g. autopilot 1 and payload 191; :func:`pack` honours it)."""
+    msg.a2g_source_component = int(compid)
+    return msg
+
+
 def pack(mav, msg) -> bytes:
-    """Pack ``msg`` into one frame with ``mav``'s source ids (and signature) and advance its seq."""
+    """Pack ``msg`` into one frame with ``mav``'s source ids (or the component :func:`from_component` set)
+    and signature, and advance its seq."""
     guard = getattr(mav, "a2g_signing", None) if mav.signing.sign_outgoing else None
     if guard is not None:
         guard.before_pack()
-    buf = msg.pack(mav)
+    comp = getattr(msg, "a2g_source_component", None)
+    if comp is not None:
+        own, mav.srcComponent = mav.srcComponent, comp
+        try:
+            buf = msg.pack(mav)
+        finally:
+            mav.srcComponent = own
+    else:
+        buf = msg.pack(mav)
     if guard is not None:
         guard.after_pack()
     mav.seq = (mav.seq + 1) % 256

@@ -1,0 +1,241 @@
+"""The flight around the mission for vehicles that boot on the ground (ArduCopter; DESIGN "ArduPilot facts").
+
+:func:`sim.fly.fly_plan` calls these for every vehicle whose profile
+(:mod:`mavlink_bridge.autopilots`) boots on the ground, between the read-back and t0, and after T:
+
+1. :func:`local_origins` -- each vehicle's local frame is its own EKF origin (GPS_GLOBAL_ORIGIN,
+   where it booted), neither the mission's origin nor the other vehicle's: every LOCAL_NED setpoint
+   is converted from the mission's frame (:func:`frame_map`);
+2. :func:`set_limits` -- the parameters the plan needs (WPNAV_SPEED, WPNAV_ACCEL, PSC_JERK_XY,
+   ANGLE_MAX), set and read back (PARAM_VALUE must echo the value), and the controller gains the
+   compensation model needs, read (:mod:`planner.tracking`);
+3. :func:`take_off` -- GUIDED, arm when the pre-arm checks pass, NAV_TAKEOFF to the mission altitude,
+   both at once (their launch spots must be at least d_min apart);
+4. :func:`approach` -- the climb-out leg from where each vehicle hovers to its start point and, after
+   T, the leg to a landing spot, as one :class:`planner.transit.Timeline` per vehicle on the mission's
+   clock, checked against d_min at every 20 ms before anything flies (legs at the same time, else one
+   after the other, else refused);
+5. :func:`land` -- LAND at the landing spots and wait until both disarmed (ArduCopter serves its
+   DataFlash logs only then).
+
+Every failure is one line naming the vehicle, the step and what the autopilot said (RunError, exit 1).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from planner.errors import A2GError
+
+from .procs import RunError
+
+__all__ = ["local_origins", "frame_map", "set_limits", "read_gains", "take_off", "approach", "Approach", "land",
+           "launch_spots", "GAIN_PARAMS"]
+
+#: ArduCopter's horizontal position-controller parameters -> planner.tracking.Airframe fields (and scale)
+GAIN_PARAMS = {"PSC_POSXY_P": ("pos_p", 1.0), "PSC_VELXY_P": ("vel_p", 1.0), "PSC_VELXY_I": ("vel_i", 1.0),
+               "PSC_VELXY_D": ("vel_d", 1.0), "PSC_VELXY_IMAX": ("vel_imax_mps2", 0.01),
+               "PSC_VELXY_FLTE": ("vel_filter_hz", 1.0), "PSC_VELXY_FLTD": ("d_filter_hz", 1.0)}
+
+
+class ApproachRefused(A2GError):
+    """The legs around the mission cannot keep d_min (or the launch spots are too close): exit 2, nothing flown."""
+
+
+def local_origins(s, uavs, *, wait_s: float = 120.0) -> dict:
+    """{uav: mavlink_bridge.geodesy.Origin} of each vehicle's local frame (GPS_GLOBAL_ORIGIN), asked until the
+    estimator has one (ArduCopter sets it once GPS is good, ~20 s after boot)."""
+    import time
+
+    from mavlink_bridge.flight_ops import GPS_GLOBAL_ORIGIN_ID, MessageRequestOp
+    from mavlink_bridge.geodesy import Origin
+
+    got, ops = {}, {}
+    end = time.monotonic() + wait_s
+    while len(got) < len(uavs) and time.monotonic() < end:
+        todo = [u for u in uavs if u not in got]
+
+        def factory(u):
+            def make():
+                ops[u] = MessageRequestOp(GPS_GLOBAL_ORIGIN_ID, "GPS_GLOBAL_ORIGIN", s.tgt(u))
+                return ops[u]
+            return make
+        s.gs.run({u: [factory(u)] for u in todo}, on_message=s.feed, attempts=1, deadline_s=15.0)
+        s.check_alive()
+        for u in todo:
+            m = ops[u].message if u in ops else None
+            if m is not None:
+                got[u] = Origin(m.latitude / 1e7, m.longitude / 1e7, m.altitude / 1000.0)
+        if len(got) < len(uavs):
+            s.gs.pump(2.0, s.feed)
+    missing = [s.targets[u].label for u in uavs if u not in got]
+    if missing:
+        raise RunError(f"{', '.join(missing)}: reading the local frame's origin: no GPS_GLOBAL_ORIGIN within "
+                       f"{wait_s:g} s (the estimator has no position yet)")
+    return got
+
+
+def frame_map(mission_origin, vehicle_origin):
+    """Mission ENU (x east, y north, z up from the mission's origin) -> the vehicle's local ENU around its own
+    origin, exactly (through WGS-84 with pymap3d); identity when the origins coincide."""
+    from mavlink_bridge.geodesy import enu2geodetic, geodetic2enu
+
+    if (mission_origin.lat_deg, mission_origin.lon_deg, mission_origin.alt_m) == (
+            vehicle_origin.lat_deg, vehicle_origin.lon_deg, vehicle_origin.alt_m):
+        return None
+
+    def to_local(pos):
+        p = np.asarray(pos, float)
+        lat, lon, h = enu2geodetic(p[..., 0], p[..., 1], p[..., 2], mission_origin)
+        e, n, u = geodetic2enu(lat, lon, h, vehicle_origin)
+        return np.stack([np.asarray(e, float), np.asarray(n, float), np.asarray(u, float)], axis=-1)
+    return to_local
+
+
+def read_gains(s, uavs, airframes: dict) -> dict:
+    """{uav: Airframe} with the controller gains the vehicle reports (PARAM_REQUEST_READ of :data:`GAIN_PARAMS`);
+    a parameter the vehicle does not answer keeps the airframe's value."""
+    from mavlink_bridge.flight_ops import ParamReadOp
+
+    ops = {u: {} for u in uavs}
+
+    def factory(u, name):
+        def make():
+            ops[u][name] = ParamReadOp(name, s.tgt(u))
+            return ops[u][name]
+        return make
+    # one queue per vehicle; a parameter nobody answers fails its op and stops that queue, so one op each
+    for name in GAIN_PARAMS:
+        s.gs.run({u: [factory(u, name)] for u in uavs}, on_message=s.feed, attempts=1, deadline_s=5.0)
+    out = {}
+    for u in uavs:
+        gains = {}
+        for name, (field, scale) in GAIN_PARAMS.items():
+            op = ops[u].get(name)
+            if op is not None and op.value is not None and math.isfinite(op.value):
+                gains[field] = op.value * scale
+        out[u] = airframes[u].with_controller(**gains)
+    return out
+
+
+def set_limits(s, uavs, params: dict) -> dict:
+    """Set ``params[uav]`` ({name: value}) on each vehicle and read them back (PARAM_VALUE echoes the value);
+    one line naming the vehicle, the parameter and what it kept if it does not take one."""
+    from mavlink_bridge.command import ParamSetOp
+
+    jobs = {u: [lambda u=u, n=n, v=v: ParamSetOp(n, v, s.tgt(u)) for n, v in params[u].items()] for u in uavs}
+    if any(jobs.values()):
+        s.run_jobs({u: j for u, j in jobs.items() if j}, "setting the limits the plan needs")
+    return params
+
+
+def launch_spots(plan, uavs) -> dict:
+    """Launch spots for copters we start ourselves (`run --autopilot ardupilot`): each UAV's start point moved
+    d_min / 2 + 10 m south (Alice) or north (Jack), so the two climb out at least d_min + 20 m apart.
+    Returns {uav: (east, north)} in the mission frame."""
+    sc = plan.scenario
+    s = sc.d_min_m / 2.0 + 10.0
+    out = {}
+    for u in uavs:
+        start = np.asarray(plan.alice_m[0] if u == "alice" else plan.jack_m[0], float)
+        out[u] = (float(start[0]), float(start[1] + (-s if u == "alice" else s)))
+    return out
+
+
+def take_off(s, uavs, alt_rel: dict, *, ready_s: float = 180.0) -> None:
+    """GUIDED, arm (when the pre-arm checks pass), NAV_TAKEOFF to ``alt_rel[uav]`` m above home; both at once."""
+    from mavlink_bridge.flight_ops import GuidedTakeoffOp
+
+    def factory(u):
+        return lambda: GuidedTakeoffOp(s.tgt(u), alt_rel[u], mode_params=s.profile(u).offboard_mode[0], ready_s=ready_s,
+                                       clock_rate=s.opts.clock_rate)
+    s.run_jobs({u: [factory(u)] for u in uavs}, "take-off", attempts=1,
+               deadline_s=(ready_s + max(alt_rel.values()) / 2.5 * 1.5 + 60.0) / s.opts.clock_rate + 30.0)
+
+
+def land(s, uavs, heights: dict) -> None:
+    """LAND where each vehicle is (its landing spot) and wait until it disarmed itself."""
+    from mavlink_bridge.flight_ops import LandOp
+
+    def factory(u):
+        return lambda: LandOp(s.tgt(u), heights[u], mode_params=s.profile(u).land_mode[0], clock_rate=s.opts.clock_rate)
+    s.run_jobs({u: [factory(u)] for u in uavs}, "landing", attempts=1,
+               deadline_s=(max(heights.values()) / 1.0 + 60.0) / s.opts.clock_rate + 30.0)
+
+
+@dataclass(frozen=True)
+class Approach:
+    """What is flown around the mission: ``timelines`` {uav: Timeline} (mission time, t0 = 0) from ``start_s``
+    (< 0) to ``end_s`` (> T), the closest approach of the two over both legs, and how the legs were timed."""
+
+    timelines: dict
+    start_s: float
+    end_s: float
+    min_separation_m: float
+    order: str
+    landing: dict  # uav -> (east, north) in the mission frame
+
+    def to_dict(self) -> dict:
+        return {"start_s": self.start_s, "end_s": self.end_s, "min_separation_m": self.min_separation_m,
+                "order": self.order, "landing_m": {u: list(v) for u, v in self.landing.items()}}
+
+
+def approach(plan, references: dict, hover: dict, landing: dict, *, limits, hold_s: float = 3.0,
+             end_hold_s: float = 2.0) -> Approach:
+    """The timelines of every vehicle: hover where it is (``hover[uav]``, (3,) mission frame), the leg to its
+    start point ending ``hold_s`` before t0, ``references[uav]`` (the plan's, hovering at u[0] before t0 and at
+    u[N] after T), after ``end_hold_s`` the leg to ``landing[uav]`` ((3,), above the landing spot).  Legs of
+    both vehicles fly at the same time when that keeps d_min, else one after the other; else
+    :class:`ApproachRefused` names the closest approach."""
+    from planner.transit import Hover, Timeline, min_separation, transit
+
+    sc = plan.scenario
+    uavs = tuple(references)
+    T = sc.t_s
+    starts = {u: references[u].sample(np.array([0.0]))[0][0] for u in uavs}
+    ends = {u: references[u].sample(np.array([T]))[0][0] for u in uavs}
+
+    def legs(order):
+        """(timelines, first start) with the out legs ending at -hold_s and the back legs starting at T + end_hold_s."""
+        out_d = {u: transit(hover[u], starts[u], 0.0, limits=limits).duration_s for u in uavs}
+        back_d = {u: transit(ends[u], landing[u], 0.0, limits=limits).duration_s for u in uavs}
+        if order == "together":
+            d_out, d_back = max(out_d.values()), max(back_d.values())
+            t_out = {u: -hold_s - d_out for u in uavs}
+            t_back = {u: T + end_hold_s for u in uavs}
+            dur_out, dur_back = {u: d_out for u in uavs}, {u: d_back for u in uavs}
+        else:
+            first, second = order
+            t_out = {second: -hold_s - out_d[second], first: -hold_s - out_d[second] - out_d[first]}
+            t_back = {first: T + end_hold_s, second: T + end_hold_s + back_d[first]}
+            dur_out, dur_back = out_d, back_d
+        tls = {}
+        for u in uavs:
+            leg_out = transit(hover[u], starts[u], t_out[u], limits=limits, duration_s=dur_out[u])
+            leg_back = transit(ends[u], landing[u], t_back[u], limits=limits, duration_s=dur_back[u])
+            tls[u] = Timeline(((t_out[u] - 1.0, t_out[u], Hover(hover[u])), (t_out[u], leg_out.t_end, leg_out),
+                               (leg_out.t_end, t_back[u], references[u]), (t_back[u], leg_back.t_end, leg_back),
+                               (leg_back.t_end, leg_back.t_end + 1.0, Hover(landing[u]))))
+        return tls, min(t_out.values()) - 1.0, max(tl.end_s for tl in tls.values())
+
+    orders = ["together"] if len(uavs) < 2 else ["together", ("alice", "jack"), ("jack", "alice")]
+    best = None
+    for order in orders:
+        tls, t_first, t_last = legs(order)
+        if len(uavs) < 2:
+            return Approach(tls, t_first, t_last, math.inf, "single", {u: tuple(landing[u][:2]) for u in uavs})
+        a, b = tls["alice"], tls["jack"]
+        d_before, at_b = min_separation(a, b, t_first, 0.0)
+        d_after, at_a = min_separation(a, b, T, t_last)
+        d = min(d_before, d_after)
+        if best is None or d > best[0]:
+            best = (d, at_b if d_before <= d_after else at_a)
+        if d >= sc.d_min_m:
+            name = order if order == "together" else f"{order[0]} first"
+            return Approach(tls, t_first, t_last, d, name, {u: tuple(landing[u][:2]) for u in uavs})
+    raise ApproachRefused(f"the legs to the start points and back to the landing spots would bring the UAVs "
+                          f"{best[0]:.1f} m apart at t0 {best[1]:+.1f} s (d_min {sc.d_min_m:g} m), together or one "
+                          "after the other: move the vehicles (launch spots) apart")
