@@ -127,7 +127,7 @@ class LogDownloadOp(_LogOp):
     step = "waiting for LOG_DATA"
 
     def __init__(self, target, log_id: int, size_bytes: int, *, time_utc_s: int = 0,
-                 timeouts: Timeouts = Timeouts(), merge_gap_chunks: int = 16):
+                 timeouts: Timeouts = Timeouts(), merge_gap_chunks: int = 16, ranges=None):
         super().__init__(target, timeouts)
         self.log_id, self.size = int(log_id), int(size_bytes)
         self.entry = LogEntry(self.log_id, int(time_utc_s), self.size)
@@ -138,6 +138,14 @@ class LogDownloadOp(_LogOp):
         self._buf = bytearray(self.size if self._valid else 0)
         self._have = np.zeros(n, dtype=bool)
         self._run = (0, n)  # chunks [lo, hi) of the request being streamed
+        # ranges: ((ofs, count), ...) -- only these bytes are fetched (a flight's window of a long log); the
+        # rest of ``data`` stays zero and ``pieces`` holds the ranges' bytes
+        self.ranges = None if ranges is None else tuple((max(0, int(o)), max(0, int(c))) for o, c in ranges)
+        if self.ranges is not None and n:
+            self._have[:] = True
+            for o, c in self.ranges:
+                self._have[o // LOG_DATA_BYTES: n_chunks(min(o + c, self.size))] = False
+        self.pieces: tuple = ()
         self._reported = 0
         self.received_bytes = 0
         self.data: bytes | None = None
@@ -170,6 +178,10 @@ class LogDownloadOp(_LogOp):
         if self.size == 0:
             return self._complete()
         self.deadline = now + self.timeouts.default_s
+        if self.ranges is not None:
+            if self._have.all():
+                return self._complete()
+            return Output(send=(self._request_missing(),))
         # "to the end": a vehicle whose log grew since the listing shows it at once (data past size)
         return Output(send=(self._request(0, len(self._have), to_end=True),))
 
@@ -219,6 +231,8 @@ class LogDownloadOp(_LogOp):
     # --- endings ---------------------------------------------------------------------------------
     def _complete(self) -> Output:
         self.data = bytes(self._buf)
+        if self.ranges is not None:
+            self.pieces = tuple(self.data[o: o + c] for o, c in self.ranges)
         self.received_bytes = self.size
         end = self._m.MAVLink_log_request_end_message(self.target[0], self.target[1])
         out = self._finish(Result.SUCCESS, send=(end,), entry=self.entry, data=self.data,
