@@ -13,7 +13,7 @@ M = dialect.load()
 CUSTOM = [M.mavlink_map[i] for i in dialect.MSG_IDS.values()]
 
 _INT_RANGES = {"uint8_t": (0, 255), "uint16_t": (0, 65535), "uint32_t": (0, 2**32 - 1), "int8_t": (-128, 127),
-               "int16_t": (-32768, 32767), "int32_t": (-2**31, 2**31 - 1)}
+               "int16_t": (-32768, 32767), "int32_t": (-2**31, 2**31 - 1), "uint64_t": (0, 2**64 - 1), "int64_t": (-2**63, 2**63 - 1)}
 
 
 def _field_strategy(ftype, length):
@@ -49,7 +49,8 @@ def test_wire_definitions_are_frozen():
     # CRC_EXTRA changes whenever a base field changes: that breaks every deployed peer
     assert {c.msgname: c.crc_extra for c in CUSTOM} == {
         "A2G_BEAM_TABLE_COUNT": 65, "A2G_BEAM_TABLE_REQUEST_LIST": 78, "A2G_BEAM_TABLE_REQUEST": 162,
-        "A2G_BEAM_TABLE_ENTRY": 101, "A2G_BEAM_TABLE_ACK": 168, "A2G_BEAM_TABLE_CLEAR_ALL": 169}
+        "A2G_BEAM_TABLE_ENTRY": 101, "A2G_BEAM_TABLE_ACK": 168, "A2G_BEAM_TABLE_CLEAR_ALL": 169,
+        "A2G_BEAM_SCHEDULE": 110, "A2G_BEAM_STATUS": 3}
 
 
 @pytest.mark.parametrize("cls", CUSTOM, ids=lambda c: c.msgname)

@@ -1,4 +1,4 @@
-"""The a2g-isac MAVLink dialect: common.xml plus the beamformer-table messages.
+"""The a2g-isac MAVLink dialect: common.xml plus the beamformer-table and payload-schedule messages.
 
 The XML lives beside this file (``a2g_isac.xml``, which includes the vendored
 ``common.xml`` -> ``standard.xml`` -> ``minimal.xml`` of pymavlink 2.4.50).  The Python
@@ -40,7 +40,7 @@ Stable API (used by ``sim``; keep it):
     Make the generated module importable as ``pymavlink.dialects.v20.a2g_isac`` and select
     it with ``mavutil.set_dialect`` (for tools built on mavutil, e.g. reading a .tlog).
 
-Message ids of the beamformer-table service: :data:`MSG_IDS` (10650000-10650005).
+Message ids of the beamformer-table service and the payload's schedule: :data:`MSG_IDS` (10650000-10650007).
 """
 
 from __future__ import annotations
@@ -70,6 +70,8 @@ MSG_IDS = {
     "A2G_BEAM_TABLE_ENTRY": 10650003,
     "A2G_BEAM_TABLE_ACK": 10650004,
     "A2G_BEAM_TABLE_CLEAR_ALL": 10650005,
+    "A2G_BEAM_SCHEDULE": 10650006,
+    "A2G_BEAM_STATUS": 10650007,
 }
 
 _lock = threading.Lock()

@@ -14,6 +14,12 @@
   Clear:    GCS A2G_BEAM_TABLE_CLEAR_ALL -> vehicle A2G_BEAM_TABLE_ACK.
   Result codes are MAV_MISSION_RESULT; timeouts and retries are the mission protocol's.
 
+  Payload component (docs/mavlink.md, "Payload component"): the component that owns the antenna array
+  (MAV_COMP_ID_ONBOARD_COMPUTER 191 by default) holds the table and applies slot n while the autopilot's
+  boot clock t satisfies t0 + (n-1) dt < t <= t0 + n dt.
+  Schedule: GCS A2G_BEAM_SCHEDULE(plan_id, t0_us, slot_us, n_slots) -> payload A2G_BEAM_STATUS(result) at once
+            (and A2G_BEAM_STATUS at 1 Hz); plan_id 0 cancels.
+
   Changing a base field changes CRC_EXTRA and breaks compatibility; add fields only as extensions.
 -->
 <mavlink>
@@ -29,6 +35,18 @@
       </entry>
       <entry value="2" name="A2G_BEAM_ROLE_SENSING">
         <description>One of Alice's M_s sensing beams: sqrt(lambda_k) p_k of the sensing covariance R_r[n], k = beam.</description>
+      </entry>
+    </enum>
+    <enum name="A2G_BEAM_STATUS_FLAGS" bitmask="true">
+      <description>Bits of A2G_BEAM_STATUS.flags.</description>
+      <entry value="1" name="A2G_BEAM_STATUS_CLOCK_SYNCED">
+        <description>The payload knows the autopilot's boot clock (TIMESYNC with it, or in-process).</description>
+      </entry>
+      <entry value="2" name="A2G_BEAM_STATUS_TABLE_PRESENT">
+        <description>The payload holds a beamformer table.</description>
+      </entry>
+      <entry value="4" name="A2G_BEAM_STATUS_SCHEDULE_ACTIVE">
+        <description>A schedule is accepted and not yet over (the autopilot's clock is at most t0 + N dt).</description>
       </entry>
     </enum>
   </enums>
@@ -81,6 +99,25 @@
       <description>Delete the vehicle's beamformer table. Answered with A2G_BEAM_TABLE_ACK.</description>
       <field type="uint8_t" name="target_system">System ID.</field>
       <field type="uint8_t" name="target_component">Component ID.</field>
+    </message>
+    <message id="10650006" name="A2G_BEAM_SCHEDULE">
+      <description>Start (or cancel) the slot clock of a payload's beamformer table: from t0_us on the autopilot's boot clock, the payload applies slot n while t0_us + (n-1)*slot_us &lt; t &lt;= t0_us + n*slot_us (n = 1..n_slots), no beam before and after. Answered at once with A2G_BEAM_STATUS (result = MAV_RESULT). plan_id, slot_us and n_slots must equal the current table's, or the schedule is denied; it is temporarily rejected while the payload has no clock sync with its autopilot.</description>
+      <field type="uint8_t" name="target_system">System ID.</field>
+      <field type="uint8_t" name="target_component">Component ID (the payload's, e.g. MAV_COMP_ID_ONBOARD_COMPUTER).</field>
+      <field type="uint32_t" name="plan_id">Plan id of the payload's current table (A2G_BEAM_TABLE_COUNT.plan_id); 0 = cancel the schedule.</field>
+      <field type="uint64_t" name="t0_us" units="us">Autopilot boot time at which the slot clock starts (slot 1 begins just after it).</field>
+      <field type="uint32_t" name="slot_us" units="us">Slot length dt; must equal the table's.</field>
+      <field type="uint16_t" name="n_slots">Number of slots N; must equal the table's.</field>
+    </message>
+    <message id="10650007" name="A2G_BEAM_STATUS">
+      <description>State of a payload's beamformer: sent at 1 Hz and at once in reply to every A2G_BEAM_SCHEDULE.</description>
+      <field type="uint32_t" name="plan_id">Plan id of the current table (0 = none).</field>
+      <field type="uint64_t" name="t0_us" units="us">Start of the accepted schedule on the autopilot's boot clock (0 = none).</field>
+      <field type="uint64_t" name="autopilot_time_us" units="us">The payload's estimate of the autopilot's boot clock when this message was sent (0 = unknown).</field>
+      <field type="int16_t" name="slot">Slot applied now (1..N; -1 = none).</field>
+      <field type="uint8_t" name="result" enum="MAV_RESULT">Result of the last A2G_BEAM_SCHEDULE: ACCEPTED; DENIED when plan_id, slot_us or n_slots do not match the table (the reason goes out as STATUSTEXT just before); TEMPORARILY_REJECTED while the payload has no clock sync with its autopilot.</field>
+      <field type="uint32_t" name="clock_rtt_us" units="us">Round trip of the payload's best TIMESYNC sample with its autopilot (0 = none, or the clock is taken in-process).</field>
+      <field type="uint8_t" name="flags" enum="A2G_BEAM_STATUS_FLAGS" display="bitmask">Bit 0: clock synced with the autopilot; bit 1: a table is present; bit 2: a schedule is active (accepted and not yet over).</field>
     </message>
   </messages>
 </mavlink>
