@@ -135,5 +135,14 @@ class DataFlashWriter:
     def size(self) -> int:
         return sum(len(c) for c in self._chunks)
 
+    @property
+    def mark(self) -> int:
+        """A position in the log (the number of messages so far, FMT included), for :meth:`since`."""
+        return len(self._chunks)
+
+    def since(self, mark: int) -> bytes:
+        """The bytes written after ``mark`` (a log file kept on disk grows by appending them)."""
+        return b"".join(self._chunks[int(mark):])
+
     def to_bytes(self) -> bytes:
         return b"".join(self._chunks)

@@ -19,6 +19,14 @@ rule: its midpoint assumption errs by at most rtt / 2).  The result is a :class:
 ``vehicle_s = offset_s + rate * gcs_s``, which the offboard streamer uses to compute
 each setpoint for the vehicle time at which it is sent.  A vehicle's own TIMESYNC
 requests (tc1 = 0) are answered with the GCS time, as ground stations do.
+
+:class:`ClockTracker` is the same exchange run for good, as a component that lives on
+another's clock does it (the payload component on its autopilot's, :mod:`.payload`): a
+request every ``interval_s`` (the first ``window`` of them ``fast_interval_s`` apart, so the
+map is good within a second of start), and the map of the best (smallest round trip) of the
+last ``window`` replies.  Each sample bounds the true offset to ``offset +- rate x rtt / 2``;
+a sample whose bound does not meet the current best's (widened by ``drift`` x its age plus
+``slack_s``) means the peer's clock jumped (it rebooted), and the window starts again from it.
 """
 
 from __future__ import annotations
@@ -29,7 +37,7 @@ from dataclasses import dataclass
 from . import dialect
 from .mission_protocol import NOTHING, Outcome, Output, Result, Timeouts
 
-__all__ = ["ClockMap", "TimesyncSample", "TimesyncResult", "TimesyncOp"]
+__all__ = ["ClockMap", "TimesyncSample", "TimesyncResult", "TimesyncOp", "ClockTracker"]
 
 
 @dataclass(frozen=True)
@@ -171,3 +179,79 @@ class TimesyncOp:
                                    f"offset {best.offset_s:.6f} s, rtt {1e3 * best.rtt_s:.3f} ms, "
                                    f"{len(self._samples)}/{self.n} replies", heard=True, target=self.target)
         return Output(done=self.outcome, handled=True)
+
+
+class ClockTracker:
+    """Continuous TIMESYNC with one peer (module docstring): sans-IO, ``now`` is the local clock in seconds.
+
+    ``request(now)`` -> a TIMESYNC request when one is due (else None; ``next_request_s`` says
+    when); ``receive(msg, now)`` -> the :class:`TimesyncSample` of a reply from ``target`` to one
+    of our requests (None for anything else: the caller answers the peer's own requests);
+    ``clock`` -> the :class:`ClockMap` of the best sample of the window (None before the first).
+    """
+
+    def __init__(self, target, *, interval_s: float = 1.0, fast_interval_s: float = 0.1, window: int = 8,
+                 rate: float = 1.0, reply_timeout_s: float = 5.0, drift: float = 1e-4, slack_s: float = 1e-3):
+        if window < 1 or not (0 < fast_interval_s <= interval_s) or not (reply_timeout_s > 0):
+            raise ValueError(f"ClockTracker: window {window}, intervals {fast_interval_s}/{interval_s} s, reply "
+                             f"timeout {reply_timeout_s} s; allowed: window >= 1, 0 < fast_interval_s <= interval_s, "
+                             "reply_timeout_s > 0")
+        if not (rate > 0 and math.isfinite(rate)) or drift < 0 or slack_s < 0:
+            raise ValueError(f"ClockTracker: rate {rate}, drift {drift}, slack_s {slack_s}; allowed: rate > 0, "
+                             "drift >= 0, slack_s >= 0")
+        self.target = (int(target[0]), int(target[1]))
+        self.interval_s, self.fast_interval_s, self.window = float(interval_s), float(fast_interval_s), int(window)
+        self.rate, self.reply_timeout_s = float(rate), float(reply_timeout_s)
+        self.drift, self.slack_s = float(drift), float(slack_s)
+        self.next_request_s = -math.inf
+        self.samples: list[TimesyncSample] = []  # the window, oldest first
+        self.best: TimesyncSample | None = None
+        self.stats = {"requests": 0, "replies": 0, "resets": 0, "expired": 0}
+        self._sent: dict[int, float] = {}  # ts1 ns -> local send time s
+        self._m = dialect.load()
+
+    @property
+    def clock(self) -> ClockMap | None:
+        return None if self.best is None else ClockMap(self.best.offset_s, self.rate)
+
+    @property
+    def rtt_s(self) -> float | None:
+        return None if self.best is None else self.best.rtt_s
+
+    def request(self, now: float):
+        """A TIMESYNC request if one is due at ``now`` (None otherwise)."""
+        if now < self.next_request_s:
+            return None
+        for ts1 in [k for k, sent in self._sent.items() if now - sent > self.reply_timeout_s]:
+            del self._sent[ts1]
+            self.stats["expired"] += 1
+        ts1 = int(round(now * 1e9))
+        while ts1 in self._sent:  # the clock did not move between two requests
+            ts1 += 1
+        self._sent[ts1] = now
+        self.stats["requests"] += 1
+        fast = self.stats["requests"] < self.window and len(self.samples) < self.window
+        self.next_request_s = now + (self.fast_interval_s if fast else self.interval_s)
+        return self._m.MAVLink_timesync_message(0, ts1)
+
+    def receive(self, msg, now: float) -> TimesyncSample | None:
+        if msg.get_type() != "TIMESYNC" or int(msg.tc1) == 0 or (msg.get_srcSystem(), msg.get_srcComponent()) != self.target:
+            return None
+        sent = self._sent.pop(int(msg.ts1), None)
+        if sent is None:  # not ours, a duplicate or too late
+            return None
+        peer_s = int(msg.tc1) / 1e9
+        sample = TimesyncSample(sent, now, peer_s, peer_s - self.rate * (sent + now) / 2.0)
+        self.stats["replies"] += 1
+        self._add(sample)
+        return sample
+
+    def _add(self, sample: TimesyncSample) -> None:
+        best = self.best
+        if best is not None:
+            allowed = self.rate * (best.rtt_s + sample.rtt_s) / 2.0 + self.drift * abs(sample.received_s - best.received_s)
+            if abs(sample.offset_s - best.offset_s) > allowed + self.slack_s:  # the two bounds do not meet: a jump
+                self.samples = []
+                self.stats["resets"] += 1
+        self.samples = (self.samples + [sample])[-self.window:]
+        self.best = min(self.samples, key=lambda s: s.rtt_s)
