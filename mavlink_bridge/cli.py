@@ -1,7 +1,8 @@
-"""`a2g-isac upload` and `a2g-isac export`, registered into the top-level CLI (:mod:`sim.cli`).
+"""`a2g-isac upload`, `a2g-isac export` and `a2g-isac payload`, registered into the top-level CLI (:mod:`sim.cli`).
 
 Exit codes: 0 done; 1 an upload or verify failed on a vehicle (the report names the
-vehicle and the step); 2 a user error (bad plan file, connection string, key file), one line.
+vehicle and the step), or a step of the payload process failed at run time; 2 a user error
+(bad plan file, connection string, key file, argument), one line.
 """
 
 from __future__ import annotations
@@ -11,7 +12,7 @@ import sys
 
 from planner.errors import A2GError
 
-__all__ = ["register", "cmd_upload", "cmd_export"]
+__all__ = ["register", "cmd_upload", "cmd_export", "cmd_payload"]
 
 
 def register(sub) -> None:
@@ -60,6 +61,32 @@ def register(sub) -> None:
     e.add_argument("--home-at-seq0", action=argparse.BooleanOptionalAction, default=None,
                    help="ArduPilot-style home at seq 0 (default: the plan's mavlink.home_at_seq0)")
     e.set_defaults(func=cmd_export)
+
+    pl = sub.add_parser(
+        "payload", help="run a UAV's payload component (antenna array, beamformer table) until stopped",
+        description="The MAVLink component that owns a UAV's beamformer table (component id 191, "
+                    "MAV_COMP_ID_ONBOARD_COMPUTER, by default): it serves the table protocol and A2G_BEAM_SCHEDULE on "
+                    "the GCS link, keeps the autopilot's boot clock by TIMESYNC and its position by GLOBAL_POSITION_INT "
+                    "on the autopilot link (common dialect only), switches to slot n just after t0 + (n-1) dt on the "
+                    "autopilot's clock and logs what it applied in a DataFlash log the GCS downloads over LOG_*. It "
+                    "forwards nothing between the links. Give the same connection for both to use one link through a "
+                    "router. Stop it with Ctrl-C or SIGTERM (exit 0). See docs/mavlink.md, 'Payload component'.")
+    pl.add_argument("--sysid", type=int, required=True, help="the vehicle's MAVLink system id (1..254)")
+    pl.add_argument("--compid", type=int, default=191,
+                    help="the payload's component id (default 191, MAV_COMP_ID_ONBOARD_COMPUTER; 2..255)")
+    pl.add_argument("--connect", required=True, metavar="CONN",
+                    help="GCS-side link: udpin:HOST:PORT (listen), udpout:HOST:PORT, tcp:HOST:PORT")
+    pl.add_argument("--autopilot", required=True, metavar="CONN",
+                    help="autopilot-side link, e.g. tcp:127.0.0.1:5762 (an ArduCopter SITL's serial port), udpin:, "
+                         "udpout:; the same string as --connect: one link through a router")
+    pl.add_argument("--signing-key", metavar="FILE",
+                    help="sign the GCS link with this 32-byte key (raw or 64 hex digits); timestamps persist in "
+                         "FILE.sysidN.compidC.state")
+    pl.add_argument("--log-dir", metavar="DIR", help="also keep the DataFlash log in DIR (payload-sysidN-K.BIN)")
+    pl.add_argument("--clock-rate", type=float, default=1.0, metavar="R",
+                    help="autopilot seconds per wall second (default 1; an ArduPilot SITL started with --speedup R)")
+    pl.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
+    pl.set_defaults(func=cmd_payload)
 
 
 def _err(cmd: str, e: Exception) -> int:
@@ -152,4 +179,50 @@ def cmd_export(args) -> int:
         return int(getattr(e, "exit_code", 2))
     for p in paths:
         print(p)
+    return 0
+
+
+def cmd_payload(args) -> int:
+    import logging
+    import os
+    import signal
+    from pathlib import Path
+
+    from .link import parse_connection
+    from .payload_process import PayloadOptions, run_payload, signing_state_file
+    from .signing import resolve_key
+
+    logging.basicConfig(level=getattr(logging, args.log_level), stream=sys.stderr,
+                        format=f"payload {args.sysid}/{args.compid}: %(levelname)s %(message)s")
+    if not 1 <= args.sysid <= 254:
+        raise A2GError(f"--sysid: got {args.sysid}; allowed: 1..254")
+    if not 2 <= args.compid <= 255:
+        raise A2GError(f"--compid: got {args.compid}; allowed: 2..255 (1 is the autopilot)")
+    for flag, conn in (("--connect", args.connect), ("--autopilot", args.autopilot)):
+        try:
+            parse_connection(conn)
+        except A2GError as e:
+            raise A2GError(f"{flag}: {e}") from None
+    if not 0 < args.clock_rate <= 1000:
+        raise A2GError(f"--clock-rate: got {args.clock_rate:g}; allowed: > 0 and <= 1000")
+    if args.log_dir is not None and Path(args.log_dir).exists() and not Path(args.log_dir).is_dir():
+        raise A2GError(f"--log-dir: {args.log_dir!r} exists and is not a directory")
+    key = resolve_key(args.signing_key)
+    state = str(signing_state_file(args.signing_key, args.sysid, args.compid)) if args.signing_key else None
+    opts = PayloadOptions(args.sysid, args.connect, args.autopilot, args.compid, key, state, args.log_dir,
+                          args.clock_rate)
+
+    def ready(core, links):
+        print(f"payload {args.sysid}/{args.compid} ready: GCS link {args.connect}, autopilot link {args.autopilot}",
+              file=sys.stderr, flush=True)
+
+    counters = run_payload(opts, ready=ready)
+    logging.getLogger(__name__).info("stopped: %s", counters)
+    if counters.get("signal") == signal.SIGTERM:
+        # the links are closed and the log is written: skip the interpreter's teardown, so a SIGTERM'ed
+        # payload is gone at once (as the emulated vehicle)
+        logging.shutdown()
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(0)
     return 0

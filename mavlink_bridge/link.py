@@ -204,12 +204,13 @@ class VehicleLink:
     """One vehicle: its transport, a MAVLink 2 codec (GCS source ids, optional signing), stats."""
 
     def __init__(self, name: str, connection: str, target_sysid: int, target_compid: int = 1, *,
-                 source=(GCS_SYSID, GCS_COMPID), signing=None):
+                 source=(GCS_SYSID, GCS_COMPID), signing=None, connect_timeout_s: float = 3.0):
         self.name = name
         self.endpoint = parse_connection(connection)
         self.target = (int(target_sysid), int(target_compid))
         self.codec = dialect.codec(source[0], source[1], signing=signing, signing_clock=time.time)
-        self.transport = _Tcp(self.endpoint) if self.endpoint.kind == "tcp" else _Udp(self.endpoint)
+        self.transport = (_Tcp(self.endpoint, connect_timeout_s) if self.endpoint.kind == "tcp"
+                          else _Udp(self.endpoint))
         self.signing = signing
         self.stats = {"sent": 0, "received": 0, "bad": 0, "rejected_signature": 0, "other_source": 0}
         self.rtt: RttEstimator | None = RttEstimator()  # None: the spec's fixed timers for every operation
@@ -226,6 +227,11 @@ class VehicleLink:
     @property
     def ready(self) -> bool:
         return self.transport.ready
+
+    @property
+    def closed(self) -> bool:
+        """A TCP connection the peer closed (or that failed); UDP links never close."""
+        return bool(getattr(self.transport, "closed", False))
 
     def fileno(self):
         return self.transport.fileno()

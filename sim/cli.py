@@ -24,7 +24,7 @@ COMMAND_MODULES = ("planner.cli", "planner.figures.cli", "mavlink_bridge.cli", "
 
 # commands whose process must start fast: only their own module is imported (the vehicle
 # processes of `run` would otherwise pay for the planner's solver and plotting imports)
-FAST_COMMANDS = {"vehicle": ("sim.cli_commands",)}
+FAST_COMMANDS = {"vehicle": ("sim.cli_commands",), "payload": ("mavlink_bridge.cli",)}
 
 
 def build_parser(modules=COMMAND_MODULES) -> argparse.ArgumentParser:
