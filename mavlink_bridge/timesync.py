@@ -23,9 +23,11 @@ requests (tc1 = 0) are answered with the GCS time, as ground stations do.
 :class:`ClockTracker` is the same exchange run for good, as a component that lives on
 another's clock does it (the payload component on its autopilot's, :mod:`.payload`): a
 request every ``interval_s`` (the first ``window`` of them ``fast_interval_s`` apart, so the
-map is good within a second of start), and the map of the best (smallest round trip) of the
-last ``window`` replies.  Each sample bounds the true offset to ``offset +- rate x rtt / 2``;
-a sample whose bound does not meet the current best's (widened by ``drift`` x its age plus
+map is good within a second of start), and the map of the best of the last ``window``
+replies.  Each sample bounds the true offset to ``offset +- rate x rtt / 2``, a bound that
+widens by ``drift`` (clock-rate tolerance, s/s) per second of the sample's age; the best is
+the sample with the tightest bound now (NTP's rule with its dispersion: the smallest round
+trip, unless it is old).  A sample whose bound does not meet the current best's (plus
 ``slack_s``) means the peer's clock jumped (it rebooted), and the window starts again from it.
 """
 
@@ -254,4 +256,9 @@ class ClockTracker:
                 self.samples = []
                 self.stats["resets"] += 1
         self.samples = (self.samples + [sample])[-self.window:]
-        self.best = min(self.samples, key=lambda s: s.rtt_s)
+        self.best = min(self.samples, key=lambda s: self.error_bound_s(s, sample.received_s))
+
+    def error_bound_s(self, sample: TimesyncSample, now: float) -> float:
+        """How far ``sample``'s offset may be off at ``now``: half its round trip, plus ``drift`` x its age
+        (NTP's dispersion: an older sample has had time to drift, so a fresh one a little slower may be better)."""
+        return self.rate * sample.rtt_s / 2.0 + self.drift * abs(now - sample.received_s)

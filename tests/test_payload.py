@@ -495,3 +495,18 @@ def test_a_status_watch_times_out_with_the_last_status():
     watch = StatusWatchOp(PAYLOAD, lambda s: s.table_present, timeout_s=1.0, request_s=0.25)
     out = Bench(core).run(5.0, watch)
     assert out.result is Result.TIMEOUT and "last status: plan 00000000" in out.detail and watch.retries == 3
+
+
+def test_an_old_best_sample_gives_way_to_a_fresher_one_once_its_drift_bound_is_wider():
+    def feed(tr):
+        codec, rx = dialect.codec(SYS, 1), dialect.codec(0, 0)
+        for t, rtt in ((0.0, 0.001), (1.0, 0.0015)):
+            tr.next_request_s = t
+            req = tr.request(t)
+            (wire,) = dialect.parse(rx, dialect.pack(codec, M.MAVLink_timesync_message(
+                int(round((10.0 + t + rtt / 2) * 1e9)), req.ts1)))
+            tr.receive(wire, t + rtt)
+        return tr.best.rtt_s
+
+    assert feed(ClockTracker((SYS, 1), drift=1e-4)) == pytest.approx(0.001)  # 0.5 + 0.1 ms < 0.75 ms
+    assert feed(ClockTracker((SYS, 1), drift=1e-3)) == pytest.approx(0.0015)  # 0.5 + 1.0 ms > 0.75 ms
