@@ -29,7 +29,8 @@ In-process (an emulator playing both components) the autopilot's clock is given 
 where the planner evaluates slot n -- slot n is on.  A schedule must name the current table's
 plan id, slot length and slot count (else MAV_RESULT_DENIED, the reason in a STATUSTEXT just
 before the STATUS) and needs the clock (else MAV_RESULT_TEMPORARILY_REJECTED); plan id 0
-cancels it.  A table replaced by one that no longer matches cancels the schedule.
+cancels it.  A table replaced by one that no longer matches cancels the schedule, and so does a
+jump of the autopilot's clock (a reboot: its t0 was on the old clock).
 
 **Log** (DataFlash, :mod:`.dataflash`; :data:`LOG_FORMATS`; TimeUS is the autopilot's boot
 clock in us, 0 before the first clock sync): BEAM (every switch, and a schedule accepted or
@@ -414,13 +415,17 @@ class PayloadCore:
         if int(msg.tc1) == 0:  # the autopilot measuring us: our own clock
             return PayloadOutput(to_autopilot=(self._m.MAVLink_timesync_message(int(round(now * 1e9)), int(msg.ts1)),),
                                  handled=True)
+        resets = self.tracker.stats["resets"] if self.tracker is not None else 0
         if self.tracker is None or self.tracker.receive(msg, now) is None:
             return NOTHING
         was_synced, self._clock_logged = self._clock_logged, True
         self._write_clock(now)
         if not was_synced:
             self._message(self.autopilot_us(now), f"clock synced, rtt {self.clock_rtt_us} us")
-        return PayloadOutput(handled=True)
+        events = ()
+        if self.tracker.stats["resets"] != resets:  # the autopilot rebooted: a t0 on its old clock means nothing now
+            events = self._cancel(self.autopilot_us(now), "schedule cancelled: the autopilot's clock jumped")
+        return PayloadOutput(events=events, handled=True)
 
     def _on_position(self, msg) -> None:
         pos = AutopilotPosition(int(msg.time_boot_ms), int(msg.lat) / 1e7, int(msg.lon) / 1e7, int(msg.alt) / 1e3,

@@ -6,7 +6,7 @@ pattern of :class:`~mavlink_bridge.command.RequestOp`: repeated after ``timeouts
 
 - :class:`ScheduleOp` -- A2G_BEAM_SCHEDULE until an A2G_BEAM_STATUS settles it.  SUCCESS when a
   STATUS echoes the plan id and t0 with MAV_RESULT_ACCEPTED (a cancel, plan id 0: a STATUS with
-  no schedule).  DENIED (plan id, slot length or slot count not the table's) ends it at once when
+  no schedule, whatever its result).  DENIED (plan id, slot length or slot count not the table's) ends it at once when
   the payload's STATUSTEXT reason came with it or the STATUS shows another plan; otherwise (a
   STATUS sent before our request arrived may carry an older result) it asks once more and ends
   at the second denial.  TEMPORARILY_REJECTED (no clock sync yet) keeps it asking; it ends BUSY
@@ -144,8 +144,12 @@ class ScheduleOp(RequestOp):
         if not _from(self, msg, "A2G_BEAM_STATUS"):
             return NOTHING
         st = self.status = PayloadStatus.from_message(msg, now)
-        if st.result == _ACCEPTED and (st.t0_us == 0 if self.plan_id == 0 else
-                                       (st.plan_id, st.t0_us) == (self.plan_id, self.t0_us)):
+        if self.plan_id == 0:  # a cancel is never refused: done once no schedule is left
+            if st.t0_us == 0:
+                self.heard = True
+                return self._finish(Result.SUCCESS, "")
+            return Output(handled=True)
+        if st.result == _ACCEPTED and (st.plan_id, st.t0_us) == (self.plan_id, self.t0_us):
             self.heard = True
             return self._finish(Result.SUCCESS, "")
         if st.result == _DENIED:

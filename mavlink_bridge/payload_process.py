@@ -84,8 +84,12 @@ class _Links:
         self.opts, self.signing = opts, signing
         self.gcs = self._open("GCS", opts.connect, (GCS_SYSID, GCS_COMPID), signing)
         self.shared = opts.autopilot.strip() == opts.connect.strip()
-        self.autopilot = self.gcs if self.shared else self._open("autopilot", opts.autopilot,
-                                                                  (opts.sysid, AUTOPILOT_COMPID), None)
+        try:
+            self.autopilot = self.gcs if self.shared else self._open("autopilot", opts.autopilot,
+                                                                      (opts.sysid, AUTOPILOT_COMPID), None)
+        except PayloadProcessError:
+            self.gcs.close()
+            raise
         self._retry_at = 0.0
 
     def _open(self, side: str, conn: str, target, signing, connect_timeout_s: float = 3.0) -> VehicleLink:

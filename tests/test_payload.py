@@ -510,3 +510,29 @@ def test_an_old_best_sample_gives_way_to_a_fresher_one_once_its_drift_bound_is_w
 
     assert feed(ClockTracker((SYS, 1), drift=1e-4)) == pytest.approx(0.001)  # 0.5 + 0.1 ms < 0.75 ms
     assert feed(ClockTracker((SYS, 1), drift=1e-3)) == pytest.approx(0.0015)  # 0.5 + 1.0 ms > 0.75 ms
+
+
+def test_a_reboot_of_the_autopilot_cancels_the_schedule(tmp_path):
+    core = with_table(PayloadCore(SYS))
+    ap = FakeAutopilot(offset_s=500.0)
+    bench = Bench(core, ap)
+    assert bench.run(1.0, ScheduleOp(PAYLOAD, PLAN_ID, ap.clock_s(3.0), 0.5, N, timeouts=FAST)).ok
+    bench.run(3.6)
+    assert core.slot == 2
+    ap.offset_s = 2.0 - bench.t  # booted again just now: its clock reads 2 s
+    bench.run(6.0)
+    assert core.schedule is None and core.slot == -1 and core.tracker.stats["resets"] == 1
+    log = beam_rows(core, tmp_path)
+    assert log.beam[-1, 1] == -1 and any("clock jumped" in text for _, text in log.messages)
+    assert core.autopilot_us(bench.t) == pytest.approx(ap.clock_s(bench.t) * 1e6, abs=1000)
+
+
+def test_a_cancel_succeeds_even_after_an_older_denial():
+    core = with_table(in_process())
+    bench = Bench(core)
+    assert bench.run(0.5, ScheduleOp(PAYLOAD, 0x99, 101.0, 0.5, N, timeouts=FAST)).result is Result.DENIED
+    op = ScheduleOp(PAYLOAD, 0, timeouts=FAST)
+    bench._post("gcs", "payload", op.start(bench.t).send)
+    stale = M.MAVLink_a2g_beam_status_message(PLAN_ID, 0, 0, -1, M.MAV_RESULT_DENIED, 0, 3)
+    (wire,) = dialect.parse(bench.rx, dialect.pack(bench.codecs["payload"], stale))
+    assert op.receive(wire, bench.t).done is not None and op.outcome.ok  # no schedule: what a cancel wants
