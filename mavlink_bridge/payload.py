@@ -21,12 +21,15 @@ MAV_COMP_ID_ONBOARD_COMPUTER, by default), with two sides:
   (:attr:`PayloadCore.position`) and the autopilot's UNIX time from SYSTEM_TIME.
 
 In-process (an emulator playing both components) the autopilot's clock is given directly:
-``PayloadCore(..., autopilot_clock=f)``, ``f(now) -> autopilot boot time [s]``; no TIMESYNC is sent.
+``PayloadCore(..., autopilot_clock=f)``, ``f(now) -> autopilot boot time [s]``; no TIMESYNC is sent,
+and the position comes through :meth:`PayloadCore.set_position` (or GLOBAL_POSITION_INT frames from
+``(sysid, 1)``).  Whatever the core sends goes out with the payload's own source ids ``(sysid, compid)``.
 
 **Slot rule.** With a schedule (plan id, t0, dt, N) and the autopilot's boot clock t, slot n
 (1..N) applies while t - t0 lies in ((n-1) dt, n dt], none (-1) before and after
 (:func:`slot_at`): the payload switches to slot n just after t0 + (n-1) dt, so at t0 + n dt --
-where the planner evaluates slot n -- slot n is on.  A schedule must name the current table's
+where the planner evaluates slot n -- slot n is on.  Slots only move forward: a clock update that
+moves the estimate back across a boundary does not re-apply the earlier slot.  A schedule must name the current table's
 plan id, slot length and slot count (else MAV_RESULT_DENIED, the reason in a STATUSTEXT just
 before the STATUS) and needs the clock (else MAV_RESULT_TEMPORARILY_REJECTED); plan id 0
 cancels it.  A table replaced by one that no longer matches cancels the schedule, and so does a
@@ -428,8 +431,12 @@ class PayloadCore:
         return PayloadOutput(events=events, handled=True)
 
     def _on_position(self, msg) -> None:
-        pos = AutopilotPosition(int(msg.time_boot_ms), int(msg.lat) / 1e7, int(msg.lon) / 1e7, int(msg.alt) / 1e3,
-                                int(msg.relative_alt) / 1e3, (int(msg.vx) / 100, int(msg.vy) / 100, int(msg.vz) / 100))
+        self.set_position(AutopilotPosition(int(msg.time_boot_ms), int(msg.lat) / 1e7, int(msg.lon) / 1e7,
+                                            int(msg.alt) / 1e3, int(msg.relative_alt) / 1e3,
+                                            (int(msg.vx) / 100, int(msg.vy) / 100, int(msg.vz) / 100)))
+
+    def set_position(self, pos: AutopilotPosition) -> None:
+        """The autopilot's position now (from its GLOBAL_POSITION_INT; in-process, from the emulator directly)."""
         self.position = pos
         self.stats["positions"] += 1
         self.log.write("PPOS", pos.time_boot_ms * 1000, pos.lat_deg, pos.lon_deg, pos.alt_m)
@@ -473,6 +480,8 @@ class PayloadCore:
             return NOTHING
         events = ()
         slot = s.slot_at(t)
+        if self.slot >= 1 and t <= s.end_us and (slot == -1 or slot < self.slot):
+            slot = self.slot  # a new clock sample moved the estimate back a little: never apply an earlier slot again
         if slot != self.slot:
             self.slot = slot
             self.stats["switches"] += 1

@@ -536,3 +536,18 @@ def test_a_cancel_succeeds_even_after_an_older_denial():
     stale = M.MAVLink_a2g_beam_status_message(PLAN_ID, 0, 0, -1, M.MAV_RESULT_DENIED, 0, 3)
     (wire,) = dialect.parse(bench.rx, dialect.pack(bench.codecs["payload"], stale))
     assert op.receive(wire, bench.t).done is not None and op.outcome.ok  # no schedule: what a cancel wants
+
+
+def test_a_clock_update_that_moves_the_estimate_back_never_reapplies_an_earlier_slot(tmp_path):
+    offset = [100.0]
+    core = with_table(PayloadCore(SYS, autopilot_clock=lambda now: offset[0] + now))
+    bench = Bench(core)
+    assert bench.run(0.5, ScheduleOp(PAYLOAD, PLAN_ID, 101.0, 0.5, N, timeouts=FAST)).ok
+    bench.run(1.6)
+    assert core.slot == 2
+    offset[0] -= 0.2  # the estimate now reads 101.4 s: inside slot 1
+    bench.run(1.7)
+    assert core.slot == 2
+    bench.run(2.3)  # 102.1 s
+    assert core.slot == 3
+    assert beam_rows(core, tmp_path).beam[:, 1].tolist() == [-1, 1, 2, 3]
