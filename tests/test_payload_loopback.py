@@ -203,3 +203,27 @@ def test_bad_arguments_exit_2_with_one_line(tmp_path):
     (line,) = (tmp_path / "payload.err").read_text().strip().splitlines()
     assert line.startswith("a2g-isac payload: error: --autopilot: connection 'tcp:127.0.0.1:notaport'")
     assert os.listdir(tmp_path) == ["payload.err"]  # nothing created
+
+
+def test_one_link_through_a_router_carries_both_sides_and_run_payload_stops_on_its_event():
+    from mavlink_bridge.payload_process import PayloadOptions, run_payload
+
+    ap = FakeAutopilot()  # plays the router: the payload's only link, with the autopilot behind it
+    conn = f"udpout:127.0.0.1:{ap.port}"
+    stop, counters = threading.Event(), {}
+    thread = threading.Thread(target=lambda: counters.update(run_payload(PayloadOptions(SYS, conn, conn), stop)),
+                              daemon=True)
+    thread.start()
+    try:
+        end = time.monotonic() + 10.0
+        synced = []
+        while time.monotonic() < end and not synced:
+            synced = [m for m in list(ap.received) if m.get_type() == "A2G_BEAM_STATUS" and m.flags & 1]
+            time.sleep(0.05)
+    finally:
+        stop.set()
+        thread.join(5.0)
+        ap.close()
+    assert synced and not thread.is_alive()
+    assert counters["autopilot_messages"] > 0 and counters["gcs_messages"] == 0  # everything came from (SYS, 1)
+    assert abs(synced[-1].autopilot_time_us / 1e6 - ap.clock_s()) < 1.0
