@@ -227,3 +227,35 @@ def test_one_link_through_a_router_carries_both_sides_and_run_payload_stops_on_i
     assert synced and not thread.is_alive()
     assert counters["autopilot_messages"] > 0 and counters["gcs_messages"] == 0  # everything came from (SYS, 1)
     assert abs(synced[-1].autopilot_time_us / 1e6 - ap.clock_s()) < 1.0
+
+
+def test_with_a_signing_key_the_payload_obeys_only_signed_requests(tmp_path, plan_table):
+    from mavlink_bridge.payload_process import PayloadOptions, run_payload
+    from mavlink_bridge.signing import Signing
+
+    key = bytes(range(32))
+    ap = FakeAutopilot()
+    signed = VehicleLink("signed", "udpin:127.0.0.1:0", SYS, 191, signing=Signing(key))
+    unsigned = VehicleLink("unsigned", "udpin:127.0.0.1:0", SYS, 191)
+    stop, threads, cores = threading.Event(), [], {}
+    for link in (signed, unsigned):
+        opts = PayloadOptions(SYS, f"udpout:127.0.0.1:{link.transport.local_port}", f"udpout:127.0.0.1:{ap.port}",
+                              signing_key=key, signing_state=str(tmp_path / f"{link.name}.state"))
+        threads.append(threading.Thread(target=run_payload, args=(opts, stop),
+                                        kwargs={"ready": lambda core, links, n=link.name: cores.update({n: core})},
+                                        daemon=True))
+        threads[-1].start()
+    fast = Timeouts(default_s=0.3, item_s=0.05, retries=2)
+    try:
+        with GroundStation([signed, unsigned]) as gs:
+            res = gs.run({name: [lambda: upload_op(plan_table, (SYS, 191), timeouts=fast)]
+                          for name in ("signed", "unsigned")}, deadline_s=15.0, attempts=1)
+    finally:
+        stop.set()
+        for t in threads:
+            t.join(5.0)
+        ap.close()
+    assert res["signed"][-1].outcome.ok and cores["signed"].plan_id == plan_table.plan_id
+    # an unsigned GCS still hears the payload (its frames are signed, not secret) but cannot give it a table
+    assert not res["unsigned"][-1].outcome.ok and cores["unsigned"].table is None
+    assert unsigned.heard_target and unsigned.target_signs
