@@ -2,13 +2,15 @@
 binary named by ``A2G_ARDUPILOT_SITL``), skipped with a reason when it is absent.
 
 SITL runs detached in a temporary directory with ``--serial0 udpclient`` to the test's ground station and
-``--serial1 tcp:2`` (its second serial port, TCP 5762 + 10 x instance) for the payload.  The payload must sync
+``--serial1 tcp:2`` (its second serial port, TCP 5762 + 10 x instance) for the payload, on an instance whose
+ports are free (other tests and flights run SITL copters on this machine too).  The payload must sync
 its clock to SITL's TIMESYNC: its estimate of the autopilot clock is compared with the ground station's own
 TIMESYNC map of the same autopilot.  No flying; SITL and the payload are stopped by PID in a finally.
 """
 
 import os
 import signal
+import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -21,7 +23,28 @@ from mavlink_bridge.timesync import TimesyncOp
 
 ROOT = Path(__file__).resolve().parents[1]
 SYS = 7
-INSTANCE = 7  # TCP 5830..5833 and simulator ports near 5571 / 9072: clear of instances 0 and 1 that flights use
+
+
+def free_instance(first: int = 20, count: int = 40) -> int:
+    """A SITL instance whose ports are free now: TCP 5760 + 10 I (+2, +3) and UDP 5501 + 10 I, 9005 + 10 I, all
+    on 0.0.0.0 as SITL binds them (without SO_REUSEADDR, so a port in TIME_WAIT counts as taken).  Instances 0..19
+    are left to flights and other tests; the search starts at a point given by the process id."""
+    start = os.getpid() % count
+    for k in range(count):
+        inst = first + (start + k) % count
+        socks = []
+        try:
+            for port, kind in ((5760, socket.SOCK_STREAM), (5762, socket.SOCK_STREAM), (5763, socket.SOCK_STREAM),
+                               (5501, socket.SOCK_DGRAM), (9005, socket.SOCK_DGRAM)):
+                socks.append(socket.socket(socket.AF_INET, kind))
+                socks[-1].bind(("0.0.0.0", port + 10 * inst))
+            return inst
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    pytest.skip(f"no free ArduCopter SITL instance in {first}..{first + count - 1}")
 
 
 def sitl_binary() -> Path | None:
@@ -47,13 +70,14 @@ def _stop(proc, sig=signal.SIGTERM, timeout_s=10.0):
 
 def test_the_payload_syncs_its_clock_to_arducopter_sitl(tmp_path):
     parm = SITL.parent.parent / "copter.parm"
+    instance = free_instance()
     gcs = VehicleLink("sitl", "udpin:127.0.0.1:0", SYS, 1)
     pay = VehicleLink("payload", "udpin:127.0.0.1:0", SYS, 191)
     sitl = payload = None
     with open(tmp_path / "sitl.out", "w") as sitl_out, open(tmp_path / "payload.err", "w") as payload_err:
         try:
             sitl = subprocess.Popen(
-                [str(SITL), "--model", "+", "--speedup", "1", "--instance", str(INSTANCE), "--sysid", str(SYS),
+                [str(SITL), "--model", "+", "--speedup", "1", "--instance", str(instance), "--sysid", str(SYS),
                  "--home", "-35.363261,149.165230,584,0", "--defaults", str(parm), "--wipe",
                  "--serial0", f"udpclient:127.0.0.1:{gcs.transport.local_port}", "--serial1", "tcp:2"],
                 cwd=tmp_path, stdin=subprocess.DEVNULL, stdout=sitl_out, stderr=subprocess.STDOUT,
@@ -61,7 +85,7 @@ def test_the_payload_syncs_its_clock_to_arducopter_sitl(tmp_path):
             payload = subprocess.Popen(
                 [sys.executable, "-m", "sim.cli", "payload", "--sysid", str(SYS),
                  "--connect", f"udpout:127.0.0.1:{pay.transport.local_port}",
-                 "--autopilot", f"tcp:127.0.0.1:{5762 + 10 * INSTANCE}", "--log-dir", str(tmp_path / "logs")],
+                 "--autopilot", f"tcp:127.0.0.1:{5762 + 10 * instance}", "--log-dir", str(tmp_path / "logs")],
                 cwd=ROOT, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=payload_err,
                 start_new_session=True)
             with GroundStation([gcs, pay]) as gs:
