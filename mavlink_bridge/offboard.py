@@ -61,7 +61,7 @@ from . import dialect
 from .command import CommandClient
 from .geodesy import Origin, enu_to_global, global_to_enu
 from .mission_protocol import NOTHING, Outcome, Output, Result, Timeouts
-from .timesync import ClockTracker
+from .timesync import DriftTracker
 
 __all__ = ["POSITION_IGNORE", "VELOCITY_IGNORE", "ACCELERATION_IGNORE", "FORCE_SET", "YAW_IGNORE", "YAW_RATE_IGNORE",
            "TYPE_MASK_PVA", "TYPE_MASK_PVA_YAW", "enu_to_ned", "ned_to_enu", "setpoint_local_ned",
@@ -291,7 +291,7 @@ class OffboardStreamer:
         self.clock = clock
         # resync_s: keep the clock map current with TIMESYNC during the stream (a vehicle clock that drifts, a SITL
         # that runs slower than its speedup on a busy machine); None: the map TIMESYNC gave before the stream
-        self.tracker = None if resync_s is None else ClockTracker(clock, interval_s=float(resync_s))
+        self.tracker = None if resync_s is None else DriftTracker(clock, interval_s=float(resync_s))
         self.duration_s = float(duration_s if duration_s is not None else reference.duration_s)
         self.autopilot = _check_autopilot(autopilot)
         self.frame, self.origin, self.yaw = frame, origin, yaw
