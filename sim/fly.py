@@ -107,13 +107,13 @@ def fly_plan(plan, gs, targets, opts: FlyOptions, *, upload: bool, on_message=No
     t0_ref, t0 = s.pick_t0(clocks, approach)
     streams, complete = {}, {}
     if opts.control == "offboard":
-        s.schedule_beams(t0)
+        s.schedule_beams(t0, tables)
         streams = s.stream(refs, frames, t0, clocks, approach)
     else:
         complete = s.fly_mission(t0, t0_ref, clocks)
     if ground is not None:
         s.finish_ground(ground, approach)
-    logs, raw_logs = s.download_logs() if opts.download_logs else ({}, {})
+    logs, raw_logs = s.download_logs(t0) if opts.download_logs else ({}, {})
     tracks, telemetry, logs, source = s.tracks(logs, t0, t0_ref)
     from .verify_types import Flight
 
@@ -439,13 +439,19 @@ class _Session:
         return t0_ref, t0
 
     # --- 5. fly ----------------------------------------------------------------------------------------
-    def schedule_beams(self, t0) -> None:
-        """SIM_START_T on our emulated vehicles: the beam-table slot clock starts at t0.  A vehicle without it
-        (a real autopilot) starts its slots with OFFBOARD."""
+    def schedule_beams(self, t0, tables) -> None:
+        """Start each payload's slot clock at t0 on its autopilot's clock (A2G_BEAM_SCHEDULE, acknowledged by an
+        A2G_BEAM_STATUS).  Our emulated vehicles without a payload component of their own take SIM_START_T."""
         from mavlink_bridge.command import ParamSetOp
         from mavlink_bridge.mission_protocol import Timeouts
+        from mavlink_bridge.payload_client import ScheduleOp
 
-        emulated = [u for u in self.uavs if not self.profile(u).boots_on_ground]
+        own = [u for u in self.uavs if self.targets[u].payload_connection]
+        if own:
+            self.run_jobs({self.plink(u): [lambda u=u: ScheduleOp(self.ptgt(u), tables[u].plan_id, t0[u], self.sc.dt_s,
+                                                                  self.sc.n_slots)] for u in own},
+                          "scheduling the beam table's slots at t0")
+        emulated = [u for u in self.uavs if u not in own]
         if not emulated:
             return
         res = self.gs.run({u: [lambda u=u: ParamSetOp("SIM_START_T", t0[u], self.tgt(u), timeouts=Timeouts(0.5, 0.25, 3))]
@@ -509,40 +515,71 @@ class _Session:
         return {u: self.recs[u].complete for u in self.uavs}
 
     # --- 7. logs -------------------------------------------------------------------------------------
-    def download_logs(self):
-        """Each vehicle's newest onboard log over the LOG_* protocol, read (None where unavailable)."""
+    def download_logs(self, t0):
+        """Each vehicle's newest onboard log over the LOG_* protocol, read (None where unavailable): whole from our
+        emulated vehicles, the mission's window of it (:func:`sim.log_window.fetch_window`) from an autopilot
+        whose log covers the take-off and the landing too; and each payload component's beam log."""
         from mavlink_bridge.log_client import LogFetchOp
 
-        from .flightlog import read_flight_log
+        from .flightlog import read_beam_log, read_flight_log
+        from .log_window import fetch_window
 
         t = time.monotonic()
+        raw, beams, windows = {}, {}, {}
+        whole = [u for u in self.uavs if not self.profile(u).boots_on_ground]
+        payloads = [u for u in self.uavs if self.targets[u].payload_connection]
         ops = {}
 
-        def factory(u):
+        def factory(key, make_op):
             def make():
-                ops[u] = LogFetchOp(self.tgt(u))
-                return ops[u]
+                ops[key] = make_op()
+                return ops[key]
             return make
-        res = self.gs.run({u: [factory(u)] for u in self.uavs}, on_message=self.feed, deadline_s=600.0)
+        jobs = {u: [factory(u, lambda u=u: LogFetchOp(self.tgt(u)))] for u in whole}
+        jobs.update({self.plink(u): [factory(("payload", u), lambda u=u: LogFetchOp(self.ptgt(u)))] for u in payloads})
+        res = self.gs.run(jobs, on_message=self.feed, deadline_s=300.0) if jobs else {}
         self.check_alive()
-        out, raw = {}, {}
-        for u in self.uavs:
-            o = res[u][-1].outcome if res[u] else None
-            if o is None or not o.ok:
+        for u in whole:
+            o = res[u][-1].outcome if res.get(u) else None
+            if o is not None and o.ok:
+                raw[u] = o.data
+            else:
                 self.log(f"[fly] {u}: onboard log download failed: {o.message() if o else 'nothing ran'}")
+        for u in payloads:
+            o = res[self.plink(u)][-1].outcome if res.get(self.plink(u)) else None
+            if o is not None and o.ok:
+                beams[u] = o.data
+            else:
+                self.log(f"[fly] {self.targets[u].payload_label}: beam log download failed: {o.message() if o else 'nothing ran'}")
+        for u in self.uavs:
+            if u in whole:
+                continue
+
+            def run(op, u=u):
+                r = self.gs.run({u: [lambda: op]}, on_message=self.feed, attempts=1, deadline_s=300.0)[u]
+                return r[-1].outcome
+            try:
+                raw[u], windows[u] = fetch_window(run, self.tgt(u), t0[u] - 5.0, t0[u] + self.sc.t_s + 5.0)
+            except ValueError as e:
+                self.log(f"[fly] {u}: onboard log download failed: {e}")
+        out = {}
+        for u in self.uavs:
+            if u not in raw:
                 out[u] = None
                 continue
-            raw[u] = o.data
             try:
-                out[u] = read_flight_log(o.data)
+                out[u] = read_flight_log(raw[u], origin=self.origin)
+                if u in beams:
+                    out[u] = dataclasses.replace(out[u], beams=read_beam_log(beams[u]))
             except ValueError as e:
                 self.log(f"[fly] {u}: onboard log not readable: {e}")
                 out[u] = None
-        got = [u for u in self.uavs if out.get(u) is not None]
         if raw:
-            self.log(f"[fly] downloaded {len(raw)} onboard log(s), {sum(len(b) for b in raw.values()) / 1024:.0f} KiB, "
-                     f"in {time.monotonic() - t:.2f} s ({len(got)} read)")
-        return out, raw
+            of = ", ".join(f"{u} {w['size_bytes'] / 2**20:.1f} MiB" for u, w in windows.items())
+            self.log(f"[fly] downloaded {len(raw)} onboard log(s), {sum(len(b) for b in raw.values()) / 1024:.0f} KiB"
+                     + (f" (the mission's window of {of})" if windows else "")
+                     + (f" and {len(beams)} beam log(s)" if beams else "") + f", in {time.monotonic() - t:.2f} s")
+        return out, {**raw, **{f"{u}-payload": b for u, b in beams.items()}}
 
     def tracks(self, logs, t0, t0_ref):
         shift = {u: t0_ref - t0[u] for u in self.uavs}  # onto the reference vehicle's clock
