@@ -50,14 +50,16 @@ class LogTables:
 
     ``tables``: name -> {column -> numpy array} (one element per message, in log order;
     text columns as arrays of ``str``), only for types present.  ``formats``: every type
-    the log declares, name -> column names.  ``notes``: the first lines DFReader printed
-    (skipped bytes, unknown types); empty for a clean log.
+    the log declares, name -> column names; ``lengths``: type id -> bytes per message
+    (header included).  ``notes``: the first lines DFReader printed (skipped bytes,
+    unknown types); empty for a clean log.
     """
 
     tables: dict
     formats: dict
     size: int
     notes: tuple = field(default=())
+    lengths: dict = field(default_factory=dict)
 
     def has(self, name: str) -> bool:
         """The log holds at least one ``name`` message."""
@@ -89,6 +91,7 @@ def read_dataflash(data: bytes, types) -> LogTables:
             try:
                 rows = _collect(reader, set(types))
                 fmts = {f.name: f for f in reader.formats.values()}
+                lengths = {int(k): int(f.len) for k, f in reader.formats.items()}
             finally:
                 reader.close()
     except DataFlashReadError:
@@ -101,7 +104,7 @@ def read_dataflash(data: bytes, types) -> LogTables:
         with contextlib.suppress(OSError):
             os.unlink(path)
     tables = {name: _columns(fmts[name], r) for name, r in rows.items() if r}
-    return LogTables(tables, {n: tuple(f.columns) for n, f in fmts.items()}, len(data), _notes(sink))
+    return LogTables(tables, {n: tuple(f.columns) for n, f in fmts.items()}, len(data), _notes(sink), lengths)
 
 
 def _notes(sink: io.StringIO) -> tuple:

@@ -9,8 +9,10 @@ ArduPilot has no message for.  docs/flight-log.md documents every field.
   ``MSG``, ``PARM``, ``ORGN`` (log start), ``MODE`` / ``ARM`` (on change), ``POS``
   (estimate), ``SIM2`` (truth), ``A2GV`` (mission item, beam slot, flags, behaviour) at
   the grid rate, ``DSF`` (dropped messages, only when the recorder hit its cap).
-* :data:`PAYLOAD_FORMATS` -- the payload component's beam log: ``BEAM`` (one per beam
-  switch) and ``PCLK`` (its estimate of the autopilot's clock).
+* :data:`PAYLOAD_FORMATS` -- the payload component's log (:mod:`mavlink_bridge.payload`):
+  ``BEAM`` (every beam switch), ``PCLK`` (its estimate of the autopilot's clock), ``PPOS``
+  (the autopilot's position as it heard it), ``PSCH`` (schedule requests), ``PTBL`` (tables
+  stored or cleared), ``MSG``.
 
 Flag bits of ``A2GV.Flags``: :data:`A2GV_CRASHED`, :data:`A2GV_FENCE_BREACH`.
 """
@@ -19,7 +21,8 @@ from __future__ import annotations
 
 from .dataflash import Format
 
-__all__ = ["MSG", "PARM", "ORGN", "MODE", "ARM", "POS", "SIM2", "A2GV", "DSF", "BEAM", "PCLK", "VEHICLE_FORMATS",
+__all__ = ["MSG", "PARM", "ORGN", "MODE", "ARM", "POS", "SIM2", "A2GV", "DSF", "BEAM", "PCLK", "PPOS", "PSCH", "PTBL",
+           "VEHICLE_FORMATS",
            "PAYLOAD_FORMATS", "A2GV_CRASHED", "A2GV_FENCE_BREACH", "ORGN_EKF_ORIGIN", "ORGN_HOME"]
 
 # type ids as ArduCopter 4.5.7 writes them (tools go by name; matching ids only makes the logs look alike)
@@ -34,13 +37,20 @@ SIM2 = Format(252, "SIM2", "Qdddfffff", "TimeUS,PN,PE,PD,VN,VE,VD,As,ASpdU", "sm
 DSF = Format(177, "DSF", "QIHIIII", "TimeUS,Dp,Blk,Bytes,FMn,FMx,FAv", "s--b---", "F--0---")
 #: Ours: what ArduPilot has no message for (current mission item, beam slot applied, flags, behaviour code)
 A2GV = Format(210, "A2GV", "QHhBB", "TimeUS,Seq,Slot,Flags,Beh", "s----", "F----")
-#: The payload's beam switches: at TimeUS (autopilot boot us) slot Slot (-1 none) of plan Plan applies; T0US its t0
-BEAM = Format(211, "BEAM", "QhIQ", "TimeUS,Slot,Plan,T0US", "s--s", "F--F")
-#: The payload's clock against the autopilot's: offset and round trip of its latest TIMESYNC
-PCLK = Format(212, "PCLK", "QqI", "TimeUS,OffsUS,RttUS", "sss", "FFF")
+# the payload's (times: the autopilot's boot clock, us; 0 before the payload's first clock sync)
+#: a beam switch: from TimeUS on slot Slot (-1 none) of plan Plan applies; T0US the slot clock's t0 (0: cancelled)
+BEAM = Format(200, "BEAM", "QhIQ", "TimeUS,Slot,Plan,T0US", "s--s", "F--F")
+#: its clock against the autopilot's at a TIMESYNC reply: autopilot minus payload clock, the best sample's round trip
+PCLK = Format(201, "PCLK", "QqI", "TimeUS,OffsUS,RttUS", "sss", "FFF")
+#: the autopilot's position as the payload heard it (GLOBAL_POSITION_INT; TimeUS its time_boot_ms)
+PPOS = Format(202, "PPOS", "QLLf", "TimeUS,Lat,Lng,Alt", "sDUm", "FGG0")
+#: a schedule request (A2G_BEAM_SCHEDULE) and its MAV_RESULT
+PSCH = Format(203, "PSCH", "QIQIHB", "TimeUS,Plan,T0US,SlotUS,NSlot,Res", "s-ss--", "F-FF--")
+#: a beam table stored or cleared: plan, mission CRC32, table CRC32, entries, slots, slot length
+PTBL = Format(204, "PTBL", "QIIIHHI", "TimeUS,Plan,MCrc,Crc,NEnt,NSlot,SlotUS", "s-----s", "F-----F")
 
 VEHICLE_FORMATS = (MSG, PARM, ORGN, MODE, ARM, POS, SIM2, A2GV, DSF)
-PAYLOAD_FORMATS = (MSG, PARM, BEAM, PCLK)
+PAYLOAD_FORMATS = (BEAM, PCLK, PPOS, PSCH, PTBL, MSG)
 
 A2GV_CRASHED = 0x01  # the vehicle has crashed (from the crash on)
 A2GV_FENCE_BREACH = 0x02  # armed, airborne and outside its geofence at that instant

@@ -44,7 +44,9 @@ class FlightLog:
     (:class:`mavlink_bridge.geodesy.Origin` or None: a log without a home); ``home``: the
     log's home (ORGN); ``period_s``: median sample period; ``sysid`` (0 unknown);
     ``label``: the log's first text message; ``dropped_messages``: what the logger says
-    it dropped (DSF.Dp).
+    it dropped (DSF.Dp).  ``beams``: the vehicle's payload beam log (:class:`sim.beamlog.BeamLog`)
+    when the ground station downloaded one (``fly`` attaches it); :meth:`slot_at` then answers
+    from it, not from ``beam_slot``.
     """
 
     t_s: np.ndarray
@@ -66,6 +68,7 @@ class FlightLog:
     sysid: int = 0
     label: str = ""
     dropped_messages: int = 0
+    beams: object = None
 
     def __len__(self) -> int:
         return len(self.t_s)
@@ -90,9 +93,19 @@ class FlightLog:
         cols = {f: getattr(self, f)[lo:hi] for f in COLUMNS if getattr(self, f) is not None}
         return dataclasses.replace(self, **cols)
 
+    def shifted(self, offset_s: float) -> "FlightLog":
+        """The same log with its times (and its beam log's) moved by ``offset_s`` (onto another vehicle's clock)."""
+        if not offset_s:
+            return self
+        beams = self.beams.shifted(offset_s) if self.beams is not None else None
+        return dataclasses.replace(self, t_s=readonly(self.t_s + offset_s), beams=beams)
+
     def slot_at(self, times_s) -> np.ndarray:
-        """The beam-table slot applied at ``times_s`` (int array): the latest row at or before each time
-        (-1 before the log; the last row's after it).  :class:`sim.beamlog.BeamLog` answers the same."""
+        """The beam-table slot applied at ``times_s`` (int array): from :attr:`beams` when attached, else the
+        latest row at or before each time (-1 before the log; the last row's after it), as
+        :meth:`sim.beamlog.BeamLog.slot_at` answers."""
+        if self.beams is not None:
+            return self.beams.slot_at(times_s)
         t = np.asarray(times_s, dtype=float)
         i = np.searchsorted(self.t_s, t, side="right") - 1
         return np.where(i >= 0, np.asarray(self.beam_slot)[np.clip(i, 0, max(len(self) - 1, 0))], -1).astype(int) \

@@ -386,8 +386,8 @@ def verify_flight(plan: Plan, flight: Flight, tol: Tolerances | None = None) -> 
     for uav in flight.uavs:
         log = flight.logs.get(uav)
         extra += safety_checks(log, uav, flight.t0_s)
-        if flight.source == "onboard log":
-            beams = flight.beam_logs.get(uav)  # the payload's own record, where there is one
+        if flight.source == "onboard log":  # the payload's beam log where the log carries one, else its column
+            beams = getattr(log, "beams", None)
             extra.append(beam_slot_check(beams if beams is not None else log, uav, flight.t0_s, sc.dt_s, sc.n_slots))
             tel = flight.telemetry.get(uav)
             if tel is not None:

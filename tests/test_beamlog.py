@@ -72,7 +72,7 @@ def test_a_log_that_is_not_a_beam_log_is_refused_by_name():
     assert len(read_beam_log(empty)) == 0 and read_beam_log(empty).slot_at([1.0]).tolist() == [-1]
 
 
-def test_verify_flight_checks_the_payload_s_beam_log_where_the_flight_has_one(case1):
+def test_verify_flight_checks_the_payload_s_beam_log_where_the_flight_log_carries_one(case1):
     import dataclasses
 
     from planner.schemes import get_scheme
@@ -92,10 +92,16 @@ def test_verify_flight_checks_the_payload_s_beam_log_where_the_flight_has_one(ca
                 w.write("BEAM", int(round((f.t0_s + (n - 1) * sc.dt_s + 1e-3) * 1e6)), n, 1, int(f.t0_s * 1e6))
         return read_beam_log(w.to_bytes())
 
-    good = dataclasses.replace(flight, beam_logs={"alice": payload()})
+    def with_beams(beams):  # as fly attaches a payload's beam log to the vehicle's flight log
+        return dataclasses.replace(flight, logs={**f.logs, "alice": dataclasses.replace(f.logs["alice"], beams=beams)})
+
+    good = with_beams(payload())
     c = verify_flight(plan, good).check("beam_slot_schedule_alice")
     assert c.passed and "payload beam log" in c.detail
-    bad = verify_flight(plan, dataclasses.replace(flight, beam_logs={"alice": payload(skip=(4,))}))
+    moved = good.logs["alice"].shifted(3.0)  # onto another clock: the beam log moves with the flight log
+    assert moved.beams.switch_s[0] == pytest.approx(good.logs["alice"].beams.switch_s[0] + 3.0)
+    assert np.allclose(moved.t_s, good.logs["alice"].t_s + 3.0)
+    bad = verify_flight(plan, with_beams(payload(skip=(4,))))
     c = bad.check("beam_slot_schedule_alice")
     assert not bad.passed and c.value == 1.0 and "first mismatch slot 4: applied 3" in c.detail
     assert bad.check("beam_slot_schedule_jack").passed  # no beam log for jack: its flight log's column

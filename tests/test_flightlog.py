@@ -88,7 +88,7 @@ def test_what_was_recorded_reads_back_through_dfreader_to_the_documented_precisi
         assert rec.record(rec.next_due_s, pos, vel, mode, seq, slot, armed, crashed, outside)
     log = read_flight_log(rec.to_bytes())
     pos, vel, mode, seq, slot, armed, crashed, outside = (np.array(c) for c in zip(*states))
-    assert len(log) == len(states) and log.sysid == sysid and log.label == f"a2g-isac emulator: {label}".rstrip(": ")
+    assert len(log) == len(states) and log.sysid == sysid and log.label == (f"a2g-isac emulator: {label}" if label else "a2g-isac emulator")
     assert np.array_equal(log.t_s, np.rint(np.arange(len(states)) * period * 1e6) / 1e6)  # whole microseconds
     assert np.array_equal(log.pos_m, pos) and np.array_equal(log.truth_pos_m, pos)  # SIM2: float64, exact
     assert np.array_equal(log.vel_mps, vel.astype(np.float32))  # SIM2 velocity: float32

@@ -1,4 +1,4 @@
-"""The a2g-isac MAVLink dialect: common.xml plus the beamformer-table messages.
+"""The a2g-isac MAVLink dialect: common.xml plus the beamformer-table and payload-schedule messages.
 
 The XML lives beside this file (``a2g_isac.xml``, which includes the vendored
 ``common.xml`` -> ``standard.xml`` -> ``minimal.xml`` of pymavlink 2.4.50).  The Python
@@ -40,7 +40,7 @@ Stable API (used by ``sim``; keep it):
     Make the generated module importable as ``pymavlink.dialects.v20.a2g_isac`` and select
     it with ``mavutil.set_dialect`` (for tools built on mavutil, e.g. reading a .tlog).
 
-Message ids of the beamformer-table service: :data:`MSG_IDS` (10650000-10650005).
+Message ids of the beamformer-table service and the payload's schedule: :data:`MSG_IDS` (10650000-10650007).
 """
 
 from __future__ import annotations
@@ -55,7 +55,7 @@ import tempfile
 import threading
 from pathlib import Path
 
-__all__ = ["NAME", "XML_PATH", "MSG_IDS", "load", "codec", "pack", "parse", "is_bad", "release",
+__all__ = ["NAME", "XML_PATH", "MSG_IDS", "load", "codec", "pack", "from_component", "parse", "is_bad", "release",
            "register_with_mavutil", "DialectError"]
 
 NAME = "a2g_isac"
@@ -70,6 +70,8 @@ MSG_IDS = {
     "A2G_BEAM_TABLE_ENTRY": 10650003,
     "A2G_BEAM_TABLE_ACK": 10650004,
     "A2G_BEAM_TABLE_CLEAR_ALL": 10650005,
+    "A2G_BEAM_SCHEDULE": 10650006,
+    "A2G_BEAM_STATUS": 10650007,
 }
 
 _lock = threading.Lock()
@@ -178,12 +180,28 @@ def codec(source_system: int, source_component: int, signing=None, signing_times
     return mav
 
 
+def from_component(msg, compid: int):
+    """Mark ``msg`` to be sent as component ``compid`` of the packing system (one process playing two
+    components of a vehicle, e.g. autopilot 1 and payload 191; :func:`pack` honours it)."""
+    msg.a2g_source_component = int(compid)
+    return msg
+
+
 def pack(mav, msg) -> bytes:
-    """Pack ``msg`` into one frame with ``mav``'s source ids (and signature) and advance its seq."""
+    """Pack ``msg`` into one frame with ``mav``'s source ids (or the component :func:`from_component` set)
+    and signature, and advance its seq."""
     guard = getattr(mav, "a2g_signing", None) if mav.signing.sign_outgoing else None
     if guard is not None:
         guard.before_pack()
-    buf = msg.pack(mav)
+    comp = getattr(msg, "a2g_source_component", None)
+    if comp is not None:
+        own, mav.srcComponent = mav.srcComponent, comp
+        try:
+            buf = msg.pack(mav)
+        finally:
+            mav.srcComponent = own
+    else:
+        buf = msg.pack(mav)
     if guard is not None:
         guard.after_pack()
     mav.seq = (mav.seq + 1) % 256
