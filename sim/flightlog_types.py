@@ -93,6 +93,14 @@ class FlightLog:
         cols = {f: getattr(self, f)[lo:hi] for f in COLUMNS if getattr(self, f) is not None}
         return dataclasses.replace(self, **cols)
 
+    def window_rows(self, keep) -> "FlightLog":
+        """The rows where ``keep`` (bool, one per row) is true (same header fields)."""
+        keep = np.asarray(keep, dtype=bool)
+        if keep.all():
+            return self
+        cols = {f: getattr(self, f)[keep] for f in COLUMNS if getattr(self, f) is not None}
+        return dataclasses.replace(self, **cols)
+
     def shifted(self, offset_s: float) -> "FlightLog":
         """The same log with its times (and its beam log's) moved by ``offset_s`` (onto another vehicle's clock)."""
         if not offset_s:

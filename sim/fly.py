@@ -33,6 +33,8 @@ import math
 import time
 from dataclasses import dataclass
 
+import numpy as np
+
 from .procs import RunError
 
 __all__ = ["fly_plan", "FlyOptions", "telemetry_rate", "TIMESYNC_LIMIT_S", "TELEMETRY_WALL_HZ", "HEARTBEAT_WAIT_S"]
@@ -115,6 +117,7 @@ def fly_plan(plan, gs, targets, opts: FlyOptions, *, upload: bool, on_message=No
         s.finish_ground(ground, approach)
     logs, raw_logs = s.download_logs(t0) if opts.download_logs else ({}, {})
     tracks, telemetry, logs, source = s.tracks(logs, t0, t0_ref)
+    checks += _truth_checks(logs, t0_ref, plan.scenario.t_s)
     from .verify_types import Flight
 
     info = {"transfers": transfers, "autopilot": dict(s.autopilot), "log_bytes": raw_logs,
@@ -585,7 +588,7 @@ class _Session:
         shift = {u: t0_ref - t0[u] for u in self.uavs}  # onto the reference vehicle's clock
         telemetry = {u: _shift_track(self.recs[u].track(), shift[u]) for u in self.uavs}
         if logs and all(logs.get(u) is not None for u in self.uavs):
-            logs = {u: logs[u].shifted(shift[u]) for u in self.uavs}  # its payload's beam log too
+            logs = {u: _as_flown(logs[u].shifted(shift[u])) for u in self.uavs}  # its payload's beam log too
             return {u: logs[u].track() for u in self.uavs}, telemetry, logs, "onboard log"
         if self.opts.require_logs:
             missing = [self.targets[u].label for u in self.uavs if logs.get(u) is None]
@@ -594,6 +597,36 @@ class _Session:
         if self.opts.download_logs:
             self.log("[fly] warning: no onboard logs; verifying from the live telemetry")
         return telemetry, telemetry, logs, "telemetry"
+
+
+def _truth_checks(logs, t0_s: float, T: float) -> list:
+    """Informational: how far a simulator's truth was from the autopilot's estimate over [t0, t0 + T] (the
+    estimate is what is verified for ArduPilot; docs/ardupilot.md)."""
+    from .verify_types import Check
+
+    out = []
+    for u, log in (logs or {}).items():
+        if log is None or log.truth_pos_m is None or log.estimate_pos_m is None or log.autopilot != "ardupilot":
+            continue
+        sel = (log.t_s >= t0_s) & (log.t_s <= t0_s + T)
+        d = (log.estimate_pos_m - log.truth_pos_m)[sel]
+        d = d[np.all(np.isfinite(d), axis=1)]
+        if not len(d):
+            continue
+        out.append(Check(f"truth_vs_estimate_{u}", float(np.max(np.hypot(d[:, 0], d[:, 1]))), math.inf, "<=", "m",
+                         f"SITL truth (SIM2) vs ArduPilot's estimate (POS), horizontal; vertical up to "
+                         f"{float(np.max(np.abs(d[:, 2]))):.2f} m (barometric altitude); informational", required=False))
+    return out
+
+
+def _as_flown(log):
+    """The track verification judges: an autopilot's own estimate (ArduPilot's POS: what it flew by) where its log
+    also carries a simulator's truth (SITL's SIM2, whose barometric altitude differs from the EKF's by ~4 %; issue
+    "Wind and the airframe as it is" judges secrecy on the truth); our emulator's truth (= its estimate) else."""
+    if log.autopilot == "ardupilot" and log.estimate_pos_m is not None and np.any(np.isfinite(log.estimate_pos_m)):
+        ok = np.all(np.isfinite(log.estimate_pos_m), axis=1)
+        return dataclasses.replace(log, pos_m=log.estimate_pos_m, source="estimate").window_rows(ok)
+    return log
 
 
 def _profile(name: str):

@@ -45,39 +45,77 @@ def _lengths(head: bytes) -> dict:
     return read_dataflash(head, ()).lengths
 
 
+def _framed(blob: bytes, lengths: dict, start: int) -> bool:
+    """Whether three messages chain from ``start`` (each length known, each followed by a header or the end)."""
+    j = start
+    for _ in range(3):
+        if j + 3 > len(blob) or blob[j:j + 2] != _HEAD:
+            return j >= len(blob) and j > start
+        n = lengths.get(blob[j + 2])
+        if not n or (j + n < len(blob) and blob[j + n: j + n + 2] != _HEAD):
+            return False
+        j += n
+    return True
+
+
 def _cut(piece: bytes, lengths: dict) -> bytes:
-    """``piece`` from its first message boundary: a header whose type is known and whose length leads to two more
-    headers (the window starts anywhere in a message)."""
+    """``piece`` from its first message boundary (a window starts anywhere in a message)."""
     i = piece.find(_HEAD)
-    while i >= 0:
-        ok, j = True, i
-        for _ in range(3):
-            n = lengths.get(piece[j + 2]) if j + 2 < len(piece) else None
-            if not n or piece[j + n: j + n + 2] != _HEAD:
-                ok = False
-                break
-            j += n
-        if ok:
-            return piece[i:]
+    while i >= 0 and not _framed(piece, lengths, i):
         i = piece.find(_HEAD, i + 1)
-    return b""
+    return b"" if i < 0 else piece[i:]
 
 
 def _whole(blob: bytes, lengths: dict) -> bytes:
-    """``blob`` (starting at a message) up to its last complete message."""
-    i, n = 0, len(blob)
-    while i + 3 <= n and blob[i:i + 2] == _HEAD:
-        k = lengths.get(blob[i + 2])
-        if not k or i + k > n:
+    """The complete messages of ``blob`` (which starts at a message), in order.  ArduPilot writes a type's FMT
+    when it first logs it, so a window may hold types the head does not describe: their lengths are learnt
+    from FMT messages on the way; a message of a type still unknown is skipped to the next framed header; a
+    message cut by the end is dropped."""
+    lengths = dict(lengths)
+    out, i, n = [], 0, len(blob)
+    while i + 3 <= n:
+        if blob[i:i + 2] != _HEAD:
+            j = blob.find(_HEAD, i + 1)
+            while j >= 0 and not _framed(blob, lengths, j):
+                j = blob.find(_HEAD, j + 1)
+            if j < 0:
+                break
+            i = j
+            continue
+        t = blob[i + 2]
+        k = lengths.get(t)
+        if t == 0x80 and i + 5 <= n:  # FMT: type, length, name, format, columns
+            lengths[blob[i + 3]] = blob[i + 4]
+            k = 89
+        if not k:
+            i += 1
+            continue
+        if i + k > n:
             break
+        out.append(blob[i:i + k])
         i += k
-    return blob[:i]
+    return b"".join(out)
+
+
+PROBES = 16  # probes placed evenly through a long log to map its times to byte offsets
+PROBE_BYTES = 24 << 10
+
+
+def _probe_time(head: bytes, piece: bytes, lengths: dict, after_s: float) -> float | None:
+    span = time_span(head + _whole(_cut(piece, lengths), lengths), types=("POS", "ATT"), after_s=after_s)
+    return None if span is None else span[0]
 
 
 def fetch_window(run, target, t_from_s: float, t_to_s: float, *, tries: int = 4) -> tuple[bytes, dict]:
     """Head + the window [t_from_s, t_to_s] (vehicle boot clock) of the vehicle's newest log.  ``run(op)`` runs one
     operation on the vehicle's link and returns its outcome.  Returns (bytes, info) -- info: log id, size, bytes
-    fetched, whether the window covers the span.  Raises ValueError when the log cannot be read at all."""
+    fetched, whether the window covers the span.  Raises ValueError when the log cannot be read at all.
+
+    The log's byte rate is not constant (the take-off, the mission and the landing log at different rates), so
+    the window is placed from :data:`PROBES` small probes through the log (their first message times, linearly
+    interpolated), then widened on the side that does not cover the span, fetching only the new bytes."""
+    import numpy as np
+
     from mavlink_bridge.log_client import LogDownloadOp, LogListOp
 
     listing = run(LogListOp(target))
@@ -86,45 +124,60 @@ def fetch_window(run, target, t_from_s: float, t_to_s: float, *, tries: int = 4)
     entry = listing.items[-1]
     size = int(entry.size_bytes)
     info = {"log_id": int(entry.log_id), "size_bytes": size}
+
+    def fetch(ranges):
+        o = run(LogDownloadOp(target, entry.log_id, size, ranges=tuple(ranges)))
+        if not o.ok:
+            raise ValueError(o.message())
+        return o.data
+
     if size <= WHOLE_BELOW_BYTES:
         o = run(LogDownloadOp(target, entry.log_id, size))
         if not o.ok:
             raise ValueError(o.message())
         return o.data, {**info, "fetched_bytes": size, "whole": True}
-    head_n, tail_n = min(HEAD_BYTES, size), min(TAIL_BYTES, size)
-    o = run(LogDownloadOp(target, entry.log_id, size, ranges=((0, head_n), (size - tail_n, tail_n))))
-    if not o.ok:
-        raise ValueError(o.message())
-    head, tail = o.data[:head_n], o.data[size - tail_n:]
-    lengths = _lengths(head)
-    head = _whole(head, lengths)
-    span_h = time_span(head, types=("POS", "ATT", "IMU"))
-    span_t = time_span(head + _cut(tail, lengths), types=("POS", "ATT", "IMU"))
-    if span_h is None or span_t is None:
-        raise ValueError("the log's head or tail holds no timed messages")
-    (t_a, t_b), t_e = span_h, span_t[1]
-    fetched = head_n + tail_n
-    rate = (size - head_n) / max(t_e - t_b, 1e-3)  # bytes per second of the log, past the head
-    margin = max(HEAD_BYTES, int(0.03 * size))
-    lo = int(head_n + (t_from_s - t_b) * rate) - margin  # noqa: the head's own bytes are never asked twice
-    hi = int(head_n + (t_to_s - t_b) * rate) + margin
-    window = b""
+    head_n = min(HEAD_BYTES, size)
+    starts = [int(size * k / PROBES) for k in range(1, PROBES)] + [size - PROBE_BYTES]
+    data = fetch([(0, head_n)] + [(o, PROBE_BYTES) for o in starts])
+    lengths = _lengths(data[:head_n])
+    head = _whole(data[:head_n], lengths)
+    span_h = time_span(head, types=("POS", "ATT"))
+    if span_h is None:
+        raise ValueError("the log's head holds no timed messages")
+    offs, times = [len(head)], [span_h[1]]
+    for o in starts:
+        t = _probe_time(head, data[o:o + PROBE_BYTES], lengths, span_h[1])
+        if t is not None and t > times[-1]:
+            offs.append(o)
+            times.append(t)
+    fetched = head_n + PROBE_BYTES * len(starts)
+    offs.append(size)
+    times.append(times[-1] + (times[-1] - times[-2]) / max(offs[-2] - offs[-3], 1) * (size - offs[-2])
+                 if len(times) > 2 else times[-1] + 1.0)
+    lo = int(np.interp(t_from_s, times, offs)) - PROBE_BYTES
+    hi = int(np.interp(t_to_s, times, offs)) + PROBE_BYTES
+    lo, hi = max(len(head), lo), min(size, hi)
+    got = fetch([(lo, hi - lo)])[lo:hi]
+    fetched += hi - lo
+    step = max(size // PROBES, PROBE_BYTES)
     covered = False
     for _ in range(tries):
-        lo, hi = max(head_n, lo), min(size, hi)
-        o = run(LogDownloadOp(target, entry.log_id, size, ranges=((lo, hi - lo),)))
-        if not o.ok:
-            raise ValueError(o.message())
-        fetched += hi - lo
-        window = _whole(_cut(o.data[lo:hi], lengths), lengths)
-        span = time_span(head + window, after_s=t_b)
+        window = _whole(_cut(got, lengths), lengths)
+        span = time_span(head + window, after_s=span_h[1])
         covered = span is not None and span[0] <= t_from_s and span[1] >= t_to_s
-        if covered or (lo <= head_n and hi >= size):
+        if covered or (lo <= len(head) and hi >= size):
             break
-        if span is None or span[0] > t_from_s:
-            lo -= 2 * margin
+        if span is None or span[0] > t_from_s:  # widen downwards: only the new bytes
+            new = max(len(head), lo - step)
+            got = fetch([(new, lo - new)])[new:lo] + got
+            fetched += lo - new
+            lo = new
         if span is None or span[1] < t_to_s:
-            hi += 2 * margin
-        margin *= 2
+            new = min(size, hi + step)
+            got = got + fetch([(hi, new - hi)])[hi:new]
+            fetched += new - hi
+            hi = new
+        step *= 2
+    window = _whole(_cut(got, lengths), lengths)
     return head + window, {**info, "fetched_bytes": fetched, "whole": False, "window_bytes": (lo, hi),
                            "covers": covered}

@@ -67,9 +67,11 @@ def vehicle_command(sysid: int, connect: str, *, speedup: float, clock_epoch: fl
 
 
 def payload_command(sysid: int, connect: str, autopilot: str, *, log_dir: str | None = None,
-                    signing_key: str | None = None) -> list[str]:
-    """`a2g-isac payload`: the payload component of one vehicle (the beam table), between the GCS and its autopilot."""
-    cmd = [sys.executable, "-m", "sim.cli", "payload", "--sysid", str(sysid), "--connect", connect, "--autopilot", autopilot]
+                    signing_key: str | None = None, clock_rate: float = 1.0) -> list[str]:
+    """`a2g-isac payload`: the payload component of one vehicle (the beam table), between the GCS and its autopilot
+    (``clock_rate``: the autopilot's seconds per wall second, a SITL's speedup)."""
+    cmd = [sys.executable, "-m", "sim.cli", "payload", "--sysid", str(sysid), "--connect", connect, "--autopilot", autopilot,
+           "--clock-rate", repr(float(clock_rate))]
     if log_dir:
         cmd += ["--log-dir", str(log_dir)]
     if signing_key:

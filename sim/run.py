@@ -331,7 +331,8 @@ def _fly_sitl(plan, out_dir, opts: FlyOptions, *, sitl_path, speedup: float, log
                             log_path=str(copter.workdir / "arducopter.log"))
                 procs.start(f"payload {u}", payload_command(
                     sysids[u], f"udpout:127.0.0.1:{by_name[u + PAYLOAD_SUFFIX].transport.local_port}",
-                    copter.payload_connection, log_dir=str(copter.workdir)), log_path=str(copter.workdir / "payload.log"))
+                    copter.payload_connection, log_dir=str(copter.workdir), clock_rate=speedup),
+                    log_path=str(copter.workdir / "payload.log"))
             log(f"[run] started ArduCopter SITL ({binary.name}, {speedup:g}x) and a payload component for "
                 + ", ".join(f"{u} (sysid {sysids[u]}, launch ({spots[u][0]:.0f}, {spots[u][1]:.0f}) m)" for u in uavs))
             flight, info = fly_plan(plan, gs, targets, opts, upload=True, log=log, check_alive=procs.check_alive)
