@@ -128,16 +128,11 @@ def _drag(af: Airframe, vx: float, vy: float, ax: float, ay: float) -> tuple[flo
     return along * ux - across * uy, along * uy + across * ux
 
 
-_UNIFORM = False
-
-
 def _limit(vx: float, vy: float, cx: float, cy: float, amax: float) -> tuple[float, float]:
     """ArduCopter's limit_accel_xy: |a| <= amax, the component across the direction of travel first."""
     n = math.hypot(cx, cy)
     if n <= amax:
         return cx, cy
-    if _UNIFORM:
-        return cx * amax / n, cy * amax / n
     sp = math.hypot(vx, vy)
     if sp < 1e-6:
         return cx * amax / n, cy * amax / n
@@ -279,17 +274,23 @@ class Compensated:
 
 def compensate(reference, af: Airframe, *, lead_in_s: float = 2.0, tail_s: float = 2.0, grid_s: float = 0.01,
                iterations: int = 12, gain: float = 0.8, lead_s: float = 0.1, smooth_s: float = 0.03,
-               tol_m: float = 0.005) -> Compensated:
+               tol_m: float = 0.005, saturate: bool = False) -> Compensated:
     """Setpoints whose closed-loop response under ``af`` is ``reference`` on [0, T] (see the module doc).
 
     Iterative learning on the model: the offset starts at 0; each iteration flies the model from
     ``lead_in_s`` before t0 (hovering at the start) to ``tail_s`` after T, and adds ``gain`` times the
     position error ``lead_s`` later (the loop's delay), Gaussian-smoothed over ``smooth_s``; the offset
     fades in over the lead-in and out over the tail so the stream joins the plain reference.  Stops at
-    ``tol_m`` or after ``iterations``; the iterate with the smallest error is kept.  Deterministic."""
+    ``tol_m`` or after ``iterations``; the iterate with the smallest error is kept.  Deterministic.
+
+    ``saturate``: learn against the lean limit too.  Off by default: how ArduCopter shares a saturated
+    thrust between the axes is not in the model, and setpoints learnt against the model's way of saturating
+    flew worse on SITL (2.3 m against 0.8 m) than ones learnt without it; the reported
+    ``peak_thrust_mps2`` against ``accel_max_mps2`` says when a plan asks the airframe for more than it has."""
     from scipy.interpolate import CubicSpline
     from scipy.ndimage import gaussian_filter1d
 
+    model = af if saturate else replace(af, lean_max_deg=88.0)
     T = float(reference.duration_s)
     t = np.round(np.arange(-lead_in_s, T + tail_s + grid_s / 2, grid_s) / grid_s) * grid_s
     pos, vel, acc = reference.sample(t)
@@ -305,7 +306,7 @@ def compensate(reference, af: Airframe, *, lead_in_s: float = 2.0, tail_s: float
     done = 0
     for it in range(iterations + 1):
         spline = CubicSpline(t, offset, bc_type="clamped")
-        resp = track(af, t, want + offset, vel[:, :2] + spline(t, 1), acc[:, :2] + spline(t, 2),
+        resp = track(model, t, want + offset, vel[:, :2] + spline(t, 1), acc[:, :2] + spline(t, 2),
                      start=(want[0], vel[0, :2]))
         e = want - resp["pos"]
         worst = float(np.max(np.linalg.norm(e[inside], axis=1)))

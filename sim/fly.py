@@ -99,13 +99,14 @@ def fly_plan(plan, gs, targets, opts: FlyOptions, *, upload: bool, on_message=No
     """
     s = _Session(plan, gs, targets, opts, on_message, log, check_alive)
     s.wait_heartbeats()
+    origins = s.wait_positions() if s.ground else {}  # an autopilot that just booted has no home for a while
     s.request_telemetry()
     checks, tables, transfers = s.upload_and_read_back(upload)
-    ground = s.prepare_ground() if s.ground else None
+    ground = s.prepare_ground(origins) if s.ground else None
     s.arm_airborne()
+    refs, frames, approach = s.references(ground)  # before TIMESYNC: the compensation takes seconds
     clocks, timesync, sync_checks = s.timesync()
     checks += sync_checks
-    refs, frames, approach = s.references(ground)
     t0_ref, t0 = s.pick_t0(clocks, approach)
     streams, complete = {}, {}
     if opts.control == "offboard":
@@ -270,13 +271,21 @@ class _Session:
         return checks, tables, transfers
 
     # --- 3. vehicles that boot on the ground ---------------------------------------------------------
-    def prepare_ground(self) -> _Ground:
+    def wait_positions(self) -> dict:
+        """{uav: Origin} of the local frames of the vehicles that boot on the ground, once their estimators have a
+        position (GPS_GLOBAL_ORIGIN; ArduCopter SITL: ~20 s after boot, longer on a busy machine) -- before the
+        upload, whose gate reads their homes."""
+        from . import fly_guided as g
+
+        self.log("[fly] waiting for " + ", ".join(self.targets[u].label for u in self.ground) + " to have a position")
+        return g.local_origins(self, self.ground)
+
+    def prepare_ground(self, origins) -> _Ground:
         from planner.tracking import thrust_demand
 
         from . import fly_guided as g
 
         uavs = self.ground
-        origins = g.local_origins(self, uavs)
         airframes = g.read_gains(self, uavs, self._airframes(uavs))
         params = {}
         for u in uavs:
@@ -443,25 +452,13 @@ class _Session:
 
     # --- 5. fly ----------------------------------------------------------------------------------------
     def schedule_beams(self, t0, tables) -> None:
-        """Start each payload's slot clock at t0 on its autopilot's clock (A2G_BEAM_SCHEDULE, acknowledged by an
-        A2G_BEAM_STATUS).  Our emulated vehicles without a payload component of their own take SIM_START_T."""
-        from mavlink_bridge.command import ParamSetOp
-        from mavlink_bridge.mission_protocol import Timeouts
+        """Start each payload component's slot clock at t0 on its autopilot's clock (A2G_BEAM_SCHEDULE, acknowledged
+        by an A2G_BEAM_STATUS): on its own link or on the autopilot's (our emulator plays both components)."""
         from mavlink_bridge.payload_client import ScheduleOp
 
-        own = [u for u in self.uavs if self.targets[u].payload_connection]
-        if own:
-            self.run_jobs({self.plink(u): [lambda u=u: ScheduleOp(self.ptgt(u), tables[u].plan_id, t0[u], self.sc.dt_s,
-                                                                  self.sc.n_slots)] for u in own},
-                          "scheduling the beam table's slots at t0")
-        emulated = [u for u in self.uavs if u not in own]
-        if not emulated:
-            return
-        res = self.gs.run({u: [lambda u=u: ParamSetOp("SIM_START_T", t0[u], self.tgt(u), timeouts=Timeouts(0.5, 0.25, 3))]
-                           for u in emulated}, on_message=self.feed, attempts=1, deadline_s=10.0)
-        for u in emulated:
-            if not (res[u] and res[u][-1].outcome.ok):
-                self.log(f"[fly] {u}: SIM_START_T not set (not an emulated vehicle?): its beam slots start with OFFBOARD")
+        self.run_jobs({self.plink(u): [lambda u=u: ScheduleOp(self.ptgt(u), tables[u].plan_id, t0[u], self.sc.dt_s,
+                                                              self.sc.n_slots)] for u in self.uavs},
+                      "scheduling the beam table's slots at t0")
 
     def stream(self, refs, frames, t0, clocks, approach) -> dict:
         from mavlink_bridge.offboard import OffboardStreamer
@@ -477,7 +474,7 @@ class _Session:
                     frame=self.opts.frame, origin=self.origin, drop_fraction=self.opts.drop_fraction,
                     seed=self.opts.seed + self.targets[u].sysid, cut_at_s=self.opts.cut_at_s, cut_for_s=self.opts.cut_for_s,
                     lead_s=_setpoint_lead(self.autopilot[u], self.opts), to_local=frames.get(u),
-                    resync_s=0.5 if self.profile(u).boots_on_ground else None)
+                    resync_s=0.2 if self.profile(u).boots_on_ground else None)
                 return ops[u]
             return make
         lead_s = self.opts.prestream_s + 1.0 - (0.0 if approach is None else approach.start_s)
@@ -530,7 +527,7 @@ class _Session:
         t = time.monotonic()
         raw, beams, windows = {}, {}, {}
         whole = [u for u in self.uavs if not self.profile(u).boots_on_ground]
-        payloads = [u for u in self.uavs if self.targets[u].payload_connection]
+        payloads = list(self.uavs)  # every vehicle's payload component keeps a beam log
         ops = {}
 
         def factory(key, make_op):
@@ -539,21 +536,18 @@ class _Session:
                 return ops[key]
             return make
         jobs = {u: [factory(u, lambda u=u: LogFetchOp(self.tgt(u)))] for u in whole}
-        jobs.update({self.plink(u): [factory(("payload", u), lambda u=u: LogFetchOp(self.ptgt(u)))] for u in payloads})
+        for u in payloads:  # on a shared link, after the vehicle's own log
+            jobs.setdefault(self.plink(u), []).append(factory(("payload", u), lambda u=u: LogFetchOp(self.ptgt(u))))
         res = self.gs.run(jobs, on_message=self.feed, deadline_s=300.0) if jobs else {}
         self.check_alive()
-        for u in whole:
-            o = res[u][-1].outcome if res.get(u) else None
+        for key, op in ops.items():
+            o = op.outcome
+            u = key[1] if isinstance(key, tuple) else key
             if o is not None and o.ok:
-                raw[u] = o.data
+                (beams if isinstance(key, tuple) else raw)[u] = o.data
             else:
-                self.log(f"[fly] {u}: onboard log download failed: {o.message() if o else 'nothing ran'}")
-        for u in payloads:
-            o = res[self.plink(u)][-1].outcome if res.get(self.plink(u)) else None
-            if o is not None and o.ok:
-                beams[u] = o.data
-            else:
-                self.log(f"[fly] {self.targets[u].payload_label}: beam log download failed: {o.message() if o else 'nothing ran'}")
+                who = self.targets[u].payload_label + "'s beam log" if isinstance(key, tuple) else f"{u}: onboard log"
+                self.log(f"[fly] {who} download failed: {o.message() if o else 'nothing ran'}")
         for u in self.uavs:
             if u in whole:
                 continue

@@ -181,7 +181,7 @@ def run_mission(args) -> int:
                                      log=log)
     from .verify import verify_flight
 
-    report = verify_flight(plan, flight)
+    report = verify_flight(plan, flight, _tolerances(flight, info))
     cost = None
     if getattr(args, "other_mode_cost", True):
         log(f"[run] lockstep model run of {'mission' if args.control == 'offboard' else 'offboard'} control ...")
@@ -278,6 +278,15 @@ def _fly_emulated(plan, out_dir, opts: FlyOptions, *, speedup: float, vehicle_pa
         gs.close()
     shutil.rmtree(log_dir, ignore_errors=True)  # kept only when a step failed (the error names it)
     return flight, info
+
+
+def _tolerances(flight, info):
+    """ArduPilot's (docs/ardupilot.md) for offboard flights on ArduCopter, else verify_flight's own."""
+    from .verify_types import ARDUPILOT_TOLERANCES
+
+    if flight.control == "offboard" and "ardupilot" in (info.get("autopilot") or {}).values():
+        return ARDUPILOT_TOLERANCES
+    return None
 
 
 def _airframes(args, plan):
@@ -441,7 +450,7 @@ def fly_mission(args) -> int:
     tlog.unlink(missing_ok=True)
     with GroundStation(links, tlog=str(tlog)) as gs:
         flight, info = fly_plan(plan, gs, targets, opts, upload=False, log=log)
-    report = verify_flight(plan, flight)
+    report = verify_flight(plan, flight, _tolerances(flight, info))
     meta = {"plan": str(args.plan), "clock_rate": args.clock_rate, "wall_time_s": round(time.monotonic() - t_wall, 3)}
     return _finish(plan, flight, report, None, out, meta, info, atomic_write)
 

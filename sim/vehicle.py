@@ -170,9 +170,18 @@ class Vehicle(OffboardMixin, CommandsMixin, SafetyMixin, MessagesMixin):
                                           log_provider=self.logs, table_compid=PAYLOAD_COMPID)
         self.protocols.mission.set_home(self.origin.lat_e7, self.origin.lon_e7, self.origin.alt_m)
         self.mission_server = self.protocols.mission if mission_server is None else mission_server
-        # the beam table is the payload component's (191): this process plays both components of the vehicle
-        self.table_server = self.protocols.table if table_server is None else table_server
-        if hasattr(self.table_server, "pair_with"):  # a mission and its beam table become current together
+        # the payload component (191: the beam table, its slot schedule, its beam log) is the bridge's PayloadCore on
+        # this vehicle's own clock: this process plays both components, the GCS addresses them apart
+        from mavlink_bridge.payload import PayloadCore
+
+        self._clock_pair = (wall_now, sim_now)
+        self.payload = PayloadCore(config.sysid, PAYLOAD_COMPID, autopilot_clock=self._sim_at, clock_rate=config.speedup,
+                                   streams={}, heartbeat_to_autopilot=False,
+                                   label=f"a2g-isac emulated payload sysid {config.sysid}")
+        if table_server is not None:  # tests inject machines
+            self.payload.tables = table_server
+        self.table_server = self.payload.tables
+        if hasattr(self.table_server, "pair_with"):  # in one process, a mission and its table become current together
             self.table_server.pair_with(self.mission_server)
         self.current_seq = 0
         self.tables: tuple = ()
@@ -246,8 +255,17 @@ class Vehicle(OffboardMixin, CommandsMixin, SafetyMixin, MessagesMixin):
             return LOG_FENCE_HOLD
         return LOG_MODE_CODES[self.mode.behaviour]
 
+    def _sim_at(self, wall: float) -> float:
+        """The vehicle's simulated time at wall time ``wall`` (the payload's autopilot clock)."""
+        w0, s0 = self._clock_pair
+        return s0 + (wall - w0) * self.cfg.speedup
+
     def beam_slot_at(self, t_s: float) -> int:
-        """The beam-table slot in use at simulated time ``t_s`` (module docstring), -1 for none."""
+        """The beam-table slot in use at simulated time ``t_s`` (module docstring), -1 for none: the payload's
+        schedule (A2G_BEAM_SCHEDULE) when it has one, else the slot clock of SIM_START_T / the mission / OFFBOARD."""
+        sched = self.payload.schedule
+        if sched is not None:
+            return int(sched.slot_at(int(round(t_s * 1e6))))
         n_slots, slot_s = self._table_slots
         if self._slot_t0 is None or n_slots <= 0 or slot_s <= 0:
             return -1
@@ -266,7 +284,8 @@ class Vehicle(OffboardMixin, CommandsMixin, SafetyMixin, MessagesMixin):
         return min(times)
 
     def next_wall_event(self) -> float:
-        return min(min(self._next_wall.values()), self.next_server_deadline())
+        d = self.payload.deadline
+        return min(min(self._next_wall.values()), self.next_server_deadline(), math.inf if d is None else d)
 
     def tick(self, sim_now: float, wall_now: float) -> list:
         """Advance to ``sim_now``: fly, emit the telemetry that fell due, run the periodic wall-clock messages.
@@ -288,6 +307,7 @@ class Vehicle(OffboardMixin, CommandsMixin, SafetyMixin, MessagesMixin):
         out += flown
         for srv in self._servers():
             out += self._server_output(srv.tick(wall_now), srv)
+        out += self._payload_out(self.payload.tick(wall_now))
         return out
 
     def advance(self, sim_now: float, wall_now: float) -> list:
@@ -304,6 +324,7 @@ class Vehicle(OffboardMixin, CommandsMixin, SafetyMixin, MessagesMixin):
         lags (:attr:`behind`) and catches up over the next calls (flight and onboard log stay exact).
         """
         self._sim_target = max(self._sim_target, sim_now)
+        self._clock_pair = (wall_now, sim_now)
         self._drop_missed_telemetry(sim_now)
         for _ in range(MAX_SIM_EVENTS_PER_CALL):
             t = self.next_sim_event()
@@ -330,15 +351,18 @@ class Vehicle(OffboardMixin, CommandsMixin, SafetyMixin, MessagesMixin):
         self._advance_to(sim_now, out)
 
     def _servers(self):
-        return [srv for srv in (self.mission_server, self.table_server, self.log_server) if srv is not None]
+        return [srv for srv in (self.mission_server, self.log_server) if srv is not None]
 
-    def _payload_output(self, srv, msgs) -> list:
-        """Messages of the payload component's machines leave as component 191 (:func:`dialect.from_component`)."""
-        if srv is not self.table_server or getattr(srv, "compid", self.cfg.compid) == self.cfg.compid:
-            return list(msgs)
+    def _payload_out(self, res) -> list:
+        """The payload component's output: its messages leave as component 191 (:func:`dialect.from_component`);
+        its table events update what the vehicle flies with."""
         from mavlink_bridge.dialect import from_component
 
-        return [from_component(m, srv.compid) for m in msgs]
+        self._server_output(type(res)(events=res.events), None)
+        return [from_component(m, self.payload.compid) for m in res.send]
+
+    def _for_payload(self, msg) -> bool:
+        return getattr(msg, "target_component", None) == self.payload.compid or msg.get_type().startswith("A2G_")
 
     def _server_output(self, res, srv=None) -> list:
         """Apply a bridge machine's events; its MISSION_CURRENT is replaced by ours (with the mission state)."""
@@ -369,8 +393,7 @@ class Vehicle(OffboardMixin, CommandsMixin, SafetyMixin, MessagesMixin):
                     self._status(extra, self.m.MAV_SEVERITY_INFO, f"Geofence stored: {len(self.fence.zones)} zones")
                 for err in self.fence.errors:
                     self._status(extra, self.m.MAV_SEVERITY_ERROR, f"Geofence invalid: {err}")
-        sent = [self._mission_current() if msg.get_type() == "MISSION_CURRENT" else msg for msg in res.send]
-        return self._payload_output(srv, sent) + extra
+        return [self._mission_current() if msg.get_type() == "MISSION_CURRENT" else msg for msg in res.send] + extra
 
     def _refresh_tables(self) -> None:
         table = getattr(self.table_server, "table", None)
@@ -479,6 +502,8 @@ class Vehicle(OffboardMixin, CommandsMixin, SafetyMixin, MessagesMixin):
             self.stats["bad"] += 1
             return []
         src = (msg.get_srcSystem(), msg.get_srcComponent())
+        if self._for_payload(msg):
+            return self._payload_out(self.payload.receive(msg, wall_now, "gcs"))
         if t == "HEARTBEAT":
             if msg.type == self.m.MAV_TYPE_GCS:
                 self._gcs = src

@@ -17,7 +17,7 @@ import numpy as np
 
 from planner.plan import Plan
 
-__all__ = ["FlownTrack", "FlownBeams", "Tolerances", "Check", "VerificationReport", "Flight"]
+__all__ = ["FlownTrack", "FlownBeams", "Tolerances", "Check", "VerificationReport", "Flight", "ARDUPILOT_TOLERANCES"]
 
 
 @dataclass(frozen=True)
@@ -100,6 +100,12 @@ class Tolerances:
     # uncertain Eves (ground.eve_uncertainty_m): seed of the hidden "true" Eve positions drawn uniformly
     # in their disks after the flight (planner.eve_region.draw_true_eves)
     true_eve_seed: int = 0
+
+
+#: offboard flights on ArduCopter (docs/ardupilot.md): every slot within 1 m of its planned point (3-D), on time
+#: within 100 ms (0.2 dt at dt = 0.5 s), the ASR within 0.5 % -- a real autopilot's position controller on a
+#: draggy airframe, not our emulator's (0.5 m, 0.05 dt)
+ARDUPILOT_TOLERANCES = Tolerances(position_m=1.0, asr_rel=0.005, timing_frac_dt=0.2, altitude_m=1.0)
 
 
 @dataclass(frozen=True)

@@ -57,9 +57,15 @@ class Wire:
             self.sim += dt_wall * self.rate
             self._deliver(self.v.tick(self.sim, self.wall))
 
-    def take(self, type_):
-        out = [x for x in self.inbox if x.get_type() == type_]
-        self.inbox = [x for x in self.inbox if x.get_type() != type_]
+    def take(self, type_, component=None):
+        """Messages of ``type_`` from the autopilot (component 1; the vehicle's payload component is 191), or from
+        ``component``; A2G_* messages from any component."""
+        comp = component if component is not None else (None if type_.startswith("A2G_") else 1)
+
+        def match(x):
+            return x.get_type() == type_ and (comp is None or x.get_srcComponent() == comp)
+        out = [x for x in self.inbox if match(x)]
+        self.inbox = [x for x in self.inbox if not match(x)]
         return out
 
     def command(self, cmd, *params):
