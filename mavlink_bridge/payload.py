@@ -192,12 +192,13 @@ class PayloadCore:
         self.sysid, self.compid, self.autopilot = int(sysid), int(compid), (int(sysid), int(autopilot_compid))
         self.clock_rate = float(clock_rate)
         self._clock_fn = autopilot_clock
-        # a simulated autopilot clock (a SITL at --speedup R > 1) wanders by a fraction of its rate when its machine is
-        # busy: the freshest sample is then the best, and only a jump of a second (a reboot) resets the window
+        # a simulated autopilot clock (a SITL at --speedup R > 1) wanders by a fraction of its rate when its machine
+        # is busy: then the freshest sample is the best (drift 1 % of R); a real one keeps the best round trip of
+        # the last 2 s (8 samples, 0.25 s apart).  Only a jump of half a second (a reboot; a SITL even at 1x
+        # follows its machine by milliseconds) resets the window and cancels a schedule
         sim = abs(clock_rate - 1.0) > 1e-9
         self.tracker = None if autopilot_clock is not None else ClockTracker(
-            self.autopilot, rate=clock_rate, drift=0.01 * clock_rate if sim else 1e-4, slack_s=1.0 if sim else 1e-3,
-            interval_s=0.25 if sim else 1.0)
+            self.autopilot, rate=clock_rate, drift=0.01 * clock_rate if sim else 1e-4, slack_s=0.5, interval_s=0.25)
         self.tables = BeamTableServer(self.sysid, self.compid, max_entries=max_entries, timeouts=timeouts)
         self.logs = LogServer(self.sysid, self.compid, self._log_provider)
         self.log = DataFlashWriter(LOG_FORMATS)
