@@ -272,40 +272,50 @@ class Compensated:
                 "peak_thrust_mps2": self.peak_thrust_mps2, "airframe_accel_max_mps2": self.airframe.accel_max_mps2}
 
 
+def _smooth_offset(t, y, knot_s: float, fade):
+    """A quintic least-squares B-spline through ``y * fade`` (K, 2) with knots every ``knot_s``: smooth
+    acceleration and continuous jerk for the streamed feed-forward; ``fade`` (K,) is 0 with its first two
+    derivatives at both ends, so the stream joins the plain reference smoothly."""
+    from scipy.interpolate import make_lsq_spline
+
+    k = 5
+    inner = np.arange(t[0] + knot_s, t[-1] - knot_s / 2, knot_s)
+    knots = np.concatenate([np.repeat(t[0], k + 1), inner, np.repeat(t[-1], k + 1)])
+    return make_lsq_spline(t, y * fade[:, None], knots, k=k, axis=0)
+
+
 def compensate(reference, af: Airframe, *, lead_in_s: float = 2.0, tail_s: float = 2.0, grid_s: float = 0.01,
-               iterations: int = 12, gain: float = 0.8, lead_s: float = 0.1, smooth_s: float = 0.03,
+               iterations: int = 12, gain: float = 0.8, lead_s: float = 0.1, knot_s: float = 0.2,
                tol_m: float = 0.005, saturate: bool = False) -> Compensated:
     """Setpoints whose closed-loop response under ``af`` is ``reference`` on [0, T] (see the module doc).
 
     Iterative learning on the model: the offset starts at 0; each iteration flies the model from
-    ``lead_in_s`` before t0 (hovering at the start) to ``tail_s`` after T, and adds ``gain`` times the
-    position error ``lead_s`` later (the loop's delay), Gaussian-smoothed over ``smooth_s``; the offset
-    fades in over the lead-in and out over the tail so the stream joins the plain reference.  Stops at
-    ``tol_m`` or after ``iterations``; the iterate with the smallest error is kept.  Deterministic.
+    ``lead_in_s`` before t0 (hovering at the start) to ``tail_s`` after T, adds ``gain`` times the position
+    error ``lead_s`` later (the loop's delay) and fits a quintic B-spline with knots every ``knot_s``
+    (:func:`_smooth_offset`: the offset, its velocity and its acceleration are what is streamed, so they must
+    be smooth -- an autopilot's input shaping limits their jerk), zero at both ends so the stream joins the
+    plain reference.  Stops at ``tol_m`` or after ``iterations``; the iterate with the smallest error is
+    kept.  Deterministic.
 
     ``saturate``: learn against the lean limit too.  Off by default: how ArduCopter shares a saturated
     thrust between the axes is not in the model, and setpoints learnt against the model's way of saturating
     flew worse on SITL (2.3 m against 0.8 m) than ones learnt without it; the reported
     ``peak_thrust_mps2`` against ``accel_max_mps2`` says when a plan asks the airframe for more than it has."""
-    from scipy.interpolate import CubicSpline
-    from scipy.ndimage import gaussian_filter1d
-
     model = af if saturate else replace(af, lean_max_deg=88.0)
     T = float(reference.duration_s)
     t = np.round(np.arange(-lead_in_s, T + tail_s + grid_s / 2, grid_s) / grid_s) * grid_s
     pos, vel, acc = reference.sample(t)
     want = pos[:, :2]
     inside = (t >= 0) & (t <= T)
-    fade = np.clip(np.minimum((t + lead_in_s) / lead_in_s, (T + tail_s - t) / tail_s), 0.0, 1.0)
-    fade = 0.5 - 0.5 * np.cos(np.pi * fade)  # smooth in and out
+    x = np.clip(np.minimum((t + lead_in_s) / lead_in_s, (T + tail_s - t) / tail_s), 0.0, 1.0)
+    fade = x ** 3 * (10.0 - 15.0 * x + 6.0 * x * x)  # smoothstep: 0, 1 with zero slope and curvature at both ends
     shift = max(1, int(round(lead_s / grid_s)))
-    sigma = smooth_s / grid_s
     offset = np.zeros_like(want)
+    spline = _smooth_offset(t, offset, knot_s, fade)
     best = None
     err0 = math.nan
     done = 0
     for it in range(iterations + 1):
-        spline = CubicSpline(t, offset, bc_type="clamped")
         resp = track(model, t, want + offset, vel[:, :2] + spline(t, 1), acc[:, :2] + spline(t, 2),
                      start=(want[0], vel[0, :2]))
         e = want - resp["pos"]
@@ -318,6 +328,7 @@ def compensate(reference, af: Airframe, *, lead_in_s: float = 2.0, tail_s: float
         if worst <= tol_m or it == iterations:
             break
         ahead = np.vstack([e[shift:], np.repeat(e[-1:], shift, axis=0)])
-        offset = gaussian_filter1d(offset + gain * ahead, sigma, axis=0, mode="nearest") * fade[:, None]
+        spline = _smooth_offset(t, offset + gain * ahead, knot_s, fade)
+        offset = spline(t)
     worst, offset, spline, peak = best
     return Compensated(reference, af, t, offset, worst, err0, done, peak, spline)

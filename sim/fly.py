@@ -139,11 +139,12 @@ class _Ground:
     launch: dict  # uav -> (3,) where it took off, mission frame
     params: dict  # uav -> {name: value} set from the plan
     airframes: dict  # uav -> Airframe (with the vehicle's controller gains)
+    compensated: dict  # uav -> planner.tracking.Compensated (the reference streamed inside the legs)
 
     def to_dict(self) -> dict:
         return {"params_set": self.params, "launch_m": {u: [round(float(x), 3) for x in v] for u, v in self.launch.items()},
                 "local_origin": {u: [o.lat_deg, o.lon_deg, o.alt_m] for u, o in self.origins.items()},
-                "airframes": {u: a.name for u, a in self.airframes.items()}}
+                "airframes": {u: a.to_dict() for u, a in self.airframes.items()}}
 
 
 class _Session:
@@ -287,15 +288,23 @@ class _Session:
 
         uavs = self.ground
         airframes = g.read_gains(self, uavs, self._airframes(uavs))
-        params = {}
+        params, comps = {}, {}
         for u in uavs:
             ref = self.plan.reference(u)
-            t = ref.t_s
+            if airframes[u].name != "ideal":
+                from planner.tracking import compensate
+
+                ref = comps[u] = compensate(ref, airframes[u])
+                self.log(f"[fly] {u}: reference pre-compensated for airframe {airframes[u].name}: the model's largest "
+                         f"error {ref.uncompensated_error_m:.2f} -> {ref.predicted_error_m:.2f} m")
+            t = np.arange(-2.0, self.sc.t_s + 2.0, 0.005)
             _, vel, acc = ref.sample(t)
+            jerk = np.gradient(acc[:, :2], t, axis=0)
+            peak = lambda x: float(np.max(np.linalg.norm(x, axis=1)))  # noqa: E731
             lean = math.degrees(math.atan(float(max(thrust_demand(airframes[u], vel[:, :2], acc[:, :2]))) / 9.80665))
-            try:
-                params[u] = self.profile(u).limit_params(self.targets[u].label, v_max_mps=self.sc.v_max_mps * 1.05,
-                                                         a_max_mps2=self.sc.a_max_mps2, j_max_mps3=self.sc.j_max_mps3,
+            try:  # the limits of what is streamed (the compensated reference asks a little more than the plan)
+                params[u] = self.profile(u).limit_params(self.targets[u].label, v_max_mps=max(self.sc.v_max_mps, peak(vel[:, :2])) * 1.05,
+                                                         a_max_mps2=peak(acc[:, :2]), j_max_mps3=peak(jerk) * 1.1,
                                                          lean_deg=lean)
             except ValueError as e:
                 raise RunError(f"setting the limits the plan needs: {e}") from None
@@ -311,7 +320,7 @@ class _Session:
         hover = {u: self._position_enu(u) for u in uavs}
         self.log("[fly] hovering after take-off at " + "; ".join(
             f"{u} ({hover[u][0]:.1f}, {hover[u][1]:.1f}, {hover[u][2]:.1f}) m" for u in uavs))
-        return _Ground(origins, hover, launch, params, airframes)
+        return _Ground(origins, hover, launch, params, airframes, comps)
 
     def arm_airborne(self) -> None:
         """Arm the vehicles that start in the air (our emulated ones hover at the start point); the others armed
@@ -411,15 +420,7 @@ class _Session:
 
         refs, frames = {}, {}
         for u in self.uavs:
-            ref = self.plan.reference(u)
-            if ground is not None and u in ground.airframes and ground.airframes[u].name != "ideal":
-                from planner.tracking import compensate
-
-                comp = compensate(ref, ground.airframes[u])
-                self.log(f"[fly] {u}: reference pre-compensated for airframe {ground.airframes[u].name}: the model's "
-                         f"largest error {comp.uncompensated_error_m:.2f} -> {comp.predicted_error_m:.2f} m")
-                ref = comp
-            refs[u] = ref
+            refs[u] = (ground.compensated.get(u) if ground is not None else None) or self.plan.reference(u)
             frames[u] = None if ground is None or u not in ground.origins else g.frame_map(self.origin, ground.origins[u])
         approach = None
         if ground is not None:

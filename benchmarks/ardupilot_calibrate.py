@@ -1,0 +1,111 @@
+"""Fit the airframe model of planner.tracking to ArduCopter SITL flights (what ARDUCOPTER_SITL holds).
+
+    .venv/bin/python benchmarks/ardupilot_calibrate.py RUN_DIR [RUN_DIR ...] [--out FILE.json]
+
+Each RUN_DIR is the output of ``a2g-isac run MISSION --autopilot ardupilot`` (plan-*.json, report.json
+with the airframe the reference was compensated for, flightlog-<uav>.BIN with the mission's window of
+ArduCopter's own log).  For every UAV the streamed reference is rebuilt exactly (the compensation is
+deterministic), the model (planner.tracking.track) is flown with it, and the airframe's numbers --
+drag per axis, momentum drag, thrust lag, lean limit and the *effective* controller gains (the
+model's cascade is simpler than AC_PosControl's, so its best gains are not the vehicle's PSC_* values)
+-- are fitted by Nelder-Mead to the squared horizontal distance between the model and ArduPilot's
+estimate (POS) over [t0 - 1 s, t0 + T + 1 s].  Prints the fit, the largest per-slot model-vs-SITL
+distance of each flight before and after, and writes the fitted airframe as JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+FIELDS = ("drag_per_m", "momentum_drag_per_s", "thrust_lag_s", "lean_max_deg", "pos_p", "vel_p", "vel_i", "vel_d")
+
+
+def flights(run_dirs):
+    """[(uav, command (t, p, v, a), flown (t, e, n), slot times, airframe used)] of every UAV of every run."""
+    from mavlink_bridge.geodesy import Origin
+    from planner.plan import load_plan
+    from planner.tracking import AIRFRAMES, Airframe, compensate
+    from sim.flightlog import read_flight_log
+
+    out = []
+    for d in map(Path, run_dirs):
+        plan = load_plan(next(d.glob("plan-*.json")))
+        rep = json.loads((d / "report.json").read_text())
+        sc = plan.scenario
+        t0 = rep["t0_s"]
+        used = ((rep.get("ground") or {}).get("airframes") or {})
+        for u in (("alice", "jack") if plan.jack_m is not None else ("alice",)):
+            af = used.get(u)
+            af = Airframe(**af) if isinstance(af, dict) else AIRFRAMES["arducopter-sitl"]
+            ref = compensate(plan.reference(u), af)
+            t = np.arange(-1.0, sc.t_s + 1.0 + 1e-9, 0.01)
+            p, v, a = ref.sample(t)
+            log = read_flight_log((d / f"flightlog-{u}.BIN").read_bytes(), origin=Origin.from_scenario(sc))
+            shift = rep["timesync"]["alice"]["offset_s"] - rep["timesync"][u]["offset_s"]
+            est = log.estimate_pos_m
+            ok = np.all(np.isfinite(est), axis=1)
+            tl = log.t_s[ok] + shift - t0
+            sel = (tl >= -1.0) & (tl <= sc.t_s + 1.0)
+            out.append((f"{d.name}/{u}", (t, p[:, :2], v[:, :2], a[:, :2]), (tl[sel], est[ok][sel, :2]),
+                        sc.slot_times_s, plan.reference(u).sample(sc.slot_times_s)[0][:, :2]))
+    return out
+
+
+def errors(af, data):
+    from planner.tracking import track
+
+    cost, worst = 0.0, []
+    for name, (t, p, v, a), (tl, flown), slots, planned in data:
+        r = track(af, t, p, v, a)
+        model = np.stack([np.interp(tl, t, r["pos"][:, k]) for k in range(2)], axis=1)
+        cost += float(np.mean(np.sum((model - flown) ** 2, axis=1)))
+        ms = np.stack([np.interp(slots, t, r["pos"][:, k]) for k in range(2)], axis=1)
+        fs = np.stack([np.interp(slots, tl, flown[:, k]) for k in range(2)], axis=1)
+        worst.append((name, float(np.max(np.linalg.norm(ms - fs, axis=1))),
+                      float(np.max(np.linalg.norm(fs - planned, axis=1)))))
+    return cost / max(len(data), 1), worst
+
+
+def main(argv=None) -> int:
+    from scipy.optimize import minimize
+
+    from planner.tracking import ARDUCOPTER_SITL
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("runs", nargs="+", help="output directories of run --autopilot ardupilot")
+    ap.add_argument("--out", default=None, help="write the fitted airframe here (JSON)")
+    ap.add_argument("--iterations", type=int, default=300)
+    args = ap.parse_args(argv)
+    data = flights(args.runs)
+    base = ARDUCOPTER_SITL
+    c0, w0 = errors(base, data)
+
+    def cost(x):
+        if np.any(np.asarray(x) <= 0) or x[3] >= 85:
+            return 1e9
+        return errors(replace(base, **dict(zip(FIELDS, map(float, x)))), data)[0]
+    x0 = [getattr(base, f) for f in FIELDS]
+    res = minimize(cost, x0, method="Nelder-Mead", options={"maxiter": args.iterations, "xatol": 1e-4, "fatol": 1e-6})
+    fit = replace(base, **dict(zip(FIELDS, (round(float(x), 4) for x in res.x))))
+    c1, w1 = errors(fit, data)
+    print(f"{len(data)} flights; mean squared model-vs-SITL distance {c0:.4f} -> {c1:.4f} m^2")
+    print(f"{'flight':32s} {'model-SITL before':>18s} {'after':>8s} {'SITL-plan':>10s}  (max over slots, m)")
+    for (name, b, flown), (_, a, _) in zip(w0, w1):
+        print(f"{name:32s} {b:18.3f} {a:8.3f} {flown:10.3f}")
+    print("fitted: " + ", ".join(f"{f}={getattr(fit, f):g}" for f in FIELDS))
+    if args.out:
+        Path(args.out).write_text(json.dumps(fit.to_dict(), indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
