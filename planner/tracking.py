@@ -30,8 +30,8 @@ from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
-__all__ = ["Airframe", "ARDUCOPTER_SITL", "AIRFRAMES", "track", "compensate", "Compensated", "thrust_demand",
-           "GRAVITY", "STEP_S"]
+__all__ = ["Airframe", "ARDUCOPTER_SITL", "AIRFRAMES", "LoopState", "step", "track", "compensate", "Compensated",
+           "thrust_demand", "GRAVITY", "STEP_S"]
 
 GRAVITY = 9.80665
 STEP_S = 0.0025  # 400 Hz, ArduCopter's main loop rate
@@ -147,69 +147,82 @@ def _limit(vx: float, vy: float, cx: float, cy: float, amax: float) -> tuple[flo
     return crx + along * ux, cry + along * uy
 
 
+@dataclass(frozen=True)
+class LoopState:
+    """The closed loop's horizontal state: position, velocity, thrust acceleration, the velocity loop's integrator,
+    filtered error and filtered derivative, and the previous filtered error (None before the first step)."""
+
+    pos: tuple
+    vel: tuple
+    thrust: tuple
+    integ: tuple
+    err: tuple = (0.0, 0.0)
+    der: tuple = (0.0, 0.0)
+    prev: tuple | None = None
+
+    @classmethod
+    def steady(cls, af: Airframe, pos, vel, acc=(0.0, 0.0)) -> "LoopState":
+        """Flying at ``vel`` with ``acc`` and the thrust that balances drag (the integrator holding the drag)."""
+        vx, vy = float(vel[0]), float(vel[1])
+        dx, dy = _drag(af, vx, vy, float(acc[0]), float(acc[1]))
+        return cls((float(pos[0]), float(pos[1])), (vx, vy), (float(acc[0]) + dx, float(acc[1]) + dy), (dx, dy))
+
+
+def step(af: Airframe, s: LoopState, pc, vc, ac, h: float) -> LoopState:
+    """One step of ``h`` s (<= :data:`STEP_S`) of the loop tracking the command (position ``pc``, velocity ``vc``,
+    acceleration ``ac``; horizontal) -- the same function the emulator's ArduPilot profile flies."""
+    px, py = s.pos
+    vx, vy = s.vel
+    ax, ay = s.thrust
+    ex = vc[0] + af.pos_p * (pc[0] - px) - vx
+    ey = vc[1] + af.pos_p * (pc[1] - py) - vy
+    ae = 1.0 - math.exp(-2.0 * math.pi * af.vel_filter_hz * h)
+    ad = 1.0 - math.exp(-2.0 * math.pi * af.d_filter_hz * h)
+    efx, efy = s.err[0] + ae * (ex - s.err[0]), s.err[1] + ae * (ey - s.err[1])
+    prev = s.prev if s.prev is not None else (efx, efy)
+    dfx = s.der[0] + ad * ((efx - prev[0]) / h - s.der[0])
+    dfy = s.der[1] + ad * ((efy - prev[1]) / h - s.der[1])
+    ix, iy = s.integ[0] + af.vel_i * efx * h, s.integ[1] + af.vel_i * efy * h
+    n = math.hypot(ix, iy)
+    if n > af.vel_imax_mps2:
+        ix, iy = ix * af.vel_imax_mps2 / n, iy * af.vel_imax_mps2 / n
+    cx, cy = _limit(vc[0], vc[1], ac[0] + af.vel_p * efx + ix + af.vel_d * dfx,
+                    ac[1] + af.vel_p * efy + iy + af.vel_d * dfy, af.accel_max_mps2)
+    lag = h / af.thrust_lag_s
+    ax += (cx - ax) * lag
+    ay += (cy - ay) * lag
+    dx, dy = _drag(af, vx, vy, ax, ay)
+    vx += (ax - dx) * h
+    vy += (ay - dy) * h
+    return LoopState((px + vx * h, py + vy * h), (vx, vy), (ax, ay), (ix, iy), (efx, efy), (dfx, dfy), (efx, efy))
+
+
 def track(af: Airframe, t_s, pos_cmd, vel_cmd, acc_cmd, *, start=None) -> dict:
     """The closed loop's response to commands sampled on the uniform grid ``t_s`` (K,) with step
     :data:`STEP_S` or a multiple of it; ``*_cmd`` (K, 2).  ``start``: (pos (2,), vel (2,)) at t_s[0]
-    (default: the first command at rest in its velocity).  Returns {"pos", "vel", "thrust"} (K, 2):
-    position, velocity and horizontal thrust acceleration at every grid time."""
+    (default: the first command, in steady flight).  Returns {"pos", "vel", "thrust"} (K, 2):
+    position, velocity and horizontal thrust acceleration at every grid time.  Between grid points the
+    command is integrated forward with its own velocity and acceleration, as the autopilot does between
+    setpoints."""
     t = np.asarray(t_s, float)
     P, V, A = (np.asarray(x, float).reshape(len(t), 2) for x in (pos_cmd, vel_cmd, acc_cmd))
     dt = float(t[1] - t[0]) if len(t) > 1 else STEP_S
     sub = max(1, int(round(dt / STEP_S)))
     h = dt / sub
-    px, py = (P[0] if start is None else np.asarray(start[0], float))
-    vx, vy = (V[0] if start is None else np.asarray(start[1], float))
-    px, py, vx, vy = float(px), float(py), float(vx), float(vy)
-    ax, ay = float(A[0, 0]), float(A[0, 1])
-    ax0, ay0 = _drag(af, vx, vy, ax, ay)
-    ax, ay = ax + ax0, ay + ay0  # steady flight: thrust balances drag
-    ix, iy = ax0, ay0  # the integrator holds the steady drag
-    ef = [0.0, 0.0]
-    df = [0.0, 0.0]
-    e_prev = None
-    ae = 1.0 - math.exp(-2.0 * math.pi * af.vel_filter_hz * h)
-    ad = 1.0 - math.exp(-2.0 * math.pi * af.d_filter_hz * h)
-    lag = h / af.thrust_lag_s
-    amax, imax = af.accel_max_mps2, af.vel_imax_mps2
-    out_p = np.empty((len(t), 2))
-    out_v = np.empty((len(t), 2))
-    out_a = np.empty((len(t), 2))
+    s = LoopState.steady(af, P[0] if start is None else start[0], V[0] if start is None else start[1], A[0])
+    out = np.empty((len(t), 6))
     for k in range(len(t)):
-        out_p[k] = (px, py)
-        out_v[k] = (vx, vy)
-        out_a[k] = (ax, ay)
+        out[k] = (*s.pos, *s.vel, *s.thrust)
         pcx, pcy = P[k]
         vcx, vcy = V[k]
         acx, acy = A[k]
         for _ in range(sub):
-            ex = vcx + af.pos_p * (pcx - px) - vx
-            ey = vcy + af.pos_p * (pcy - py) - vy
-            ef[0] += ae * (ex - ef[0])
-            ef[1] += ae * (ey - ef[1])
-            if e_prev is None:
-                e_prev = (ef[0], ef[1])
-            df[0] += ad * ((ef[0] - e_prev[0]) / h - df[0])
-            df[1] += ad * ((ef[1] - e_prev[1]) / h - df[1])
-            e_prev = (ef[0], ef[1])
-            ix += af.vel_i * ef[0] * h
-            iy += af.vel_i * ef[1] * h
-            n = math.hypot(ix, iy)
-            if n > imax:
-                ix, iy = ix * imax / n, iy * imax / n
-            cx, cy = _limit(vcx, vcy, acx + af.vel_p * ef[0] + ix + af.vel_d * df[0],
-                            acy + af.vel_p * ef[1] + iy + af.vel_d * df[1], amax)
-            ax += (cx - ax) * lag
-            ay += (cy - ay) * lag
-            dx, dy = _drag(af, vx, vy, ax, ay)
-            vx += (ax - dx) * h
-            vy += (ay - dy) * h
-            px += vx * h
-            py += vy * h
+            s = step(af, s, (pcx, pcy), (vcx, vcy), (acx, acy), h)
             vcx += acx * h  # the autopilot integrates the command between setpoints
             vcy += acy * h
             pcx += (vcx - 0.5 * acx * h) * h
             pcy += (vcy - 0.5 * acy * h) * h
-    return {"pos": out_p, "vel": out_v, "thrust": out_a}
+    return {"pos": out[:, 0:2], "vel": out[:, 2:4], "thrust": out[:, 4:6]}
 
 
 def thrust_demand(af: Airframe, vel, acc) -> np.ndarray:

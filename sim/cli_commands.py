@@ -60,7 +60,9 @@ def register(sub) -> None:
     _flight_args(r)
     r.add_argument("--dynamics", default="multirotor", choices=DYNAMICS_CHOICES,
                    help="vehicle dynamics (SIM_DYNAMICS): multirotor = PX4-like jerk-limited navigator and position "
-                        "controller (default); ideal = the paper's point mass")
+                        "controller (default); ideal = the paper's point mass; arducopter = ArduCopter's position "
+                        "controller and SITL airframe as calibrated (docs/ardupilot.md), the reference pre-compensated "
+                        "for it")
     r.add_argument("--speedup", type=float, default=None,
                    help="simulated-time speedup of the vehicles (default: 1 for offboard -- real time, 50 ms of wall "
                         "time per setpoint period, so a busy machine cannot break the stream -- and 50 for mission)")
@@ -106,7 +108,7 @@ CONTROL_CHOICES = ("offboard", "mission")
 # an emulated vehicle's clock at most this many times real time (faster, its catch-up steps pile up without bound)
 MAX_SPEEDUP = 1000.0
 MAX_START_M = 1.0e5
-DYNAMICS_CHOICES = ("multirotor", "ideal")
+DYNAMICS_CHOICES = ("multirotor", "ideal", "arducopter")
 
 
 def _flight_args(p) -> None:

@@ -84,7 +84,7 @@ def _setpoint_lead(profile: str, opts) -> float | None:
     """How far ahead each setpoint samples the reference: half a period (the streamer's default) only
     for a vehicle that holds a setpoint until the next (PX4); an ArduPilot GUIDED target, and the ideal
     point mass, move on with the setpoint's own velocity, so a lead would count twice."""
-    return 0.0 if profile == "ardupilot" or opts.dynamics == "ideal" else None
+    return 0.0 if profile == "ardupilot" or opts.dynamics in ("ideal", "arducopter") else None
 
 
 def fly_plan(plan, gs, targets, opts: FlyOptions, *, upload: bool, on_message=None, log=lambda s: None,
@@ -420,7 +420,7 @@ class _Session:
 
         refs, frames = {}, {}
         for u in self.uavs:
-            refs[u] = (ground.compensated.get(u) if ground is not None else None) or self.plan.reference(u)
+            refs[u] = (ground.compensated.get(u) if ground is not None else None) or self._compensated_airborne(u)
             frames[u] = None if ground is None or u not in ground.origins else g.frame_map(self.origin, ground.origins[u])
         approach = None
         if ground is not None:
@@ -434,6 +434,20 @@ class _Session:
             self.log(f"[fly] legs around the mission: from t0 {approach.start_s:+.1f} s to t0 + {approach.end_s:.1f} s, "
                      f"{approach.order}, closest approach {approach.min_separation_m:.1f} m")
         return refs, frames, approach
+
+    def _compensated_airborne(self, u):
+        """The plan's reference of a vehicle that starts in the air, compensated for an airframe given in the options
+        (our emulator's ArduPilot profile, `run --dynamics arducopter`), else as planned."""
+        af = (self.opts.airframes or {}).get(u)
+        ref = self.plan.reference(u)
+        if af is None or af.name == "ideal":
+            return ref
+        from planner.tracking import compensate
+
+        comp = compensate(ref, af)
+        self.log(f"[fly] {u}: reference pre-compensated for airframe {af.name}: the model's largest error "
+                 f"{comp.uncompensated_error_m:.2f} -> {comp.predicted_error_m:.2f} m")
+        return comp
 
     def _landing(self, u, ground):
         """Above the landing spot: the end point moved as far from it as the launch spot is from the start."""

@@ -48,8 +48,10 @@ class ParamDef:
 
 
 PARAMS: tuple[ParamDef, ...] = (
-    ParamDef("SIM_DYNAMICS", 0, 0, 1, "", "flight model: 0 = ideal point mass (sim.kinematics, the paper's model), "
-             "1 = multirotor (sim.multirotor: jerk-limited navigator, cascaded position controller)", INT32),
+    ParamDef("SIM_DYNAMICS", 0, 0, 2, "", "flight model: 0 = ideal point mass (sim.kinematics, the paper's model), "
+             "1 = multirotor (sim.multirotor: jerk-limited navigator, cascaded position controller), 2 = the "
+             "ArduPilot profile: offboard/GUIDED flight through ArduCopter's position controller and airframe as "
+             "planner.tracking.ARDUCOPTER_SITL models them (calibrated on ArduCopter SITL), else as 1", INT32),
     ParamDef("MPC_XY_VEL_MAX", 20.0, 0.5, 100.0, "m/s", "speed limit: commanded speeds are clamped to it; offboard "
              "velocity demand limit (PX4 default 12)"),
     ParamDef("MPC_XY_CRUISE", 5.0, 0.5, 100.0, "m/s", "ground speed before any DO_CHANGE_SPEED, and after speed -2"),

@@ -214,3 +214,34 @@ def ideal_offboard_step(state: FlightState, dt_s: float, setpoint: Setpoint | No
     if p[2] < 0.0:
         p[2], v[2] = 0.0, max(v[2], 0.0)
     return replace(state, t_s=t_end, pos_m=tuple(p), vel_mps=tuple(v))
+
+
+def arducopter_offboard_step(state, dt_s: float, setpoint: Setpoint | None, airframe, params):
+    """SIM_DYNAMICS 2 (the ArduPilot profile): advance ``dt_s`` tracking ``setpoint`` with ArduCopter's
+    horizontal position controller and airframe as :mod:`planner.tracking` models them (the calibrated
+    :class:`planner.tracking.Airframe`; :func:`planner.tracking.step` in sub-steps of its 400 Hz), the
+    target advanced with its own velocity and acceleration between messages as GUIDED does; vertically the
+    multirotor's own controller.  The loop's state rides in ``state.loop``."""
+    from dataclasses import replace as _replace
+
+    from planner.tracking import STEP_S, LoopState, step
+
+    if setpoint is None:
+        return hold_step(_replace(state, loop=None), dt_s, params)
+    if dt_s <= 0:
+        return state
+    vertical = offboard_step(state, dt_s, setpoint, params)  # z from the PX4-like cascade
+    loop = state.loop if state.loop is not None else LoopState.steady(airframe, state.pos_m[:2], state.vel_mps[:2])
+    n = max(1, math.ceil(dt_s / STEP_S - 1e-9))
+    h = dt_s / n
+    t = state.t_s
+    for _ in range(n):
+        p, v, a = setpoint.at(t)
+        pc = tuple(c if math.isfinite(c) else loop.pos[i] for i, c in enumerate(p[:2]))
+        vc = tuple(c if math.isfinite(c) else 0.0 for c in v[:2])
+        ac = tuple(c if math.isfinite(c) else 0.0 for c in a[:2])
+        loop = step(airframe, loop, pc, vc, ac, h)
+        t += h
+    return _replace(vertical, pos_m=(loop.pos[0], loop.pos[1], vertical.pos_m[2]),
+                    vel_mps=(loop.vel[0], loop.vel[1], vertical.vel_mps[2]),
+                    acc_mps2=(loop.thrust[0], loop.thrust[1], vertical.acc_mps2[2]), loop=loop)

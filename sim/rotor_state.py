@@ -149,6 +149,7 @@ class RotorState:
     finished: bool = False
     leg: _Leg | None = None
     touchdown_mps: float | None = None  # offboard: descent speed at a ground contact inside the last step
+    loop: object = None  # SIM_DYNAMICS 2: the ArduPilot profile's loop state (planner.tracking.LoopState)
 
     @classmethod
     def from_flight(cls, fl) -> "RotorState":

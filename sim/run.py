@@ -41,7 +41,7 @@ __all__ = ["run_mission", "fly_mission", "fly_plan", "FlyOptions", "RunError", "
            "DEFAULT_SPEEDUP", "other_mode_cost", "TIMESYNC_LIMIT_S"]
 
 CONTROLS = ("offboard", "mission")
-DYNAMICS = ("multirotor", "ideal")
+DYNAMICS = ("multirotor", "ideal", "arducopter")
 # offboard: 1x real time -- the setpoint stream has 50 ms of wall time per period, so a 7-30 ms
 # scheduling hiccup of a busy machine costs nothing.  Mission: the vehicle flies its stored
 # mission on its own simulated clock and the log is recorded on that clock, so it can run fast.
@@ -168,7 +168,7 @@ def run_mission(args) -> int:
     log(f"[run] planned {plan.scheme}: ASR {plan.asr_bps_hz:.4f} bps/Hz; wrote {out}/plan-{plan.scheme}.json")
 
     opts = FlyOptions(control=args.control, clock_rate=speedup, dynamics=args.dynamics, rate_hz=args.setpoint_rate,
-                      require_logs=True, force=force,
+                      require_logs=True, force=force, airframes=_airframes(args, plan),
                       drop_fraction=float(getattr(args, "drop_setpoints", 0.0) or 0.0), cut_at_s=cut_at,
                       cut_for_s=cut_for)
     if getattr(args, "autopilot", "emulator") == "ardupilot":
@@ -197,7 +197,7 @@ def _dynamics_param(dynamics: str) -> dict:
     from .params import PARAMS
 
     if any(d.name == "SIM_DYNAMICS" for d in PARAMS):
-        return {"SIM_DYNAMICS": {"ideal": 0, "multirotor": 1}[dynamics]}
+        return {"SIM_DYNAMICS": {"ideal": 0, "multirotor": 1, "arducopter": 2}[dynamics]}
     if dynamics != "ideal":
         raise A2GError(f"--dynamics {dynamics}: this build's emulated vehicle has no SIM_DYNAMICS parameter "
                        "(only the ideal point mass); use --dynamics ideal")
@@ -292,6 +292,8 @@ def _tolerances(flight, info):
 def _airframes(args, plan):
     """{uav: Airframe} from --airframe (None: the profile's default)."""
     name = getattr(args, "airframe", None)
+    if name is None and getattr(args, "dynamics", None) == "arducopter" and getattr(args, "autopilot", "emulator") != "ardupilot":
+        name = "arducopter-sitl"  # the emulator's ArduPilot profile: the GCS compensates as for ArduCopter itself
     if name is None:
         return None
     from planner.tracking import AIRFRAMES

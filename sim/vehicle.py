@@ -243,8 +243,8 @@ class Vehicle(OffboardMixin, CommandsMixin, SafetyMixin, MessagesMixin):
 
     @property
     def dynamics(self) -> str:
-        """The flight model in use: "ideal" (SIM_DYNAMICS 0) or "multirotor" (1)."""
-        return "ideal" if self._dynamics == 0 else "multirotor"
+        """The flight model in use: "ideal" (SIM_DYNAMICS 0), "multirotor" (1) or "arducopter" (2)."""
+        return {0: "ideal", 1: "multirotor"}.get(self._dynamics, "arducopter")
 
     @property
     def log_mode_code(self) -> int:
@@ -423,6 +423,12 @@ class Vehicle(OffboardMixin, CommandsMixin, SafetyMixin, MessagesMixin):
                 fl = replace(fl, active=self.flight.active)
         elif running:
             fl, events = mr.mission_step(self.flight, dt, self.route, self._mrp)
+        elif offboard and self._dynamics == 2:
+            from planner.tracking import ARDUCOPTER_SITL
+
+            from .position_control import arducopter_offboard_step
+
+            fl = arducopter_offboard_step(self.flight, dt, self.setpoint, ARDUCOPTER_SITL, self._mrp)
         elif offboard:
             fl = mr.offboard_step(self.flight, dt, self.setpoint, self._mrp)
         else:

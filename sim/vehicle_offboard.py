@@ -152,4 +152,4 @@ class OffboardMixin:
         for k in range(3):  # an axis with nothing to track keeps where it is
             if not (math.isfinite(pos[k]) or math.isfinite(vel[k]) or math.isfinite(acc[k])):
                 pos[k] = float(self.flight.pos_m[k])
-        return mr.Setpoint(self._sim_now, tuple(pos), vel, acc, extrapolate=self.conv.name == "ardupilot")
+        return mr.Setpoint(self._sim_now, tuple(pos), vel, acc, extrapolate=self.conv.name == "ardupilot" or self._dynamics == 2)
