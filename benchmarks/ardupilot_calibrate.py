@@ -2,10 +2,11 @@
 
     .venv/bin/python benchmarks/ardupilot_calibrate.py RUN_DIR [RUN_DIR ...] [--out FILE.json]
 
-Each RUN_DIR is the output of ``a2g-isac run MISSION --autopilot ardupilot`` (plan-*.json, report.json
-with the airframe the reference was compensated for, flightlog-<uav>.BIN with the mission's window of
-ArduCopter's own log).  For every UAV the streamed reference is rebuilt exactly (the compensation is
-deterministic), the model (planner.tracking.track) is flown with it, and the airframe's numbers --
+Each RUN_DIR is the output of ``a2g-isac run MISSION --autopilot ardupilot`` (report.json, gcs.tlog with
+every setpoint the GCS sent, flightlog-<uav>.BIN with the mission's window of ArduCopter's own log).  For
+every UAV the setpoints are read back from the tlog (in the vehicle's own local frame, advanced between
+messages with their velocity and acceleration as GUIDED does), the model (planner.tracking.track) is
+flown with them, and the airframe's numbers --
 drag per axis, momentum drag, thrust lag, lean limit and the *effective* controller gains (the
 model's cascade is simpler than AC_PosControl's, so its best gains are not the vehicle's PSC_* values)
 -- are fitted by Nelder-Mead to the squared horizontal distance between the model and ArduPilot's
@@ -29,11 +30,34 @@ sys.path.insert(0, str(ROOT))
 FIELDS = ("drag_per_m", "momentum_drag_per_s", "thrust_lag_s", "lean_max_deg", "pos_p", "vel_p", "vel_i", "vel_d")
 
 
+def _setpoints(tlog: Path, sysid: int):
+    """(t_s, pos (K, 2), vel, acc) ENU in the vehicle's local frame of every SET_POSITION_TARGET_LOCAL_NED to ``sysid``."""
+    from pymavlink import mavutil
+
+    m = mavutil.mavlink_connection(str(tlog))
+    rows = []
+    while True:
+        x = m.recv_match(type="SET_POSITION_TARGET_LOCAL_NED")
+        if x is None:
+            break
+        if x.target_system == sysid:
+            rows.append((x.time_boot_ms / 1000.0, x.y, x.x, x.vy, x.vx, x.afy, x.afx))  # NED -> ENU (east, north)
+    r = np.array(rows)
+    return r[:, 0], r[:, 1:3], r[:, 3:5], r[:, 5:7]
+
+
+def _held(t, ts, p, v, a):
+    """Commands on the grid ``t``: the latest setpoint advanced with its own velocity and acceleration."""
+    k = np.clip(np.searchsorted(ts, t, side="right") - 1, 0, len(ts) - 1)
+    tau = np.clip(t - ts[k], 0.0, None)[:, None]
+    return p[k] + v[k] * tau + 0.5 * a[k] * tau ** 2, v[k] + a[k] * tau, a[k]
+
+
 def flights(run_dirs):
-    """[(uav, command (t, p, v, a), flown (t, e, n), slot times, airframe used)] of every UAV of every run."""
+    """[(name, command (t, p, v, a), flown (t, en), slot times, planned slot points)] of every UAV of every run,
+    in each vehicle's own local frame and boot clock."""
     from mavlink_bridge.geodesy import Origin
     from planner.plan import load_plan
-    from planner.tracking import AIRFRAMES, Airframe, compensate
     from sim.flightlog import read_flight_log
 
     out = []
@@ -41,22 +65,24 @@ def flights(run_dirs):
         plan = load_plan(next(d.glob("plan-*.json")))
         rep = json.loads((d / "report.json").read_text())
         sc = plan.scenario
-        t0 = rep["t0_s"]
-        used = ((rep.get("ground") or {}).get("airframes") or {})
+        mission = Origin.from_scenario(sc)
         for u in (("alice", "jack") if plan.jack_m is not None else ("alice",)):
-            af = used.get(u)
-            af = Airframe(**af) if isinstance(af, dict) else AIRFRAMES["arducopter-sitl"]
-            ref = compensate(plan.reference(u), af)
-            t = np.arange(-1.0, sc.t_s + 1.0 + 1e-9, 0.01)
-            p, v, a = ref.sample(t)
-            log = read_flight_log((d / f"flightlog-{u}.BIN").read_bytes(), origin=Origin.from_scenario(sc))
-            shift = rep["timesync"]["alice"]["offset_s"] - rep["timesync"][u]["offset_s"]
+            local = Origin(*rep["ground"]["local_origin"][u])
+            sysid = sc.alice_sysid if u == "alice" else sc.jack_sysid
+            ts, p, v, a = _setpoints(d / "gcs.tlog", sysid)
+            t0 = rep["t0_s"] + rep["timesync"][u]["offset_s"] - rep["timesync"]["alice"]["offset_s"]  # its own clock
+            t = np.arange(t0 - 1.0, t0 + sc.t_s + 1.0 + 1e-9, 0.01)
+            cp, cv, ca = _held(t, ts, p, v, a)
+            log = read_flight_log((d / f"flightlog-{u}.BIN").read_bytes(), origin=local)
             est = log.estimate_pos_m
             ok = np.all(np.isfinite(est), axis=1)
-            tl = log.t_s[ok] + shift - t0
-            sel = (tl >= -1.0) & (tl <= sc.t_s + 1.0)
-            out.append((f"{d.name}/{u}", (t, p[:, :2], v[:, :2], a[:, :2]), (tl[sel], est[ok][sel, :2]),
-                        sc.slot_times_s, plan.reference(u).sample(sc.slot_times_s)[0][:, :2]))
+            sel = ok & (log.t_s >= t[0]) & (log.t_s <= t[-1])
+            from sim.fly_guided import frame_map
+
+            planned = plan.reference(u).sample(sc.slot_times_s)[0]
+            to_local = frame_map(mission, local)
+            planned = (planned if to_local is None else to_local(planned))[:, :2]
+            out.append((f"{d.name}/{u}", (t, cp, cv, ca), (log.t_s[sel], est[sel, :2]), t0 + sc.slot_times_s, planned))
     return out
 
 

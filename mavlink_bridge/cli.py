@@ -8,6 +8,7 @@ vehicle and the step), or a step of the payload process failed at run time; 2 a 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 
 from planner.errors import A2GError
@@ -45,6 +46,9 @@ def register(sub) -> None:
     p.add_argument("--force", action="store_true",
                    help="send a plan the pre-flight gate refuses (separation, speed, acceleration, jerk, geofence, "
                         "home distance); never one whose UAVs come closer than 5 m or with non-finite data")
+    p.add_argument("--alice-payload", metavar="CONN", help="Alice's payload component (it takes the beam table) on "
+                   "its own link (default: on Alice's link, through a router or our emulator)")
+    p.add_argument("--jack-payload", metavar="CONN", help="Jack's payload component on its own link")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=cmd_upload)
 
@@ -114,6 +118,8 @@ def cmd_upload(args) -> int:
         state = f"{args.signing_key}.gcs.state" if args.signing_key else None
         signing = Signing(key, state_file=state) if key is not None else None
         targets = plan_targets(plan, args.alice, args.jack, args.home_at_seq0)
+        pay = {"alice": args.alice_payload, "jack": args.jack_payload}
+        targets = [dataclasses.replace(t, payload_connection=pay.get(t.name)) for t in targets]
         if plan.jack_m is None and args.jack and not args.quiet:
             print(f"note: plan {plan.scheme!r} is single-UAV; --jack ignored", file=sys.stderr)
         timeouts = Timeouts(args.timeout, args.item_timeout, args.retries)

@@ -19,7 +19,7 @@ from __future__ import annotations
 import os
 import struct
 import zlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from planner.errors import A2GError
 
@@ -341,10 +341,36 @@ def _vehicle_report(t: VehicleTarget, p: Payload, jobs: VehicleJobs, results: di
     return rep
 
 
+def _with_profiles(gs, names: dict, targets, on_message, wait_s: float = 5.0) -> list:
+    """The targets with the autopilot each HEARTBEAT names (``autopilot`` field: 3 ArduPilot, 12 PX4) and that
+    autopilot's seq-0 rule; a target that sends no heartbeat within ``wait_s`` keeps what it had."""
+    from .autopilots import profile_for
+
+    seen: dict = {}
+    ids = {names[t.name]: (t.sysid, t.compid) for t in targets}
+
+    def note(link, msg):
+        if msg.get_type() == "HEARTBEAT" and (msg.get_srcSystem(), msg.get_srcComponent()) == ids.get(link):
+            seen.setdefault(link, int(msg.autopilot))
+        if on_message is not None:
+            on_message(link, msg)
+    gs.pump(wait_s, note, until=lambda: len(seen) == len(ids))
+    out = []
+    for t in targets:
+        a = seen.get(names[t.name])
+        if a is None:
+            out.append(t)
+            continue
+        prof = profile_for(a)
+        out.append(replace(t, autopilot=prof.name, home_at_seq0=prof.home_at_seq0_for(t.home_at_seq0)))
+    return out
+
+
 def upload_plan(plan, targets, *, signing=None, timeouts: Timeouts = Timeouts(), verify: bool = True,
                 progress=None, on_result=None, attempts: int = 3, tlog=None,
                 raise_on_error: bool = True, gs: GroundStation | None = None, upload: bool = True,
-                on_message=None, deadline_s: float | None = None, force: bool = False) -> UploadReport:
+                on_message=None, deadline_s: float | None = None, force: bool = False,
+                detect_autopilot: bool = True) -> UploadReport:
     """Upload ``plan`` to every target concurrently (and verify).  Raises :class:`UploadError`.
 
     ``targets``: :class:`VehicleTarget` per UAV of the plan.  ``signing``: a
@@ -391,6 +417,14 @@ def upload_plan(plan, targets, *, signing=None, timeouts: Timeouts = Timeouts(),
     for t in targets:
         queues.update(jobs[t.name].queues(names[t.name], pnames[t.name]))
     try:
+        if detect_autopilot:  # the profile of each autopilot (its mission storage, seq-0 rule) from its HEARTBEAT
+            targets = _with_profiles(gs, names, targets, on_message, wait_s=min(3.0, 2.0 * timeouts.default_s))
+            payloads = paired_payloads(plan, targets)
+            jobs = {t.name: upload_jobs(payloads[t.name], t, timeouts=timeouts, upload=upload, verify=verify)
+                    for t in targets}
+            queues = {}
+            for t in targets:
+                queues.update(jobs[t.name].queues(names[t.name], pnames[t.name]))
         homes, no_home, silent = read_homes(gs, names, targets, Origin.from_scenario(plan.scenario),
                                             timeouts=timeouts, on_message=on_message)
         if silent:  # nothing goes to any vehicle while one of them cannot be reached: never half a pair

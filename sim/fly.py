@@ -249,7 +249,8 @@ class _Session:
 
         t_up = time.monotonic()
         report = upload_plan(self.plan, self.targets.values(), gs=self.gs, upload=upload, verify=True,
-                             on_message=self.feed, raise_on_error=False, deadline_s=120.0, force=self.opts.force)
+                             on_message=self.feed, raise_on_error=False, deadline_s=120.0, force=self.opts.force,
+                             detect_autopilot=False)
         for p in report.forced:
             self.log(f"[fly] warning: flying despite (--force): {p.line()}")
         self.check_alive()
