@@ -58,10 +58,13 @@ class HomeRequestOp(RequestOp):
 
 
 def read_homes(gs, names: dict, targets, origin: Origin, *, timeouts: Timeouts = Timeouts(), on_message=None,
-               deadline_s: float | None = 30.0):
+               deadline_s: float | None = 30.0, patience_s: float = 0.0):
     """The home of each target as ENU metres around the plan's origin: ({uav: (e, n)}, [SafetyProblem for those
     that answered but reported no home], {uav: message} of those that never answered).  ``names``: uav name ->
-    link name on ``gs``."""
+    link name on ``gs``.  ``patience_s``: how long to keep asking a vehicle that answers but has no home yet (an
+    autopilot that just booted sets its home once its position estimate is good: ArduCopter ~20 s)."""
+    import time
+
     ops = {}
 
     def factory(t):
@@ -71,7 +74,15 @@ def read_homes(gs, names: dict, targets, origin: Origin, *, timeouts: Timeouts =
             return op
         return make
 
-    gs.run({names[t.name]: [factory(t)] for t in targets}, on_message=on_message, attempts=1, deadline_s=deadline_s)
+    end = time.monotonic() + patience_s
+    pending = list(targets)
+    while True:
+        gs.run({names[t.name]: [factory(t)] for t in pending}, on_message=on_message, attempts=1, deadline_s=deadline_s)
+        waiting = [t for t in pending if ops.get(t.name) is not None and ops[t.name].home is None and ops[t.name].heard]
+        if not waiting or time.monotonic() >= end:
+            break
+        gs.pump(min(2.0, max(0.0, end - time.monotonic())), on_message)
+        pending = waiting
     homes, problems, silent = {}, [], {}
     for t in targets:
         op = ops.get(t.name)

@@ -425,8 +425,9 @@ def upload_plan(plan, targets, *, signing=None, timeouts: Timeouts = Timeouts(),
             queues = {}
             for t in targets:
                 queues.update(jobs[t.name].queues(names[t.name], pnames[t.name]))
+        patience = 180.0 if any(t.profile.boots_on_ground for t in targets) else 0.0  # ArduCopter: home after its GPS fix
         homes, no_home, silent = read_homes(gs, names, targets, Origin.from_scenario(plan.scenario),
-                                            timeouts=timeouts, on_message=on_message)
+                                            timeouts=timeouts, on_message=on_message, patience_s=patience)
         if silent:  # nothing goes to any vehicle while one of them cannot be reached: never half a pair
             return _unreachable(plan, targets, payloads, silent, raise_on_error)
         forced = check_plan_safe(plan, force=force, homes=homes, extra=no_home)

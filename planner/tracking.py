@@ -91,10 +91,11 @@ class Airframe:
 
 #: ArduCopter 4.5.7 SITL's default quad (``--model +``) under copter.parm's controller defaults, fitted
 #: to SITL flights of case1/case2-flyable by benchmarks/ardupilot_calibrate.py (docs/sim.md, "ArduPilot").
-ARDUCOPTER_SITL = Airframe("arducopter-sitl", drag_per_m=0.0303, momentum_drag_per_s=0.542, thrust_lag_s=0.0858,
-                           lean_max_deg=57.9, pos_p=1.167, vel_p=1.744, vel_i=0.633, vel_d=0.458,
-                           source="fitted to ArduCopter 4.5.7 SITL flights (effective gains; the vehicle's "
-                                  "PSC_POSXY_P 1, PSC_VELXY_P 2, I 1, D 0.5)")
+ARDUCOPTER_SITL = Airframe("arducopter-sitl", drag_per_m=0.037, momentum_drag_per_s=0.5828, thrust_lag_s=0.0966,
+                           lean_max_deg=60.51, pos_p=1.9185, vel_p=1.311, vel_i=0.3645, vel_d=0.4191,
+                           source="fitted by benchmarks/ardupilot_calibrate.py to compensated ArduCopter 4.5.7 SITL "
+                                  "flights of case1-flyable (effective gains; the vehicle's PSC_POSXY_P 1, PSC_VELXY_P 2, "
+                                  "I 1, D 0.5)")
 #: No drag, no lag: what the ideal point mass and our PX4-like emulator fly (no compensation needed).
 IDEAL = Airframe("ideal", thrust_lag_s=1e-6, lean_max_deg=88.0, source="no airframe model")
 AIRFRAMES = {a.name: a for a in (ARDUCOPTER_SITL, IDEAL)}
