@@ -91,11 +91,11 @@ class Airframe:
 
 #: ArduCopter 4.5.7 SITL's default quad (``--model +``) under copter.parm's controller defaults, fitted
 #: to SITL flights of case1/case2-flyable by benchmarks/ardupilot_calibrate.py (docs/sim.md, "ArduPilot").
-ARDUCOPTER_SITL = Airframe("arducopter-sitl", drag_per_m=0.037, momentum_drag_per_s=0.5828, thrust_lag_s=0.0966,
-                           lean_max_deg=60.51, pos_p=1.9185, vel_p=1.311, vel_i=0.3645, vel_d=0.4191,
-                           source="fitted by benchmarks/ardupilot_calibrate.py to compensated ArduCopter 4.5.7 SITL "
-                                  "flights of case1-flyable (effective gains; the vehicle's PSC_POSXY_P 1, PSC_VELXY_P 2, "
-                                  "I 1, D 0.5)")
+ARDUCOPTER_SITL = Airframe("arducopter-sitl", drag_per_m=0.0452, momentum_drag_per_s=0.2347, thrust_lag_s=0.1508,
+                           lean_max_deg=64.33, pos_p=1.4753, vel_p=1.4012, vel_i=0.5597, vel_d=0.0237,
+                           source="fitted by benchmarks/ardupilot_calibrate.py to ArduCopter 4.5.7 SITL flights of "
+                                  "case1-ardupilot inside the airframe's envelope (effective gains; the vehicle's "
+                                  "PSC_POSXY_P 1, PSC_VELXY_P 2, I 1, D 0.5)")
 #: No drag, no lag: what the ideal point mass and our PX4-like emulator fly (no compensation needed).
 IDEAL = Airframe("ideal", thrust_lag_s=1e-6, lean_max_deg=88.0, source="no airframe model")
 AIRFRAMES = {a.name: a for a in (ARDUCOPTER_SITL, IDEAL)}
@@ -189,7 +189,7 @@ def step(af: Airframe, s: LoopState, pc, vc, ac, h: float) -> LoopState:
         ix, iy = ix * af.vel_imax_mps2 / n, iy * af.vel_imax_mps2 / n
     cx, cy = _limit(vc[0], vc[1], ac[0] + af.vel_p * efx + ix + af.vel_d * dfx,
                     ac[1] + af.vel_p * efy + iy + af.vel_d * dfy, af.accel_max_mps2)
-    lag = h / af.thrust_lag_s
+    lag = 1.0 - math.exp(-h / af.thrust_lag_s)  # the first-order lag over h, exactly (stable for any lag)
     ax += (cx - ax) * lag
     ay += (cy - ay) * lag
     dx, dy = _drag(af, vx, vy, ax, ay)
