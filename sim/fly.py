@@ -125,7 +125,8 @@ def fly_plan(plan, gs, targets, opts: FlyOptions, *, upload: bool, on_message=No
             "links": {name: dict(link.stats) for name, link in gs.links.items()}}
     if ground is not None:
         info["ground"] = {**ground.to_dict(), "approach": approach.to_dict() if approach is not None else None}
-    return Flight(opts.control, opts.dynamics, t0_ref, tracks, source, tables, complete=complete, telemetry=telemetry,
+    dynamics = opts.dynamics or ("ArduCopter" if set(s.autopilot.values()) == {"ardupilot"} else None)
+    return Flight(opts.control, dynamics, t0_ref, tracks, source, tables, complete=complete, telemetry=telemetry,
                   logs=logs, streams=streams, timesync=timesync, offboard_mode=_offboard_log_code(),
                   checks=tuple(checks)), info
 

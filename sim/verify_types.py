@@ -103,9 +103,10 @@ class Tolerances:
 
 
 #: offboard flights on ArduCopter (docs/ardupilot.md): every slot within 1 m of its planned point (3-D), on time
-#: within 100 ms (0.2 dt at dt = 0.5 s), the ASR within 0.5 % -- a real autopilot's position controller on a
-#: draggy airframe, not our emulator's (0.5 m, 0.05 dt)
-ARDUPILOT_TOLERANCES = Tolerances(position_m=1.0, asr_rel=0.005, timing_frac_dt=0.2, altitude_m=1.0)
+#: within 100 ms (0.2 dt at dt = 0.5 s), the ASR within 0.5 %, speeds within 3 % of V_max (its position
+#: controller overshoots a reference that flies at V_max by ~2 %; the plan itself keeps V_max, the gate checks
+#: that) -- a real autopilot on a draggy airframe, not our emulator (0.5 m, 0.05 dt, 1 %)
+ARDUPILOT_TOLERANCES = Tolerances(position_m=1.0, asr_rel=0.005, timing_frac_dt=0.2, altitude_m=1.0, speed_rel=0.03)
 
 
 @dataclass(frozen=True)
