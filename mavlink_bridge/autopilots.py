@@ -41,7 +41,7 @@ ARDUCOPTER_MODES = {"STABILIZE": 0, "AUTO": 3, "GUIDED": 4, "LOITER": 5, "RTL": 
 _PX4 = {"OFFBOARD": (6, 0), "AUTO.LOITER": (4, 3), "AUTO.MISSION": (4, 4), "AUTO.LAND": (4, 6)}
 #: ArduCopter 4.5 parameter limits (their documented ranges; values outside are refused here, not sent)
 ARDUCOPTER_RANGES = {"WPNAV_SPEED": (20.0, 2000.0 * 1.5), "WPNAV_ACCEL": (50.0, 2000.0), "PSC_JERK_XY": (1.0, 50.0),
-                     "ANGLE_MAX": (1000.0, 8000.0)}
+                     "ANGLE_MAX": (1000.0, 8000.0), "WPNAV_JERK": (1.0, 20.0)}
 
 
 class LimitError(ValueError):
@@ -87,20 +87,22 @@ class AutopilotProfile:
 
     # --- limits -------------------------------------------------------------------------------------
     def limit_params(self, uav: str, *, v_max_mps: float, a_max_mps2: float | None, j_max_mps3: float | None,
-                     lean_deg: float) -> dict:
+                     lean_deg: float, mission_j_mps3: float | None = None) -> dict:
         """The parameters (name -> value, the autopilot's units) the plan needs before it is flown, or {}.
 
         ArduCopter: WPNAV_SPEED (cm/s) 10 % above the fastest setpoint, WPNAV_ACCEL (cm/s^2, the
         correction the position controller may add) twice the plan's a_max (at least the default
         250), PSC_JERK_XY (m/s^3) twice j_max (at least the default 5), ANGLE_MAX (cdeg) the lean the
-        streamed accelerations need plus 5 degrees (at least the default 3000).  Raises
+        streamed accelerations need plus 5 degrees (at least the default 3000), and for AUTO's own
+        navigator (mission mode) WPNAV_JERK (m/s^3) the plan's j_max (default 1).  Raises
         :class:`LimitError` when a value is beyond what ArduCopter accepts."""
         if self.name != "ardupilot":
             return {}
         want = {"WPNAV_SPEED": math.ceil(v_max_mps * 110.0),
                 "WPNAV_ACCEL": max(250.0, math.ceil(200.0 * (a_max_mps2 or 2.5))),
                 "PSC_JERK_XY": max(5.0, math.ceil(2.0 * (j_max_mps3 or 2.5))),
-                "ANGLE_MAX": max(3000.0, 100.0 * math.ceil(lean_deg + 5.0))}
+                "ANGLE_MAX": max(3000.0, 100.0 * math.ceil(lean_deg + 5.0)),
+                "WPNAV_JERK": min(20.0, max(1.0, float(mission_j_mps3 or 1.0)))}
         for name, value in want.items():
             lo, hi = ARDUCOPTER_RANGES[name]
             if value > hi:

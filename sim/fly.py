@@ -112,6 +112,9 @@ def fly_plan(plan, gs, targets, opts: FlyOptions, *, upload: bool, on_message=No
     if opts.control == "offboard":
         s.schedule_beams(t0, tables)
         streams = s.stream(refs, frames, t0, clocks, approach)
+    elif ground is not None:  # ArduCopter in AUTO: the legs streamed, the mission flown by its own navigator
+        s.schedule_beams(t0, tables)
+        complete, streams = s.fly_mission_auto(refs, frames, t0, t0_ref, clocks, approach, ground)
     else:
         complete = s.fly_mission(t0, t0_ref, clocks)
     if ground is not None:
@@ -307,7 +310,7 @@ class _Session:
             try:  # the limits of what is streamed (the compensated reference asks a little more than the plan)
                 params[u] = self.profile(u).limit_params(self.targets[u].label, v_max_mps=max(self.sc.v_max_mps, peak(vel[:, :2])) * 1.05,
                                                          a_max_mps2=peak(acc[:, :2]), j_max_mps3=peak(jerk) * 1.1,
-                                                         lean_deg=lean)
+                                                         lean_deg=lean, mission_j_mps3=self.sc.j_max_mps3)
             except ValueError as e:
                 raise RunError(f"setting the limits the plan needs: {e}") from None
         g.set_limits(self, uavs, params)
@@ -477,25 +480,28 @@ class _Session:
                                                               self.sc.n_slots)] for u in self.uavs},
                       "scheduling the beam table's slots at t0")
 
-    def stream(self, refs, frames, t0, clocks, approach) -> dict:
+    def stream(self, refs, frames, t0, clocks, approach, *, duration_s: float | None = None,
+               tail_s: float | None = None) -> dict:
         from mavlink_bridge.offboard import OffboardStreamer
 
         ops = {}
-        end_s = self.sc.t_s if approach is None else approach.end_s
+        end_s = duration_s if duration_s is not None else (self.sc.t_s if approach is None else approach.end_s)
+        tail = self.opts.tail_s if tail_s is None else tail_s
 
         def factory(u):
             def make():
                 ops[u] = OffboardStreamer(
                     refs[u], self.tgt(u), t0[u], clocks[u], duration_s=end_s, rate_hz=self.opts.rate_hz,
-                    prestream_s=self.opts.prestream_s, tail_s=self.opts.tail_s, autopilot=self.autopilot[u],
+                    prestream_s=self.opts.prestream_s, tail_s=tail, autopilot=self.autopilot[u],
                     frame=self.opts.frame, origin=self.origin, drop_fraction=self.opts.drop_fraction,
                     seed=self.opts.seed + self.targets[u].sysid, cut_at_s=self.opts.cut_at_s, cut_for_s=self.opts.cut_for_s,
                     lead_s=_setpoint_lead(self.autopilot[u], self.opts), to_local=frames.get(u),
                     resync_s=0.2 if self.profile(u).boots_on_ground else None)
                 return ops[u]
             return make
-        lead_s = self.opts.prestream_s + 1.0 - (0.0 if approach is None else approach.start_s)
-        budget = self.opts.start_margin_wall_s + (lead_s + end_s + self.opts.tail_s) / self.opts.clock_rate + 30.0
+        first = min((getattr(r, "start_s", 0.0) for r in refs.values()), default=0.0)
+        lead_s = self.opts.prestream_s + 1.0 - min(first, 0.0 if approach is None else approach.start_s)
+        budget = self.opts.start_margin_wall_s + (lead_s + end_s + tail) / self.opts.clock_rate + 30.0
         res = self.gs.run({u: [factory(u)] for u in self.uavs}, on_message=self.feed, attempts=1, deadline_s=budget)
         self.check_alive()
         streams = {}
@@ -530,6 +536,40 @@ class _Session:
             self.log("[fly] warning: not every vehicle reported the mission complete in time")
         self.gs.pump(2.0 / max(self.opts.clock_rate, 1.0), self.feed)  # let the log cover t0 + T + dt
         return {u: self.recs[u].complete for u in self.uavs}
+
+    def fly_mission_auto(self, refs, frames, t0, t0_ref, clocks, approach, ground):
+        """Mission mode on an autopilot that took off: stream the leg to the start point up to t0, switch to AUTO and
+        MISSION_START at t0 (the GCS times it: ArduCopter has no scheduled start), wait until t0 + T + dt, then stream
+        the leg from wherever each vehicle is to its landing spot (checked against d_min first)."""
+        from mavlink_bridge.autopilots import ARDUCOPTER_MODES
+        from mavlink_bridge.command import CommandClient, mission_start_op
+        from mavlink_bridge.flight_ops import MAV_CMD_DO_SET_MODE
+        from mavlink_bridge.timesync import ClockMap
+
+        from . import fly_guided as g
+
+        out_refs = {u: g.up_to(refs[u], 0.0) for u in self.uavs}
+        streams = self.stream(out_refs, frames, t0, clocks, None, duration_s=0.0, tail_s=0.0)
+        auto = (1.0, float(ARDUCOPTER_MODES["AUTO"]), 0.0)
+        self.run_jobs({u: [lambda u=u: CommandClient(MAV_CMD_DO_SET_MODE, auto, self.tgt(u), name="AUTO mode"),
+                           lambda u=u: mission_start_op(self.tgt(u), first=1)] for u in self.uavs}, "mission start")
+        started = {u: clocks[u].vehicle_s(time.monotonic()) - t0[u] for u in self.uavs}
+        self.log("[fly] AUTO and MISSION_START acknowledged at t0 + " + ", ".join(
+            f"{u} {1e3 * started[u]:.0f} ms" for u in self.uavs))
+        end = t0_ref + self.sc.t_s + self.sc.dt_s
+        ref_u = self.uavs[0]
+        self.gs.pump(max(0.0, (end - clocks[ref_u].vehicle_s(time.monotonic())) / self.opts.clock_rate) + 0.5, self.feed)
+        self.check_alive()
+        complete = {u: self.recs[u].complete for u in self.uavs}
+        here = {u: self._position_enu(u) for u in self.uavs}
+        back = g.leg_home(self.plan, here, approach.landing, {u: ground.hover[u][2] for u in self.uavs},
+                          limits=(min(5.0, self.sc.v_max_mps), 2.0, 4.0))
+        re_clocks = {u: ClockMap(clocks[u].offset_s, clocks[u].rate) for u in self.uavs}
+        t1_ref = clocks[ref_u].vehicle_s(time.monotonic()) + self.opts.prestream_s + 1.5
+        t1 = {u: re_clocks[u].vehicle_s(re_clocks[ref_u].gcs_s(t1_ref)) for u in self.uavs}
+        more = self.stream(back.timelines, frames, t1, re_clocks, None, duration_s=back.end_s)
+        self.log(f"[fly] back to the landing spots after the mission ({back.order}, closest {back.min_separation_m:.1f} m)")
+        return complete, {u: {"to_start": streams[u], "back": more[u]} for u in self.uavs}
 
     # --- 7. logs -------------------------------------------------------------------------------------
     def download_logs(self, t0):

@@ -33,7 +33,7 @@ from planner.errors import A2GError
 from .procs import RunError
 
 __all__ = ["local_origins", "frame_map", "set_limits", "read_gains", "take_off", "approach", "Approach", "land",
-           "launch_spots", "GAIN_PARAMS"]
+           "launch_spots", "GAIN_PARAMS", "up_to", "leg_home"]
 
 #: ArduCopter's horizontal position-controller parameters -> planner.tracking.Airframe fields (and scale)
 GAIN_PARAMS = {"PSC_POSXY_P": ("pos_p", 1.0), "PSC_VELXY_P": ("vel_p", 1.0), "PSC_VELXY_I": ("vel_i", 1.0),
@@ -181,6 +181,48 @@ class Approach:
     def to_dict(self) -> dict:
         return {"start_s": self.start_s, "end_s": self.end_s, "min_separation_m": self.min_separation_m,
                 "order": self.order, "landing_m": {u: list(v) for u, v in self.landing.items()}}
+
+
+def up_to(timeline, t_s: float):
+    """``timeline`` (a :class:`planner.transit.Timeline`) cut at ``t_s``: it hovers where it is at ``t_s`` from then on
+    (mission mode: the stream ends at t0 and the autopilot's navigator flies the mission)."""
+    from planner.transit import Hover, Timeline
+
+    pieces = [p for p in timeline.pieces if p[0] < t_s]
+    at = timeline.sample(np.array([t_s]))[0][0]
+    last = pieces[-1]
+    return Timeline(tuple(pieces[:-1]) + ((last[0], t_s, last[2]), (t_s, t_s + 1.0, Hover(at))))
+
+
+def leg_home(plan, here: dict, landing: dict, heights: dict, *, limits) -> Approach:
+    """The legs from where each vehicle is (``here[uav]``, mission frame) to the point ``heights[uav]`` above its
+    landing spot, starting at 0 on a new clock, together or one after the other as d_min allows (after a mission
+    flown by the autopilot's own navigator, which ends wherever it ends)."""
+    from planner.transit import Hover, Timeline, min_separation, transit
+
+    sc = plan.scenario
+    uavs = tuple(here)
+    goal = {u: (landing[u][0], landing[u][1], heights[u]) for u in uavs}
+    dur = {u: transit(here[u], goal[u], 0.0, limits=limits).duration_s for u in uavs}
+    orders = ["together"] if len(uavs) < 2 else ["together", ("alice", "jack"), ("jack", "alice")]
+    best = None
+    for order in orders:
+        start = {u: 0.0 for u in uavs} if order == "together" else {order[0]: 0.0, order[1]: dur[order[0]]}
+        d = max(dur.values()) if order == "together" else None
+        tls = {}
+        for u in uavs:
+            leg = transit(here[u], goal[u], start[u], limits=limits, duration_s=d)
+            tls[u] = Timeline(((-1.0, leg.t_start, Hover(here[u])), (leg.t_start, leg.t_end, leg),
+                               (leg.t_end, leg.t_end + 1.0, Hover(goal[u]))))
+        end = max(tl.end_s for tl in tls.values())
+        sep = math.inf if len(uavs) < 2 else min_separation(tls["alice"], tls["jack"], 0.0, end)[0]
+        if best is None or sep > best[0]:
+            best = (sep, order)
+        if sep >= sc.d_min_m:
+            return Approach(tls, 0.0, end, sep, order if order == "together" else f"{order[0]} first",
+                            {u: tuple(goal[u][:2]) for u in uavs})
+    raise ApproachRefused(f"the legs back to the landing spots would bring the UAVs {best[0]:.1f} m apart (d_min "
+                          f"{sc.d_min_m:g} m): they hold where they are (--end hold) instead")
 
 
 def approach(plan, references: dict, hover: dict, landing: dict, *, limits, hold_s: float = 3.0,

@@ -143,9 +143,6 @@ def run_mission(args) -> int:
         from .sitl import find_sitl
 
         find_sitl(args.sitl)  # a missing binary is a user error, before anything is planned or written
-        if args.control != "offboard":
-            raise A2GError("--control mission with --autopilot ardupilot: not flown by run (measured in "
-                           "benchmarks/ardupilot_mission_mode.py); use --control offboard")
     from planner.outputs import safe_basename
 
     out = Path(args.out or Path("out") / safe_basename(sc.name, "mission"))  # a name like ../../x stays in out/
@@ -183,7 +180,7 @@ def run_mission(args) -> int:
 
     report = verify_flight(plan, flight, _tolerances(flight, info))
     cost = None
-    if getattr(args, "other_mode_cost", True):
+    if getattr(args, "other_mode_cost", True) and getattr(args, "autopilot", "emulator") != "ardupilot":
         log(f"[run] lockstep model run of {'mission' if args.control == 'offboard' else 'offboard'} control ...")
         cost = other_mode_cost(plan, args.control, args.dynamics, report)
     meta = {"mission": str(args.mission), "speedup": speedup, "accel_limit_mps2": args.accel_limit,

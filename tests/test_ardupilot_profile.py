@@ -55,8 +55,8 @@ def test_arducopter_storage_is_modelled_exactly_and_nothing_looser():
 
 
 def test_the_limits_come_from_what_is_streamed_and_an_impossible_one_is_refused():
-    p = AP.limit_params("Alice", v_max_mps=21.0, a_max_mps2=6.6, j_max_mps3=23.0, lean_deg=58.1)
-    assert p == {"WPNAV_SPEED": 2310.0, "WPNAV_ACCEL": 1320.0, "PSC_JERK_XY": 46.0, "ANGLE_MAX": 6400.0}
+    p = AP.limit_params("Alice", v_max_mps=21.0, a_max_mps2=6.6, j_max_mps3=23.0, lean_deg=58.1, mission_j_mps3=10.0)
+    assert p == {"WPNAV_SPEED": 2310.0, "WPNAV_ACCEL": 1320.0, "PSC_JERK_XY": 46.0, "ANGLE_MAX": 6400.0, "WPNAV_JERK": 10.0}
     assert AP.limit_params("Alice", v_max_mps=2.0, a_max_mps2=None, j_max_mps3=None, lean_deg=5.0)["ANGLE_MAX"] == 3000.0
     with pytest.raises(LimitError, match="Alice: the plan needs ANGLE_MAX = 8600"):
         AP.limit_params("Alice", v_max_mps=20.0, a_max_mps2=5.0, j_max_mps3=10.0, lean_deg=80.2)

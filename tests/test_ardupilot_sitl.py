@@ -72,7 +72,7 @@ def test_run_flies_case1_ardupilot_on_two_arducopter_sitl_copters_within_the_acc
     for u in ("alice", "jack"):
         assert checks[f"beam_slot_schedule_{u}"]["passed"]  # the payload's own log: every slot switched on time
         assert checks[f"mission_readback_{u}"]["passed"] and "as ardupilot stores them" in checks[f"mission_readback_{u}"]["detail"]
-        assert set(rep["ground"]["params_set"][u]) == {"WPNAV_SPEED", "WPNAV_ACCEL", "PSC_JERK_XY", "ANGLE_MAX"}
+        assert set(rep["ground"]["params_set"][u]) == {"WPNAV_SPEED", "WPNAV_ACCEL", "PSC_JERK_XY", "ANGLE_MAX", "WPNAV_JERK"}
         assert (out / f"flightlog-{u}.BIN").stat().st_size > 100_000 and (out / f"beamlog-{u}.BIN").exists()
         assert list((out / f"sitl-{u}" / "logs").glob("*.BIN"))  # the copter's own full log stays in OUT
     assert rep["ground"]["approach"]["min_separation_m"] >= 20.0
