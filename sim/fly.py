@@ -97,12 +97,15 @@ def fly_plan(plan, gs, targets, opts: FlyOptions, *, upload: bool, on_message=No
     mission and table first (``run``); otherwise only read back and compare (``fly``).
     ``check_alive()``: raises if a vehicle process died (``run``).  Raises :class:`RunError`.
     """
+    from . import fly_guided as g
+    from . import fly_logs as fl
+
     s = _Session(plan, gs, targets, opts, on_message, log, check_alive)
     s.wait_heartbeats()
     origins = s.wait_positions() if s.ground else {}  # an autopilot that just booted has no home for a while
     s.request_telemetry()
     checks, tables, transfers = s.upload_and_read_back(upload)
-    ground = s.prepare_ground(origins) if s.ground else None
+    ground = g.prepare(s, origins) if s.ground else None
     s.arm_airborne()
     refs, frames, approach = s.references(ground)  # before TIMESYNC: the compensation takes seconds
     clocks, timesync, sync_checks = s.timesync()
@@ -114,14 +117,14 @@ def fly_plan(plan, gs, targets, opts: FlyOptions, *, upload: bool, on_message=No
         streams = s.stream(refs, frames, t0, clocks, approach)
     elif ground is not None:  # ArduCopter in AUTO: the legs streamed, the mission flown by its own navigator
         s.schedule_beams(t0, tables)
-        complete, streams = s.fly_mission_auto(refs, frames, t0, t0_ref, clocks, approach, ground)
+        complete, streams = g.fly_mission_auto(s, refs, frames, t0, t0_ref, clocks, approach, ground)
     else:
         complete = s.fly_mission(t0, t0_ref, clocks)
     if ground is not None:
-        s.finish_ground(ground, approach)
-    logs, raw_logs = s.download_logs(t0) if opts.download_logs else ({}, {})
-    tracks, telemetry, logs, source = s.tracks(logs, t0, t0_ref)
-    checks += _truth_checks(logs, t0_ref, plan.scenario.t_s)
+        g.finish(s, ground)
+    logs, raw_logs = fl.download_logs(s, t0) if opts.download_logs else ({}, {})
+    tracks, telemetry, logs, source = fl.tracks(s, logs, t0, t0_ref)
+    checks += fl.truth_checks(logs, t0_ref, plan.scenario.t_s)
     from .verify_types import Flight
 
     info = {"transfers": transfers, "autopilot": dict(s.autopilot), "log_bytes": raw_logs,
@@ -134,21 +137,6 @@ def fly_plan(plan, gs, targets, opts: FlyOptions, *, upload: bool, on_message=No
                   checks=tuple(checks)), info
 
 
-@dataclass(frozen=True)
-class _Ground:
-    """What :meth:`_Session.prepare_ground` found and set on the vehicles that boot on the ground."""
-
-    origins: dict  # uav -> Origin of its local frame
-    hover: dict  # uav -> (3,) where it hovers after the take-off, mission frame
-    launch: dict  # uav -> (3,) where it took off, mission frame
-    params: dict  # uav -> {name: value} set from the plan
-    airframes: dict  # uav -> Airframe (with the vehicle's controller gains)
-    compensated: dict  # uav -> planner.tracking.Compensated (the reference streamed inside the legs)
-
-    def to_dict(self) -> dict:
-        return {"params_set": self.params, "launch_m": {u: [round(float(x), 3) for x in v] for u, v in self.launch.items()},
-                "local_origin": {u: [o.lat_deg, o.lon_deg, o.alt_m] for u, o in self.origins.items()},
-                "airframes": {u: a.to_dict() for u, a in self.airframes.items()}}
 
 
 class _Session:
@@ -286,47 +274,6 @@ class _Session:
         self.log("[fly] waiting for " + ", ".join(self.targets[u].label for u in self.ground) + " to have a position")
         return g.local_origins(self, self.ground)
 
-    def prepare_ground(self, origins) -> _Ground:
-        from planner.tracking import thrust_demand
-
-        from . import fly_guided as g
-
-        uavs = self.ground
-        airframes = g.read_gains(self, uavs, self._airframes(uavs))
-        params, comps = {}, {}
-        for u in uavs:
-            ref = self.plan.reference(u)
-            if airframes[u].name != "ideal":
-                from planner.tracking import compensate
-
-                ref = comps[u] = compensate(ref, airframes[u])
-                self.log(f"[fly] {u}: reference pre-compensated for airframe {airframes[u].name}: the model's largest "
-                         f"error {ref.uncompensated_error_m:.2f} -> {ref.predicted_error_m:.2f} m")
-            t = np.arange(-2.0, self.sc.t_s + 2.0, 0.005)
-            _, vel, acc = ref.sample(t)
-            jerk = np.gradient(acc[:, :2], t, axis=0)
-            peak = lambda x: float(np.max(np.linalg.norm(x, axis=1)))  # noqa: E731
-            lean = math.degrees(math.atan(float(max(thrust_demand(airframes[u], vel[:, :2], acc[:, :2]))) / 9.80665))
-            try:  # the limits of what is streamed (the compensated reference asks a little more than the plan)
-                params[u] = self.profile(u).limit_params(self.targets[u].label, v_max_mps=max(self.sc.v_max_mps, peak(vel[:, :2])) * 1.05,
-                                                         a_max_mps2=peak(acc[:, :2]), j_max_mps3=peak(jerk) * 1.1,
-                                                         lean_deg=lean, mission_j_mps3=self.sc.j_max_mps3)
-            except ValueError as e:
-                raise RunError(f"setting the limits the plan needs: {e}") from None
-        g.set_limits(self, uavs, params)
-        self.log("[fly] limits set and read back: " + "; ".join(
-            f"{u}: " + ", ".join(f"{k} {v:g}" for k, v in params[u].items()) for u in uavs))
-        launch = {u: self._position_enu(u) for u in uavs}
-        alt_rel = {u: (self.sc.h_a_m if u == "alice" else self.sc.h_j_m) + self.origin.alt_m - self._home_alt(u, origins)
-                   for u in uavs}
-        self._check_launch_spots(launch)
-        self.log(f"[fly] taking off: " + ", ".join(f"{u} to {alt_rel[u]:.1f} m" for u in uavs))
-        g.take_off(self, uavs, alt_rel)
-        hover = {u: self._position_enu(u) for u in uavs}
-        self.log("[fly] hovering after take-off at " + "; ".join(
-            f"{u} ({hover[u][0]:.1f}, {hover[u][1]:.1f}, {hover[u][2]:.1f}) m" for u in uavs))
-        return _Ground(origins, hover, launch, params, airframes, comps)
-
     def arm_airborne(self) -> None:
         """Arm the vehicles that start in the air (our emulated ones hover at the start point); the others armed
         for their take-off."""
@@ -335,16 +282,6 @@ class _Session:
         airborne = [u for u in self.uavs if not self.profile(u).boots_on_ground]
         if airborne:
             self.run_jobs({u: [lambda u=u: arm_op(self.tgt(u))] for u in airborne}, "arm")
-
-    def finish_ground(self, ground: _Ground, approach) -> None:
-        from . import fly_guided as g
-
-        if self.opts.end != "land":
-            self.log("[fly] holding at the landing spots (--end hold); the logs are downloaded after disarm only")
-            return
-        heights = {u: float(ground.hover[u][2] - ground.launch[u][2]) for u in self.ground}
-        self.log("[fly] landing")
-        g.land(self, self.ground, heights)
 
     def _airframes(self, uavs) -> dict:
         from planner.tracking import AIRFRAMES
@@ -364,20 +301,6 @@ class _Session:
         m = self.position[u]
         e, n, up = geodetic2enu(m.lat / 1e7, m.lon / 1e7, m.alt / 1000.0, self.origin)
         return (float(e), float(n), float(up))
-
-    def _home_alt(self, u, origins) -> float:
-        return float(origins[u].alt_m)
-
-    def _check_launch_spots(self, launch) -> None:
-        from .fly_guided import ApproachRefused
-
-        if len(launch) < 2:
-            return
-        a, j = (launch[u] for u in ("alice", "jack"))
-        d = math.hypot(a[0] - j[0], a[1] - j[1])
-        if d < self.sc.d_min_m:
-            raise ApproachRefused(f"the vehicles stand {d:.1f} m apart, closer than d_min = {self.sc.d_min_m:g} m: they "
-                                  "cannot take off together; move one of them")
 
     # --- 4. clocks and t0 ----------------------------------------------------------------------------
     def timesync(self):
@@ -433,7 +356,7 @@ class _Session:
 
             lim = (min(TRANSIT_LIMITS[0], self.sc.v_max_mps), min(TRANSIT_LIMITS[1], self.sc.a_max_mps2 or TRANSIT_LIMITS[1]),
                    min(TRANSIT_LIMITS[2], self.sc.j_max_mps3 or TRANSIT_LIMITS[2]))
-            landing = {u: self._landing(u, ground) for u in self.uavs}
+            landing = {u: g.landing_spot(self, u, ground) for u in self.uavs}
             approach = g.approach(self.plan, refs, ground.hover, landing, limits=lim)
             refs = approach.timelines
             self.log(f"[fly] legs around the mission: from t0 {approach.start_s:+.1f} s to t0 + {approach.end_s:.1f} s, "
@@ -453,12 +376,6 @@ class _Session:
         self.log(f"[fly] {u}: reference pre-compensated for airframe {af.name}: the model's largest error "
                  f"{comp.uncompensated_error_m:.2f} -> {comp.predicted_error_m:.2f} m")
         return comp
-
-    def _landing(self, u, ground):
-        """Above the landing spot: the end point moved as far from it as the launch spot is from the start."""
-        end = self.plan.reference(u).sample([self.sc.t_s])[0][0]
-        start = self.plan.reference(u).sample([0.0])[0][0]
-        return (end[0] + ground.launch[u][0] - start[0], end[1] + ground.launch[u][1] - start[1], end[2])
 
     def pick_t0(self, clocks, approach):
         ref_u = self.uavs[0]
@@ -537,147 +454,9 @@ class _Session:
         self.gs.pump(2.0 / max(self.opts.clock_rate, 1.0), self.feed)  # let the log cover t0 + T + dt
         return {u: self.recs[u].complete for u in self.uavs}
 
-    def fly_mission_auto(self, refs, frames, t0, t0_ref, clocks, approach, ground):
-        """Mission mode on an autopilot that took off: stream the leg to the start point up to t0, switch to AUTO and
-        MISSION_START at t0 (the GCS times it: ArduCopter has no scheduled start), wait until t0 + T + dt, then stream
-        the leg from wherever each vehicle is to its landing spot (checked against d_min first)."""
-        from mavlink_bridge.autopilots import ARDUCOPTER_MODES
-        from mavlink_bridge.command import CommandClient, mission_start_op
-        from mavlink_bridge.flight_ops import MAV_CMD_DO_SET_MODE
-        from mavlink_bridge.timesync import ClockMap
-
-        from . import fly_guided as g
-
-        out_refs = {u: g.up_to(refs[u], 0.0) for u in self.uavs}
-        streams = self.stream(out_refs, frames, t0, clocks, None, duration_s=0.0, tail_s=0.0)
-        auto = (1.0, float(ARDUCOPTER_MODES["AUTO"]), 0.0)
-        self.run_jobs({u: [lambda u=u: CommandClient(MAV_CMD_DO_SET_MODE, auto, self.tgt(u), name="AUTO mode"),
-                           lambda u=u: mission_start_op(self.tgt(u), first=1)] for u in self.uavs}, "mission start")
-        started = {u: clocks[u].vehicle_s(time.monotonic()) - t0[u] for u in self.uavs}
-        self.log("[fly] AUTO and MISSION_START acknowledged at t0 + " + ", ".join(
-            f"{u} {1e3 * started[u]:.0f} ms" for u in self.uavs))
-        end = t0_ref + self.sc.t_s + self.sc.dt_s
-        ref_u = self.uavs[0]
-        self.gs.pump(max(0.0, (end - clocks[ref_u].vehicle_s(time.monotonic())) / self.opts.clock_rate) + 0.5, self.feed)
-        self.check_alive()
-        complete = {u: self.recs[u].complete for u in self.uavs}
-        here = {u: self._position_enu(u) for u in self.uavs}
-        back = g.leg_home(self.plan, here, approach.landing, {u: ground.hover[u][2] for u in self.uavs},
-                          limits=(min(5.0, self.sc.v_max_mps), 2.0, 4.0))
-        re_clocks = {u: ClockMap(clocks[u].offset_s, clocks[u].rate) for u in self.uavs}
-        t1_ref = clocks[ref_u].vehicle_s(time.monotonic()) + self.opts.prestream_s + 1.5
-        t1 = {u: re_clocks[u].vehicle_s(re_clocks[ref_u].gcs_s(t1_ref)) for u in self.uavs}
-        more = self.stream(back.timelines, frames, t1, re_clocks, None, duration_s=back.end_s)
-        self.log(f"[fly] back to the landing spots after the mission ({back.order}, closest {back.min_separation_m:.1f} m)")
-        return complete, {u: {"to_start": streams[u], "back": more[u]} for u in self.uavs}
-
     # --- 7. logs -------------------------------------------------------------------------------------
-    def download_logs(self, t0):
-        """Each vehicle's newest onboard log over the LOG_* protocol, read (None where unavailable): whole from our
-        emulated vehicles, the mission's window of it (:func:`sim.log_window.fetch_window`) from an autopilot
-        whose log covers the take-off and the landing too; and each payload component's beam log."""
-        from mavlink_bridge.log_client import LogFetchOp
-
-        from .flightlog import read_beam_log, read_flight_log
-        from .log_window import fetch_window
-
-        t = time.monotonic()
-        raw, beams, windows = {}, {}, {}
-        whole = [u for u in self.uavs if not self.profile(u).boots_on_ground]
-        payloads = list(self.uavs)  # every vehicle's payload component keeps a beam log
-        ops = {}
-
-        def factory(key, make_op):
-            def make():
-                ops[key] = make_op()
-                return ops[key]
-            return make
-        jobs = {u: [factory(u, lambda u=u: LogFetchOp(self.tgt(u)))] for u in whole}
-        for u in payloads:  # on a shared link, after the vehicle's own log
-            jobs.setdefault(self.plink(u), []).append(factory(("payload", u), lambda u=u: LogFetchOp(self.ptgt(u))))
-        res = self.gs.run(jobs, on_message=self.feed, deadline_s=300.0) if jobs else {}
-        self.check_alive()
-        for key, op in ops.items():
-            o = op.outcome
-            u = key[1] if isinstance(key, tuple) else key
-            if o is not None and o.ok:
-                (beams if isinstance(key, tuple) else raw)[u] = o.data
-            else:
-                who = self.targets[u].payload_label + "'s beam log" if isinstance(key, tuple) else f"{u}: onboard log"
-                self.log(f"[fly] {who} download failed: {o.message() if o else 'nothing ran'}")
-        for u in self.uavs:
-            if u in whole:
-                continue
-
-            def run(op, u=u):
-                r = self.gs.run({u: [lambda: op]}, on_message=self.feed, attempts=1, deadline_s=300.0)[u]
-                return r[-1].outcome
-            try:
-                raw[u], windows[u] = fetch_window(run, self.tgt(u), t0[u] - 5.0, t0[u] + self.sc.t_s + 5.0)
-            except ValueError as e:
-                self.log(f"[fly] {u}: onboard log download failed: {e}")
-        out = {}
-        for u in self.uavs:
-            if u not in raw:
-                out[u] = None
-                continue
-            try:
-                out[u] = read_flight_log(raw[u], origin=self.origin)
-                if u in beams:
-                    out[u] = dataclasses.replace(out[u], beams=read_beam_log(beams[u]))
-            except ValueError as e:
-                self.log(f"[fly] {u}: onboard log not readable: {e}")
-                out[u] = None
-        if raw:
-            of = ", ".join(f"{u} {w['size_bytes'] / 2**20:.1f} MiB" for u, w in windows.items())
-            self.log(f"[fly] downloaded {len(raw)} onboard log(s), {sum(len(b) for b in raw.values()) / 1024:.0f} KiB"
-                     + (f" (the mission's window of {of})" if windows else "")
-                     + (f" and {len(beams)} beam log(s)" if beams else "") + f", in {time.monotonic() - t:.2f} s")
-        return out, {**raw, **{f"{u}-payload": b for u, b in beams.items()}}
-
-    def tracks(self, logs, t0, t0_ref):
-        shift = {u: t0_ref - t0[u] for u in self.uavs}  # onto the reference vehicle's clock
-        telemetry = {u: _shift_track(self.recs[u].track(), shift[u]) for u in self.uavs}
-        if logs and all(logs.get(u) is not None for u in self.uavs):
-            logs = {u: _as_flown(logs[u].shifted(shift[u])) for u in self.uavs}  # its payload's beam log too
-            return {u: logs[u].track() for u in self.uavs}, telemetry, logs, "onboard log"
-        if self.opts.require_logs:
-            missing = [self.targets[u].label for u in self.uavs if logs.get(u) is None]
-            raise RunError(f"downloading the onboard logs: none from {', '.join(missing)} (verification needs the "
-                           "vehicles' own logs; the live telemetry may have gaps)")
-        if self.opts.download_logs:
-            self.log("[fly] warning: no onboard logs; verifying from the live telemetry")
-        return telemetry, telemetry, logs, "telemetry"
 
 
-def _truth_checks(logs, t0_s: float, T: float) -> list:
-    """Informational: how far a simulator's truth was from the autopilot's estimate over [t0, t0 + T] (the
-    estimate is what is verified for ArduPilot; docs/ardupilot.md)."""
-    from .verify_types import Check
-
-    out = []
-    for u, log in (logs or {}).items():
-        if log is None or log.truth_pos_m is None or log.estimate_pos_m is None or log.autopilot != "ardupilot":
-            continue
-        sel = (log.t_s >= t0_s) & (log.t_s <= t0_s + T)
-        d = (log.estimate_pos_m - log.truth_pos_m)[sel]
-        d = d[np.all(np.isfinite(d), axis=1)]
-        if not len(d):
-            continue
-        out.append(Check(f"truth_vs_estimate_{u}", float(np.max(np.hypot(d[:, 0], d[:, 1]))), math.inf, "<=", "m",
-                         f"SITL truth (SIM2) vs ArduPilot's estimate (POS), horizontal; vertical up to "
-                         f"{float(np.max(np.abs(d[:, 2]))):.2f} m (barometric altitude); informational", required=False))
-    return out
-
-
-def _as_flown(log):
-    """The track verification judges: an autopilot's own estimate (ArduPilot's POS: what it flew by) where its log
-    also carries a simulator's truth (SITL's SIM2, whose barometric altitude differs from the EKF's by ~4 %; issue
-    "Wind and the airframe as it is" judges secrecy on the truth); our emulator's truth (= its estimate) else."""
-    if log.autopilot == "ardupilot" and log.estimate_pos_m is not None and np.any(np.isfinite(log.estimate_pos_m)):
-        ok = np.all(np.isfinite(log.estimate_pos_m), axis=1)
-        return dataclasses.replace(log, pos_m=log.estimate_pos_m, source="estimate").window_rows(ok)
-    return log
 
 
 def _profile(name: str):
@@ -701,12 +480,6 @@ def telemetry_rate(dt_s: float, hz: float, clock_rate: float) -> float:
     return _aligned_rate(dt_s, min(hz, TELEMETRY_WALL_HZ / clock_rate))
 
 
-def _shift_track(track, shift_s: float):
-    if not shift_s:
-        return track
-    from .verify_types import FlownTrack
-
-    return FlownTrack(track.t_s + shift_s, track.enu_m, track.vel_mps)
 
 
 def _offboard_log_code():

@@ -18,12 +18,17 @@
 5. :func:`land` -- LAND at the landing spots and wait until both disarmed (ArduCopter serves its
    DataFlash logs only then).
 
+:func:`prepare` (1-3 and the pre-compensation of each reference for the airframe), :func:`fly_mission_auto`
+(mission mode: the legs streamed, the mission flown in AUTO) and :func:`finish` (5) are the steps
+:func:`sim.fly.fly_plan` runs on its session ``s``; the rest are their parts.
+
 Every failure is one line naming the vehicle, the step and what the autopilot said (RunError, exit 1).
 """
 
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -32,7 +37,7 @@ from planner.errors import A2GError
 
 from .procs import RunError
 
-__all__ = ["local_origins", "frame_map", "set_limits", "read_gains", "take_off", "approach", "Approach", "land",
+__all__ = ["prepare", "finish", "fly_mission_auto", "Ground", "local_origins", "frame_map", "set_limits", "read_gains", "take_off", "approach", "Approach", "land",
            "launch_spots", "GAIN_PARAMS", "up_to", "leg_home"]
 
 #: ArduCopter's horizontal position-controller parameters -> planner.tracking.Airframe fields (and scale)
@@ -281,3 +286,122 @@ def approach(plan, references: dict, hover: dict, landing: dict, *, limits, hold
     raise ApproachRefused(f"the legs to the start points and back to the landing spots would bring the UAVs "
                           f"{best[0]:.1f} m apart at t0 {best[1]:+.1f} s (d_min {sc.d_min_m:g} m), together or one "
                           "after the other: move the vehicles (launch spots) apart")
+
+
+@dataclass(frozen=True)
+class Ground:
+    """What :func:`prepare` found and set on the vehicles that boot on the ground."""
+
+    origins: dict  # uav -> Origin of its local frame
+    hover: dict  # uav -> (3,) where it hovers after the take-off, mission frame
+    launch: dict  # uav -> (3,) where it took off, mission frame
+    params: dict  # uav -> {name: value} set from the plan
+    airframes: dict  # uav -> Airframe (with the vehicle's controller gains)
+    compensated: dict  # uav -> planner.tracking.Compensated (the reference streamed inside the legs)
+
+    def to_dict(self) -> dict:
+        return {"params_set": self.params, "launch_m": {u: [round(float(x), 3) for x in v] for u, v in self.launch.items()},
+                "local_origin": {u: [o.lat_deg, o.lon_deg, o.alt_m] for u, o in self.origins.items()},
+                "airframes": {u: a.to_dict() for u, a in self.airframes.items()}}
+
+
+def prepare(s, origins) -> Ground:
+    """Read the position controller's gains, pre-compensate each reference for the airframe, set and read back
+    the limits it needs, check the launch spots and take off (``s``: the :class:`sim.fly._Session`)."""
+    from planner.tracking import thrust_demand
+
+    uavs = s.ground
+    airframes = read_gains(s, uavs, s._airframes(uavs))
+    params, comps = {}, {}
+    for u in uavs:
+        ref = s.plan.reference(u)
+        if airframes[u].name != "ideal":
+            from planner.tracking import compensate
+
+            ref = comps[u] = compensate(ref, airframes[u])
+            s.log(f"[fly] {u}: reference pre-compensated for airframe {airframes[u].name}: the model's largest "
+                  f"error {ref.uncompensated_error_m:.2f} -> {ref.predicted_error_m:.2f} m")
+        t = np.arange(-2.0, s.sc.t_s + 2.0, 0.005)
+        _, vel, acc = ref.sample(t)
+        jerk = np.gradient(acc[:, :2], t, axis=0)
+        peak = lambda x: float(np.max(np.linalg.norm(x, axis=1)))  # noqa: E731
+        lean = math.degrees(math.atan(float(max(thrust_demand(airframes[u], vel[:, :2], acc[:, :2]))) / 9.80665))
+        try:  # the limits of what is streamed (the compensated reference asks a little more than the plan)
+            params[u] = s.profile(u).limit_params(s.targets[u].label, v_max_mps=max(s.sc.v_max_mps, peak(vel[:, :2])) * 1.05,
+                                                  a_max_mps2=peak(acc[:, :2]), j_max_mps3=peak(jerk) * 1.1,
+                                                  lean_deg=lean, mission_j_mps3=s.sc.j_max_mps3)
+        except ValueError as e:
+            raise RunError(f"setting the limits the plan needs: {e}") from None
+    set_limits(s, uavs, params)
+    s.log("[fly] limits set and read back: " + "; ".join(
+        f"{u}: " + ", ".join(f"{k} {v:g}" for k, v in params[u].items()) for u in uavs))
+    launch = {u: s._position_enu(u) for u in uavs}
+    alt_rel = {u: (s.sc.h_a_m if u == "alice" else s.sc.h_j_m) + s.origin.alt_m - float(origins[u].alt_m)
+               for u in uavs}
+    _check_launch_spots(s, launch)
+    s.log(f"[fly] taking off: " + ", ".join(f"{u} to {alt_rel[u]:.1f} m" for u in uavs))
+    take_off(s, uavs, alt_rel)
+    hover = {u: s._position_enu(u) for u in uavs}
+    s.log("[fly] hovering after take-off at " + "; ".join(
+        f"{u} ({hover[u][0]:.1f}, {hover[u][1]:.1f}, {hover[u][2]:.1f}) m" for u in uavs))
+    return Ground(origins, hover, launch, params, airframes, comps)
+
+
+def finish(s, ground: Ground) -> None:
+    """Land (``--end land``) or keep hovering at the landing spots (``--end hold``)."""
+    if s.opts.end != "land":
+        s.log("[fly] holding at the landing spots (--end hold); the logs are downloaded after disarm only")
+        return
+    heights = {u: float(ground.hover[u][2] - ground.launch[u][2]) for u in s.ground}
+    s.log("[fly] landing")
+    land(s, s.ground, heights)
+
+
+def _check_launch_spots(s, launch) -> None:
+    if len(launch) < 2:
+        return
+    a, j = (launch[u] for u in ("alice", "jack"))
+    d = math.hypot(a[0] - j[0], a[1] - j[1])
+    if d < s.sc.d_min_m:
+        raise ApproachRefused(f"the vehicles stand {d:.1f} m apart, closer than d_min = {s.sc.d_min_m:g} m: they "
+                              "cannot take off together; move one of them")
+
+
+def landing_spot(s, u, ground):
+    """Above the landing spot: the end point moved as far from it as the launch spot is from the start."""
+    end = s.plan.reference(u).sample([s.sc.t_s])[0][0]
+    start = s.plan.reference(u).sample([0.0])[0][0]
+    return (end[0] + ground.launch[u][0] - start[0], end[1] + ground.launch[u][1] - start[1], end[2])
+
+
+def fly_mission_auto(s, refs, frames, t0, t0_ref, clocks, approach, ground):
+    """Mission mode on an autopilot that took off: stream the leg to the start point up to t0, switch to AUTO and
+    MISSION_START at t0 (the GCS times it: ArduCopter has no scheduled start), wait until t0 + T + dt, then stream
+    the leg from wherever each vehicle is to its landing spot (checked against d_min first)."""
+    from mavlink_bridge.autopilots import ARDUCOPTER_MODES
+    from mavlink_bridge.command import CommandClient, mission_start_op
+    from mavlink_bridge.flight_ops import MAV_CMD_DO_SET_MODE
+    from mavlink_bridge.timesync import ClockMap
+
+    out_refs = {u: up_to(refs[u], 0.0) for u in s.uavs}
+    streams = s.stream(out_refs, frames, t0, clocks, None, duration_s=0.0, tail_s=0.0)
+    auto = (1.0, float(ARDUCOPTER_MODES["AUTO"]), 0.0)
+    s.run_jobs({u: [lambda u=u: CommandClient(MAV_CMD_DO_SET_MODE, auto, s.tgt(u), name="AUTO mode"),
+                    lambda u=u: mission_start_op(s.tgt(u), first=1)] for u in s.uavs}, "mission start")
+    started = {u: clocks[u].vehicle_s(time.monotonic()) - t0[u] for u in s.uavs}
+    s.log("[fly] AUTO and MISSION_START acknowledged at t0 + " + ", ".join(
+        f"{u} {1e3 * started[u]:.0f} ms" for u in s.uavs))
+    end = t0_ref + s.sc.t_s + s.sc.dt_s
+    ref_u = s.uavs[0]
+    s.gs.pump(max(0.0, (end - clocks[ref_u].vehicle_s(time.monotonic())) / s.opts.clock_rate) + 0.5, s.feed)
+    s.check_alive()
+    complete = {u: s.recs[u].complete for u in s.uavs}
+    here = {u: s._position_enu(u) for u in s.uavs}
+    back = leg_home(s.plan, here, approach.landing, {u: ground.hover[u][2] for u in s.uavs},
+                    limits=(min(5.0, s.sc.v_max_mps), 2.0, 4.0))
+    re_clocks = {u: ClockMap(clocks[u].offset_s, clocks[u].rate) for u in s.uavs}
+    t1_ref = clocks[ref_u].vehicle_s(time.monotonic()) + s.opts.prestream_s + 1.5
+    t1 = {u: re_clocks[u].vehicle_s(re_clocks[ref_u].gcs_s(t1_ref)) for u in s.uavs}
+    more = s.stream(back.timelines, frames, t1, re_clocks, None, duration_s=back.end_s)
+    s.log(f"[fly] back to the landing spots after the mission ({back.order}, closest {back.min_separation_m:.1f} m)")
+    return complete, {u: {"to_start": streams[u], "back": more[u]} for u in s.uavs}
