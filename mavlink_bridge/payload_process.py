@@ -25,6 +25,7 @@ K), appended every second and at exit.  SIGTERM / SIGINT (main thread) stop it.
 
 from __future__ import annotations
 
+import gc
 import logging
 import select
 import signal
@@ -204,6 +205,8 @@ def run_payload(opts: PayloadOptions, stop: threading.Event | None = None, ready
             ready(core, links)
         log.info("payload %d/%d: GCS link %s, autopilot link %s%s", opts.sysid, opts.compid, opts.connect,
                  opts.autopilot, " (one link)" if links.shared else "")
+        gc.collect()
+        gc.freeze()  # the start-up heap out of every later collection: beams switch at slot times, not after a GC pause
         _serve(core, links, logfile, clock, stop, counters, on_event)
     finally:
         if links is not None:

@@ -28,7 +28,9 @@ picked by each HEARTBEAT's ``autopilot`` field).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import gc
 import math
 import time
 from dataclasses import dataclass
@@ -419,7 +421,8 @@ class _Session:
         first = min((getattr(r, "start_s", 0.0) for r in refs.values()), default=0.0)
         lead_s = self.opts.prestream_s + 1.0 - min(first, 0.0 if approach is None else approach.start_s)
         budget = self.opts.start_margin_wall_s + (lead_s + end_s + tail) / self.opts.clock_rate + 30.0
-        res = self.gs.run({u: [factory(u)] for u in self.uavs}, on_message=self.feed, attempts=1, deadline_s=budget)
+        with _no_gc_pauses():
+            res = self.gs.run({u: [factory(u)] for u in self.uavs}, on_message=self.feed, attempts=1, deadline_s=budget)
         self.check_alive()
         streams = {}
         for u in self.uavs:
@@ -487,3 +490,21 @@ def _offboard_log_code():
     from .modes import LOG_MODE_CODES, OFFBOARD
 
     return int(LOG_MODE_CODES[OFFBOARD])
+
+
+@contextlib.contextmanager
+def _no_gc_pauses():
+    """No cyclic garbage collection while setpoints stream: a full collection of the GCS's heap took up to
+    0.2 s (measured on ArduCopter SITL flights), a gap that an autopilot bridges by extrapolating its last
+    setpoint -- at --speedup 4 that was 0.9 s of vehicle time and slots 2.5 m off.  What is allocated meanwhile is
+    freed by reference counting; the cycles wait for the collection afterwards."""
+    gc.collect()
+    gc.freeze()
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
+        gc.unfreeze()
