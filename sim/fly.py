@@ -114,11 +114,10 @@ def fly_plan(plan, gs, targets, opts: FlyOptions, *, upload: bool, on_message=No
     checks += sync_checks
     t0_ref, t0 = s.pick_t0(clocks, approach)
     streams, complete = {}, {}
+    s.schedule_beams(t0, tables)  # the payloads switch beams on their slot clocks in either control mode
     if opts.control == "offboard":
-        s.schedule_beams(t0, tables)
         streams = s.stream(refs, frames, t0, clocks, approach)
     elif ground is not None:  # ArduCopter in AUTO: the legs streamed, the mission flown by its own navigator
-        s.schedule_beams(t0, tables)
         complete, streams = g.fly_mission_auto(s, refs, frames, t0, t0_ref, clocks, approach, ground)
     else:
         complete = s.fly_mission(t0, t0_ref, clocks)
