@@ -2,7 +2,7 @@
 profile, and print what was flown against what was planned, and emulator against SITL, per slot.
 
     .venv/bin/python benchmarks/ardupilot_flights.py [--missions case1-ardupilot case2-ardupilot case1-flyable
-        case2-flyable] [--speedup 4] [--out DIR] [--csv docs/figures/ardupilot_flights.csv]
+        case2-flyable] [--speedup 1] [--out DIR] [--csv docs/figures/ardupilot_flights.csv]
 
 Needs the SITL binary ($A2G_ARDUPILOT_SITL or --sitl).  For every mission: `a2g-isac run MISSION
 --autopilot ardupilot` (default parameters of copter.parm; the GCS sets only the limits the streamed
@@ -58,7 +58,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--missions", nargs="+", default=["case1-ardupilot", "case2-ardupilot", "case1-flyable",
                                                       "case2-flyable"])
-    ap.add_argument("--speedup", type=float, default=4.0)
+    ap.add_argument("--speedup", type=float, default=1.0,
+                    help="SITL speed-up (1: real time, as a vehicle flies; at 4 the GCS's wall-clock jitter is 4x longer in "
+                         "vehicle time)")
     ap.add_argument("--sitl", default=os.environ.get("A2G_ARDUPILOT_SITL"))
     ap.add_argument("--out", default="out/ardupilot-flights")
     ap.add_argument("--csv", default=None, help="also write the table here")
@@ -89,7 +91,7 @@ def main(argv=None) -> int:
             need = max(need, float(np.max(thrust_demand(ARDUCOPTER_SITL, vel[:, :2], acc[:, :2]))))
         p, pe = rs["planned_vs_flown"], re_["planned_vs_flown"]
         rows.append({"mission": mission, "exit": sitl["exit"], "planned_asr": p["planned_asr_bps_hz"],
-                     "flown_asr": p["flown_asr_bps_hz"], "asr_change_pct": 100.0 * p["asr_rel_error"],
+                     "flown_asr": p["flown_asr_bps_hz"], "asr_change_pct": 100.0 * (p["flown_asr_bps_hz"] / p["planned_asr_bps_hz"] - 1.0),
                      "max_slot_error_m": p["max_slot_position_error_m"],
                      "max_timing_error_ms": 1e3 * p["max_slot_timing_error_s"],
                      "emulator_max_slot_error_m": pe["max_slot_position_error_m"],
