@@ -184,8 +184,11 @@ def verify(plan: Plan, alice: FlownTrack, jack: FlownTrack | None, t0_s: float, 
     asr_p, asr_f = plan.asr_bps_hz, flown.asr_bps_hz
     checks.append(Check("asr_flown_vs_planned", abs(asr_f - asr_p) / max(abs(asr_p), 1e-12), tol.asr_rel, "<=", "rel",
                         f"planned {asr_p:.4f}, flown {asr_f:.4f} bps/Hz"))
-    checks.append(Check("secrecy_rate_per_slot", float(np.max(np.abs(r_flown - r_plan))), tol.rate_abs_bps_hz, "<=",
-                        "bps/Hz", "max |flown - planned| over slots"))
+    judged = tol.rate_abs_bps_hz is not None
+    checks.append(Check("secrecy_rate_per_slot", float(np.max(np.abs(r_flown - r_plan))),
+                        tol.rate_abs_bps_hz if judged else math.inf, "<=", "bps/Hz",
+                        "max |flown - planned| over slots" + ("" if judged else " (informational: the ASR is judged)"),
+                        required=judged))
     m_plan, m_flown = plan.sensing_margins_db(), flown.sensing_margins_db()
     if m_plan.size:
         checks.append(Check("sensing_margin_min", float(np.min(m_flown)), -tol.sensing_margin_db, ">=", "dB",

@@ -84,7 +84,7 @@ class Tolerances:
     """Tolerances of the checks (docs/sim.md).  ``None`` for a position tolerance: the scenario's acceptance radius."""
 
     asr_rel: float = 0.01
-    rate_abs_bps_hz: float = 0.05
+    rate_abs_bps_hz: float | None = 0.05  # None: reported, never fails (the ASR check holds the promise)
     sensing_margin_db: float = 0.1
     speed_rel: float = 0.01
     separation_m: float = 0.05
@@ -105,8 +105,12 @@ class Tolerances:
 #: offboard flights on ArduCopter (docs/ardupilot.md): every slot within 1 m of its planned point (3-D), on time
 #: within 100 ms (0.2 dt at dt = 0.5 s), the ASR within 0.5 %, speeds within 3 % of V_max (its position
 #: controller overshoots a reference that flies at V_max by ~2 %; the plan itself keeps V_max, the gate checks
-#: that) -- a real autopilot on a draggy airframe, not our emulator (0.5 m, 0.05 dt, 1 %)
-ARDUPILOT_TOLERANCES = Tolerances(position_m=1.0, asr_rel=0.005, timing_frac_dt=0.2, altitude_m=1.0, speed_rel=0.03)
+#: that) -- a real autopilot on a draggy airframe, not our emulator (0.5 m, 0.05 dt, 1 %).  The per-slot secrecy
+#: rate is reported, not judged: a slot 1 m off its planned point moves its rate by up to ~0.3 bps/Hz (the rate's
+#: gradient near Bob and Eve), so 0.05 bps/Hz would be a 0.15 m position check in disguise; the ASR (0.5 %) and the
+#: sensing margin of every slot are the promises
+ARDUPILOT_TOLERANCES = Tolerances(position_m=1.0, asr_rel=0.005, timing_frac_dt=0.2, altitude_m=1.0, speed_rel=0.03,
+                                  rate_abs_bps_hz=None)
 
 
 @dataclass(frozen=True)

@@ -80,3 +80,18 @@ def test_acceleration_limit_costs_timing_and_the_report_says_so(plan):
 def test_duplicate_and_unordered_telemetry_is_tolerated():
     tr = FlownTrack([1.0, 0.0, 1.0, 2.0], np.arange(12.0).reshape(4, 3), np.zeros((4, 3)))
     assert list(tr.t_s) == [0.0, 1.0, 2.0]
+
+
+def test_ardupilot_tolerances_report_the_per_slot_rate_and_judge_the_position(plan, flight):
+    """A track 0.8 m off (east) everywhere: inside ArduPilot's 1.0 m, outside our emulator's 0.5 m; the per-slot
+    secrecy rate is the same figure either way, reported (informational) under ARDUPILOT_TOLERANCES."""
+    from sim.verify_types import ARDUPILOT_TOLERANCES, Tolerances
+
+    tracks = {u: FlownTrack(t.t_s, t.enu_m + np.array([0.8, 0.0, 0.0]), t.vel_mps) for u, t in flight.tracks.items()}
+    ap = run_verify(plan, flight, tracks=tracks, tol=ARDUPILOT_TOLERANCES)
+    rate = ap.check("secrecy_rate_per_slot")
+    assert not rate.required and rate.passed and rate.value > 0, rate
+    assert ap.check("slot_position_error_alice").passed and 0.79 < ap.check("slot_position_error_alice").value < 0.81
+    emu = run_verify(plan, flight, tracks=tracks, tol=Tolerances(position_m=0.5))
+    assert emu.check("secrecy_rate_per_slot").required and emu.check("secrecy_rate_per_slot").value == rate.value
+    assert not emu.check("slot_position_error_alice").passed
