@@ -3,6 +3,7 @@ profile, and print what was flown against what was planned, and emulator against
 
     .venv/bin/python benchmarks/ardupilot_flights.py [--missions case1-ardupilot case2-ardupilot case1-flyable
         case2-flyable] [--speedup 1] [--out DIR] [--csv docs/figures/ardupilot_flights.csv]
+        [--png docs/figures/ardupilot_flights.png]
 
 Needs the SITL binary ($A2G_ARDUPILOT_SITL or --sitl).  For every mission: `a2g-isac run MISSION
 --autopilot ardupilot` (default parameters of copter.parm; the GCS sets only the limits the streamed
@@ -57,40 +58,50 @@ def _slots(out: Path, uav: str, rep: dict):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--missions", nargs="+", default=["case1-ardupilot", "case2-ardupilot", "case1-flyable",
-                                                      "case2-flyable"])
+                                                      "case2-flyable", "case1-ardupilot@mission"],
+                    help="mission names; NAME@mission flies it in mission mode (AUTO, ArduCopter's own navigator; "
+                         "no emulator run)")
     ap.add_argument("--speedup", type=float, default=1.0,
                     help="SITL speed-up (1: real time, as a vehicle flies; at 4 the GCS's wall-clock jitter is 4x longer in "
                          "vehicle time)")
     ap.add_argument("--sitl", default=os.environ.get("A2G_ARDUPILOT_SITL"))
     ap.add_argument("--out", default="out/ardupilot-flights")
     ap.add_argument("--csv", default=None, help="also write the table here")
+    ap.add_argument("--png", default=None, help="also plot every slot's horizontal error here (SITL and emulator)")
     args = ap.parse_args(argv)
     if not args.sitl:
         print("needs the ArduCopter SITL binary: --sitl PATH or $A2G_ARDUPILOT_SITL", file=sys.stderr)
         return 2
     from planner.tracking import ARDUCOPTER_SITL, thrust_demand
 
-    rows = []
-    for mission in args.missions:
-        base = Path(args.out) / mission
+    rows, curves = [], {}
+    for entry in args.missions:
+        mission, _, control = entry.partition("@")
+        control = control or "offboard"
+        base = Path(args.out) / entry.replace("@", "-")
         sitl = _run(mission, base / "sitl", ["--autopilot", "ardupilot", "--sitl", args.sitl, "--speedup",
-                                              f"{args.speedup:g}"])
-        emu = _run(mission, base / "emulator", ["--dynamics", "arducopter"])
-        rs, re_ = sitl["report"], emu["report"]
-        if not rs or not re_:
-            print(f"{mission}: a run produced no report: {sitl['stderr'] or emu['stderr']}", file=sys.stderr)
+                                              f"{args.speedup:g}", "--control", control])
+        emu = _run(mission, base / "emulator", ["--dynamics", "arducopter"]) if control == "offboard" else None
+        rs, re_ = sitl["report"], (emu or {}).get("report")
+        if not rs or (emu is not None and not re_):
+            print(f"{entry}: a run produced no report: {sitl['stderr'] or emu['stderr']}", file=sys.stderr)
             continue
-        diff, need = 0.0, 0.0
+        diff, need = (0.0 if emu else float("nan")), 0.0
         for u in ("alice", "jack"):
             fs, plan = _slots(base / "sitl", u, rs)
-            fe, _ = _slots(base / "emulator", u, re_)
-            diff = max(diff, float(np.max(np.linalg.norm(fs - fe, axis=1))))
             ref = plan.reference(u)
+            planned = ref.sample(plan.scenario.slot_times_s)[0][:, :2]
+            curves.setdefault(entry, {})[f"{u} SITL"] = np.linalg.norm(fs - planned, axis=1)
+            if emu:
+                fe, _ = _slots(base / "emulator", u, re_)
+                diff = max(diff, float(np.max(np.linalg.norm(fs - fe, axis=1))))
+                curves[entry][f"{u} emulator"] = np.linalg.norm(fe - planned, axis=1)
             tt = np.arange(0.0, plan.scenario.t_s, 0.01)
             _, vel, acc = ref.sample(tt)
             need = max(need, float(np.max(thrust_demand(ARDUCOPTER_SITL, vel[:, :2], acc[:, :2]))))
-        p, pe = rs["planned_vs_flown"], re_["planned_vs_flown"]
-        rows.append({"mission": mission, "exit": sitl["exit"], "planned_asr": p["planned_asr_bps_hz"],
+        p = rs["planned_vs_flown"]
+        pe = re_["planned_vs_flown"] if re_ else {"max_slot_position_error_m": float("nan")}
+        rows.append({"mission": mission, "control": control, "speedup": args.speedup, "exit": sitl["exit"], "planned_asr": p["planned_asr_bps_hz"],
                      "flown_asr": p["flown_asr_bps_hz"], "asr_change_pct": 100.0 * (p["flown_asr_bps_hz"] / p["planned_asr_bps_hz"] - 1.0),
                      "max_slot_error_m": p["max_slot_position_error_m"],
                      "max_timing_error_ms": 1e3 * p["max_slot_timing_error_s"],
@@ -99,16 +110,16 @@ def main(argv=None) -> int:
                      "airframe_accel_max_mps2": ARDUCOPTER_SITL.accel_max_mps2,
                      "failed": ";".join(rs.get("failed") or [])})
         r = rows[-1]
-        print(f"{mission}: exit {r['exit']}, ASR {r['planned_asr']:.4f} -> {r['flown_asr']:.4f} "
+        print(f"{entry}: exit {r['exit']}, ASR {r['planned_asr']:.4f} -> {r['flown_asr']:.4f} "
               f"({r['asr_change_pct']:+.3f} %), slots <= {r['max_slot_error_m']:.2f} m, timing <= "
               f"{r['max_timing_error_ms']:.0f} ms; emulator vs SITL <= {r['emulator_vs_sitl_max_m']:.2f} m; "
               f"needs {need:.1f} of {ARDUCOPTER_SITL.accel_max_mps2:.1f} m/s^2", flush=True)
     print()
-    print("| mission | exit | planned ASR | flown ASR | change | max slot error | max timing error | emulator vs SITL | "
+    print("| mission | control | exit | planned ASR | flown ASR | change | max slot error | max timing error | emulator vs SITL | "
           "thrust needed / airframe |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['mission']} | {r['exit']} | {r['planned_asr']:.4f} | {r['flown_asr']:.4f} | {r['asr_change_pct']:+.3f} % "
+        print(f"| {r['mission']} | {r['control']} | {r['exit']} | {r['planned_asr']:.4f} | {r['flown_asr']:.4f} | {r['asr_change_pct']:+.3f} % "
               f"| {r['max_slot_error_m']:.2f} m | {r['max_timing_error_ms']:.0f} ms | {r['emulator_vs_sitl_max_m']:.2f} m | "
               f"{r['thrust_needed_mps2']:.1f} / {r['airframe_accel_max_mps2']:.1f} m/s^2 |")
     if args.csv and rows:
@@ -117,7 +128,32 @@ def main(argv=None) -> int:
             w.writeheader()
             for r in rows:
                 w.writerow({k: (f"{v:.4f}" if isinstance(v, float) else v) for k, v in r.items()})
+    if args.png and curves:
+        _plot(curves, args.png, args.speedup)
     return 0
+
+
+def _plot(curves: dict, path: str, speedup: float) -> None:
+    """One panel per flight: each slot's horizontal distance from its planned point, SITL and emulator."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(curves), figsize=(3.6 * len(curves), 3.0), sharey=True, squeeze=False)
+    for ax, (entry, lines) in zip(axes[0], curves.items()):
+        for name, err in lines.items():
+            ax.plot(np.arange(len(err)), err, ("-" if "SITL" in name else ":"), label=name, lw=1.2)
+        ax.axhline(1.0, color="k", lw=0.6, ls="--")
+        ax.set_title(entry, fontsize=9)
+        ax.set_xlabel("slot n")
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("|flown - planned| at t0 + n dt (m)")
+    axes[0][-1].legend(fontsize=7)
+    fig.suptitle(f"ArduCopter 4.5.7 SITL (x{speedup:g}) and our emulator's ArduPilot profile", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 if __name__ == "__main__":

@@ -22,12 +22,12 @@ __all__ = ["download_logs", "tracks", "truth_checks"]
 
 def download_logs(s, t0):
     """Each vehicle's newest onboard log over the LOG_* protocol, read (None where unavailable): whole from our
-    emulated vehicles, the mission's window of it (:func:`sim.log_window.fetch_window`) from an autopilot
+    emulated vehicles, the mission's window of it (:func:`sim.log_window.fetch_windows`, every vehicle at once) from an autopilot
     whose log covers the take-off and the landing too; and each payload component's beam log."""
     from mavlink_bridge.log_client import LogFetchOp
 
     from .flightlog import read_beam_log, read_flight_log
-    from .log_window import fetch_window
+    from .log_window import fetch_windows
 
     t = time.monotonic()
     raw, beams, windows = {}, {}, {}
@@ -53,17 +53,15 @@ def download_logs(s, t0):
         else:
             who = s.targets[u].payload_label + "'s beam log" if isinstance(key, tuple) else f"{u}: onboard log"
             s.log(f"[fly] {who} download failed: {o.message() if o else 'nothing ran'}")
-    for u in s.uavs:
-        if u in whole:
-            continue
-
-        def run(op, u=u):
-            r = s.gs.run({u: [lambda: op]}, on_message=s.feed, attempts=1, deadline_s=300.0)[u]
-            return r[-1].outcome
-        try:
-            raw[u], windows[u] = fetch_window(run, s.tgt(u), t0[u] - 5.0, t0[u] + s.sc.t_s + 5.0)
-        except ValueError as e:
-            s.log(f"[fly] {u}: onboard log download failed: {e}")
+    def run_all(ops):  # one LOG_* operation per vehicle, all links at once
+        r = s.gs.run({u: [lambda op=op: op] for u, op in ops.items()}, on_message=s.feed, attempts=1, deadline_s=300.0)
+        return {u: r[u][-1].outcome for u in ops}
+    spans = {u: (s.tgt(u), t0[u] - 5.0, t0[u] + s.sc.t_s + 5.0) for u in s.uavs if u not in whole}
+    for u, got in (fetch_windows(run_all, spans) if spans else {}).items():
+        if isinstance(got, ValueError):
+            s.log(f"[fly] {u}: onboard log download failed: {got}")
+        else:
+            raw[u], windows[u] = got
     out = {}
     for u in s.uavs:
         if u not in raw:

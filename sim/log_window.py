@@ -16,7 +16,7 @@ describe every message, and the parameters).  :func:`fetch_window`:
 
 from __future__ import annotations
 
-__all__ = ["fetch_window", "time_span", "WHOLE_BELOW_BYTES"]
+__all__ = ["fetch_window", "fetch_windows", "window_steps", "time_span", "WHOLE_BELOW_BYTES"]
 
 WHOLE_BELOW_BYTES = 3 << 20
 HEAD_BYTES = 256 << 10
@@ -109,7 +109,45 @@ def _probe_time(head: bytes, piece: bytes, lengths: dict, after_s: float) -> flo
 def fetch_window(run, target, t_from_s: float, t_to_s: float, *, tries: int = 4) -> tuple[bytes, dict]:
     """Head + the window [t_from_s, t_to_s] (vehicle boot clock) of the vehicle's newest log.  ``run(op)`` runs one
     operation on the vehicle's link and returns its outcome.  Returns (bytes, info) -- info: log id, size, bytes
-    fetched, whether the window covers the span.  Raises ValueError when the log cannot be read at all.
+    fetched, whether the window covers the span.  Raises ValueError when the log cannot be read at all
+    (:func:`window_steps` says how the window is found)."""
+    steps = window_steps(target, t_from_s, t_to_s, tries=tries)
+    try:
+        op = next(steps)
+        while True:
+            op = steps.send(run(op))
+    except StopIteration as done:
+        return done.value
+
+
+def fetch_windows(run_all, spans: dict, *, tries: int = 4) -> dict:
+    """:func:`fetch_window` for several vehicles at once, each on its own link: ``spans`` {key: (target, t_from_s,
+    t_to_s)}; ``run_all({key: op})`` runs one operation per key concurrently and returns {key: outcome}.  Returns
+    {key: (bytes, info) or the ValueError that vehicle's log raised}."""
+    steps = {k: window_steps(tgt, lo, hi, tries=tries) for k, (tgt, lo, hi) in spans.items()}
+    out, ops = {}, {}
+    for k, g in steps.items():
+        try:
+            ops[k] = next(g)
+        except (StopIteration, ValueError) as e:  # pragma: no cover - the first step always lists
+            out[k] = e.value if isinstance(e, StopIteration) else e
+    while ops:
+        got = run_all(dict(ops))
+        for k in list(ops):
+            try:
+                ops[k] = steps[k].send(got[k])
+            except StopIteration as done:
+                out[k] = done.value
+                del ops[k]
+            except ValueError as e:
+                out[k] = e
+                del ops[k]
+    return out
+
+
+def window_steps(target, t_from_s: float, t_to_s: float, *, tries: int = 4):
+    """The protocol of :func:`fetch_window` as a generator (sans-IO): it yields each LOG_* operation to run on
+    ``target``'s link, is sent the operation's outcome, and returns (bytes, info); raises ValueError.
 
     The log's byte rate is not constant (the take-off, the mission and the landing log at different rates), so
     the window is placed from :data:`PROBES` small probes through the log (their first message times, linearly
@@ -118,7 +156,7 @@ def fetch_window(run, target, t_from_s: float, t_to_s: float, *, tries: int = 4)
 
     from mavlink_bridge.log_client import LogDownloadOp, LogListOp
 
-    listing = run(LogListOp(target))
+    listing = yield LogListOp(target)
     if not listing.ok or not listing.items:
         raise ValueError(f"listing the logs: {listing.message() if not listing.ok else 'the vehicle lists no logs'}")
     entry = listing.items[-1]
@@ -126,19 +164,19 @@ def fetch_window(run, target, t_from_s: float, t_to_s: float, *, tries: int = 4)
     info = {"log_id": int(entry.log_id), "size_bytes": size}
 
     def fetch(ranges):
-        o = run(LogDownloadOp(target, entry.log_id, size, ranges=tuple(ranges)))
+        o = yield LogDownloadOp(target, entry.log_id, size, ranges=tuple(ranges))
         if not o.ok:
             raise ValueError(o.message())
         return o.data
 
     if size <= WHOLE_BELOW_BYTES:
-        o = run(LogDownloadOp(target, entry.log_id, size))
+        o = yield LogDownloadOp(target, entry.log_id, size)
         if not o.ok:
             raise ValueError(o.message())
         return o.data, {**info, "fetched_bytes": size, "whole": True}
     head_n = min(HEAD_BYTES, size)
     starts = [int(size * k / PROBES) for k in range(1, PROBES)] + [size - PROBE_BYTES]
-    data = fetch([(0, head_n)] + [(o, PROBE_BYTES) for o in starts])
+    data = yield from fetch([(0, head_n)] + [(o, PROBE_BYTES) for o in starts])
     lengths = _lengths(data[:head_n])
     head = _whole(data[:head_n], lengths)
     span_h = time_span(head, types=("POS", "ATT"))
@@ -157,7 +195,7 @@ def fetch_window(run, target, t_from_s: float, t_to_s: float, *, tries: int = 4)
     lo = int(np.interp(t_from_s, times, offs)) - PROBE_BYTES
     hi = int(np.interp(t_to_s, times, offs)) + PROBE_BYTES
     lo, hi = max(len(head), lo), min(size, hi)
-    got = fetch([(lo, hi - lo)])[lo:hi]
+    got = (yield from fetch([(lo, hi - lo)]))[lo:hi]
     fetched += hi - lo
     step = max(size // PROBES, PROBE_BYTES)
     covered = False
@@ -169,12 +207,12 @@ def fetch_window(run, target, t_from_s: float, t_to_s: float, *, tries: int = 4)
             break
         if span is None or span[0] > t_from_s:  # widen downwards: only the new bytes
             new = max(len(head), lo - step)
-            got = fetch([(new, lo - new)])[new:lo] + got
+            got = (yield from fetch([(new, lo - new)]))[new:lo] + got
             fetched += lo - new
             lo = new
         if span is None or span[1] < t_to_s:
             new = min(size, hi + step)
-            got = got + fetch([(hi, new - hi)])[hi:new]
+            got = got + (yield from fetch([(hi, new - hi)]))[hi:new]
             fetched += new - hi
             hi = new
         step *= 2
