@@ -27,7 +27,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-FIELDS = ("drag_per_m", "momentum_drag_per_s", "thrust_lag_s", "lean_max_deg", "pos_p", "vel_p", "vel_i", "vel_d")
+#: what is fitted: the airframe's physics and the estimate's lag (the controller's gains, filters and limits are the
+#: vehicle's own, read from its log; the structure is ArduCopter's, planner/tracking_model.py)
+FIELDS = ("drag_per_m", "momentum_drag_per_s", "thrust_lag_s", "estimate_lag_s", "inflow_per_m")
 
 
 def _setpoints(tlog: Path, sysid: int):
@@ -53,6 +55,26 @@ def _held(t, ts, p, v, a):
     return p[k] + v[k] * tau + 0.5 * a[k] * tau ** 2, v[k] + a[k] * tau, a[k]
 
 
+#: ArduCopter parameters the GCS sets per flight -> Airframe fields (and scale): the shaper's and lean limits
+LIMIT_PARAMS = {"WPNAV_ACCEL": ("shaper_accel_mps2", 0.01), "PSC_JERK_XY": ("jerk_max_mps3", 1.0),
+                "ATC_ACCEL_P_MAX": ("angle_accel_max_dps2", 0.01), "ANGLE_MAX": ("lean_max_deg", 0.01)}
+
+
+def _limits(binlog: Path, t0: float) -> dict:
+    """{Airframe field: value} of :data:`LIMIT_PARAMS` in force at ``t0`` (the PARM records of the onboard log)."""
+    from pymavlink import DFReader
+
+    f, got = DFReader.DFReader_binary(str(binlog)), {}
+    while True:
+        m = f.recv_match(type="PARM")
+        if m is None:
+            break
+        if m.Name in LIMIT_PARAMS and m.TimeUS / 1e6 <= t0:
+            name, scale = LIMIT_PARAMS[m.Name]
+            got[name] = float(m.Value) * scale
+    return got
+
+
 def flights(run_dirs):
     """[(name, command (t, p, v, a), flown (t, en), slot times, planned slot points)] of every UAV of every run,
     in each vehicle's own local frame and boot clock."""
@@ -73,7 +95,8 @@ def flights(run_dirs):
             t0 = rep["t0_s"] + rep["timesync"][u]["offset_s"] - rep["timesync"]["alice"]["offset_s"]  # its own clock
             t = np.arange(t0 - 1.0, t0 + sc.t_s + 1.0 + 1e-9, 0.01)
             cp, cv, ca = _held(t, ts, p, v, a)
-            log = read_flight_log((d / f"flightlog-{u}.BIN").read_bytes(), origin=local)
+            raw = (d / f"flightlog-{u}.BIN").read_bytes()
+            log = read_flight_log(raw, origin=local)
             est = log.estimate_pos_m
             ok = np.all(np.isfinite(est), axis=1)
             sel = ok & (log.t_s >= t[0]) & (log.t_s <= t[-1])
@@ -82,7 +105,8 @@ def flights(run_dirs):
             planned = plan.reference(u).sample(sc.slot_times_s)[0]
             to_local = frame_map(mission, local)
             planned = (planned if to_local is None else to_local(planned))[:, :2]
-            out.append((f"{d.name}/{u}", (t, cp, cv, ca), (log.t_s[sel], est[sel, :2]), t0 + sc.slot_times_s, planned))
+            out.append((f"{d.parent.name if d.name == 'sitl' else d.name}/{u}", (t, cp, cv, ca),
+                        (log.t_s[sel], est[sel, :2]), t0 + sc.slot_times_s, planned, _limits(d / f"flightlog-{u}.BIN", t0)))
     return out
 
 
@@ -90,8 +114,8 @@ def errors(af, data):
     from planner.tracking import track
 
     cost, worst = 0.0, []
-    for name, (t, p, v, a), (tl, flown), slots, planned in data:
-        r = track(af, t, p, v, a)
+    for name, (t, p, v, a), (tl, flown), slots, planned, limits in data:
+        r = track(replace(af, **limits), t, p, v, a)
         model = np.stack([np.interp(tl, t, r["pos"][:, k]) for k in range(2)], axis=1)
         cost += float(np.mean(np.sum((model - flown) ** 2, axis=1)))
         ms = np.stack([np.interp(slots, t, r["pos"][:, k]) for k in range(2)], axis=1)
@@ -110,24 +134,28 @@ def main(argv=None) -> int:
     ap.add_argument("runs", nargs="+", help="output directories of run --autopilot ardupilot")
     ap.add_argument("--out", default=None, help="write the fitted airframe here (JSON)")
     ap.add_argument("--iterations", type=int, default=300)
+    ap.add_argument("--fields", default=",".join(FIELDS), help="comma-separated Airframe fields to fit")
     args = ap.parse_args(argv)
     data = flights(args.runs)
+    fields = tuple(args.fields.split(","))
     base = ARDUCOPTER_SITL
     c0, w0 = errors(base, data)
 
     def cost(x):
-        if np.any(np.asarray(x) <= 0) or x[3] >= 85:
+        try:
+            af = replace(base, **dict(zip(fields, map(float, x))))
+        except ValueError:
             return 1e9
-        return errors(replace(base, **dict(zip(FIELDS, map(float, x)))), data)[0]
-    x0 = [getattr(base, f) for f in FIELDS]
+        return errors(af, data)[0]
+    x0 = [getattr(base, f) for f in fields]
     res = minimize(cost, x0, method="Nelder-Mead", options={"maxiter": args.iterations, "xatol": 1e-4, "fatol": 1e-6})
-    fit = replace(base, **dict(zip(FIELDS, (round(float(x), 4) for x in res.x))))
+    fit = replace(base, **dict(zip(fields, (round(float(x), 4) for x in res.x))))
     c1, w1 = errors(fit, data)
     print(f"{len(data)} flights; mean squared model-vs-SITL distance {c0:.4f} -> {c1:.4f} m^2")
     print(f"{'flight':32s} {'model-SITL before':>18s} {'after':>8s} {'SITL-plan':>10s}  (max over slots, m)")
     for (name, b, flown), (_, a, _) in zip(w0, w1):
         print(f"{name:32s} {b:18.3f} {a:8.3f} {flown:10.3f}")
-    print("fitted: " + ", ".join(f"{f}={getattr(fit, f):g}" for f in FIELDS))
+    print("fitted: " + ", ".join(f"{f}={getattr(fit, f):g}" for f in fields))
     if args.out:
         Path(args.out).write_text(json.dumps(fit.to_dict(), indent=1) + "\n")
     return 0
