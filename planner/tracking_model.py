@@ -138,14 +138,17 @@ def _consts(af: Airframe, h: float, limits: bool = True) -> tuple:
             1.0 - math.exp(-2.0 * math.pi * _ACCZ_HZ * h), bool(limits), af.estimate_lag_s)
 
 
-def _sqrtc(ex, ey, p, lim):
-    """AP_Math sqrt_controller on a 2-vector: p e inside |e| <= lim / p^2, sqrt(2 lim (|e| - lim / 2p^2)) beyond."""
+def _sqrtc(ex, ey, p, lim, inv_dt):
+    """AP_Math sqrt_controller on a 2-vector: p e inside |e| <= lim / p^2, sqrt(2 lim (|e| - lim / 2p^2)) beyond,
+    at most |e| / dt (it never overshoots in one step)."""
     n = math.hypot(ex, ey)
     if n < 1e-12:
         return 0.0, 0.0
     if p > 0 and n <= lim / (p * p):
-        return p * ex, p * ey
-    s = math.sqrt(2.0 * lim * (n - (0.5 * lim / (p * p) if p > 0 else 0.0))) / n
+        s = p
+    else:
+        s = math.sqrt(2.0 * lim * (n - (0.5 * lim / (p * p) if p > 0 else 0.0))) / n
+    s = min(s, inv_dt)
     return s * ex, s * ey
 
 
@@ -160,6 +163,7 @@ def _run(c, x, P, V, A, sub, out):
     (h, pp, kp, ki, kd, imax, ae, ad, Ash, J, KPv, KPa, Acorr, inv_tau, alpha, lean_max, thr_h, lean_a, kq, cm,
      kin, az_a, limits, lag) = c
     hl = 0.5 * lag * lag
+    ih = 1.0 / h
     g = GRAVITY
     sqrt, hypot, atan, acos, cos, sin, tan = math.sqrt, math.hypot, math.atan, math.acos, math.cos, math.sin, math.tan
     for k in range(len(P)):
@@ -192,9 +196,9 @@ def _run(c, x, P, V, A, sub, out):
                     if s > 0 and x[EX] * ux + x[EY] * uy > 0:
                         dvx, dvy = dvx - s * ux, dvy - s * uy
                 ptx, pty, vtx, vty = ptx + dpx, pty + dpy, vtx + dvx, vty + dvy
-                cx, cy = _sqrtc(pcx - ptx, pcy - pty, KPv, 0.5 * Ash)
+                cx, cy = _sqrtc(pcx - ptx, pcy - pty, KPv, 0.5 * Ash, ih)
                 gx, gy = vcx + cx, vcy + cy
-                cx, cy = _sqrtc(gx - vtx, gy - vty, KPa, J)
+                cx, cy = _sqrtc(gx - vtx, gy - vty, KPa, J, ih)
                 n = hypot(cx, cy)
                 if n > Ash:
                     cx, cy = cx * Ash / n, cy * Ash / n
@@ -207,7 +211,7 @@ def _run(c, x, P, V, A, sub, out):
             else:
                 ptx, pty, vtx, vty, atx, aty = pcx, pcy, vcx, vcy, acx, acy
             # 3. position loop, 4. velocity PID
-            cx, cy = _sqrtc(ptx - px, pty - py, pp, Acorr)
+            cx, cy = _sqrtc(ptx - px, pty - py, pp, Acorr, ih)
             efx = x[EX] + ae * (vtx + cx - vx - x[EX])
             efy = x[EY] + ae * (vty + cy - vy - x[EY])
             if x[INIT] < 2.0:
@@ -253,7 +257,7 @@ def _run(c, x, P, V, A, sub, out):
             n = hypot(cxx, cyy)
             th = atan(n / g)
             tdx, tdy = (cxx * th / n, cyy * th / n) if n > 1e-12 else (0.0, 0.0)
-            wdx, wdy = _sqrtc(tdx - x[TX], tdy - x[TY], inv_tau, alpha)
+            wdx, wdy = _sqrtc(tdx - x[TX], tdy - x[TY], inv_tau, alpha, ih)
             ddx, ddy = wdx - x[WX], wdy - x[WY]
             n = hypot(ddx, ddy)
             if n > alpha * h:

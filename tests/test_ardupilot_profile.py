@@ -200,7 +200,7 @@ def test_compensation_makes_the_model_fly_the_plan_and_is_deterministic(case1_fl
     _, _, acc = c1.sample(t)
     assert np.max(np.linalg.norm(np.gradient(acc[:, :2], t, axis=0), axis=1)) < 40.0
     p, v, a = c1.sample(t)
-    fl = track(ARDUCOPTER_SITL.with_controller(lean_max_deg=88.0), t, p[:, :2], v[:, :2], a[:, :2])
+    fl = track(ARDUCOPTER_SITL, t, p[:, :2], v[:, :2], a[:, :2], limits=False)  # compensate learns without the lean limit
     inside = (t >= 0) & (t <= case1_flyable_plan.scenario.t_s)
     assert np.max(np.linalg.norm(fl["pos"][inside] - ref.sample(t[inside])[0][:, :2], axis=1)) < 0.05
 
