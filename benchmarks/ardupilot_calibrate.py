@@ -27,9 +27,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-#: what is fitted: the airframe's physics and the estimate's lag (the controller's gains, filters and limits are the
+#: what is fitted: the airframe's physics, the estimate's lag and the effective velocity-loop gains (filters and limits are the
 #: vehicle's own, read from its log; the structure is ArduCopter's, planner/tracking_model.py)
-FIELDS = ("drag_per_m", "momentum_drag_per_s", "thrust_lag_s", "estimate_lag_s", "inflow_per_m")
+FIELDS = ("drag_per_m", "momentum_drag_per_s", "thrust_lag_s", "estimate_lag_s", "pos_p", "vel_p", "vel_i", "vel_d")
 
 
 def _setpoints(tlog: Path, sysid: int):
