@@ -33,7 +33,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .model import box_distances_m, cos_theta_box
+from .bound_rate import delta_range as _delta_range
+from .bound_rate import fejer_min as _fejer_min
+from .model import box_distances_m
 from .optim.fast_beams import (_QUARTERS, BOUND_SLACK, _rate, alice_side, combine, jack_side, keep_and_split,
                                sc_upper_bound, scs_upper_bound)
 
@@ -156,37 +158,6 @@ def _distinct_slot_bounds(sc, alice_m, jack_m, targets, eve) -> np.ndarray:
 
 
 # --- the mission bound --------------------------------------------------------------------------
-def _fejer_min(lo, hi, antennas: int, spacing: float):
-    """min over Delta in [lo, hi] of |sum_i exp(j 2 pi s i Delta)|^2 / M^2 (the alignment c2)."""
-    M, s = antennas, spacing
-    if M == 1:
-        return np.ones_like(lo)
-
-    def fejer(d):
-        x = np.pi * s * d
-        num, den = np.sin(M * x) ** 2, np.sin(x) ** 2
-        return np.where(den > 1e-300, num / np.maximum(den, 1e-300) / M**2, 1.0)
-
-    k_lo, k_hi = np.ceil(lo * s * M - 1e-12), np.floor(hi * s * M + 1e-12)
-    has = k_lo <= k_hi
-    # a zero k / (s M) with k not a multiple of M lies in the interval: two integers, or one non-multiple
-    zero = has & ((k_hi - k_lo >= 1) | (np.mod(k_lo, M) != 0))
-    return np.where(zero, 0.0, np.minimum(fejer(lo), fejer(hi)))
-
-
-def _delta_range(sc, lo, hi, h, axis, db_lo, db_hi, de_lo, de_hi, eve):
-    """(lo, hi) of cos(theta_e) - cos(theta_b) over UAV boxes [lo, hi] (.., 2) at altitude h: from the
-    distance intervals, cos = H / d (9); with an oriented array (``radio.array_model: ula3d``) each cos
-    over the box of offsets node - u by :func:`planner.model.cos_theta_box` (rigorous, first order in
-    the box size, so the branch and bound's splitting tightens it)."""
-    if axis is None:
-        return h / de_hi - h / db_lo, h / de_lo - h / db_hi
-    bob = np.asarray(sc.bob_m, float)
-    cb_lo, cb_hi = cos_theta_box(bob - hi, bob - lo, h, axis)
-    ce_lo, ce_hi = cos_theta_box(eve - hi, eve - lo, h, axis)
-    return ce_lo - cb_hi, ce_hi - cb_lo
-
-
 def _alice_box_bound(sc, lo, hi, pairs, eve, p_grid: int = 0):
     """Bound of the rate over Alice boxes (n, B, 2) and Jack's (x_b, x_e) pairs (n, P, 2) (every
     Jack design is dominated by a pair: more noise at Bob, less at Eve), Eve at ``eve`` (n, 1, 2);
