@@ -43,8 +43,8 @@ from .bound_slot import Leaves, lens_cells
 
 __all__ = ["coupled_bound", "CoupledBound", "reach_radii", "GRID", "LEAF_BUDGET", "MAX_DP_SLOTS"]
 
-GRID = 6  # starting cells per lens side
-LEAF_BUDGET = 400_000  # leaves bounded before the search stops (deterministic budget)
+GRID = 5  # starting cells per lens side
+LEAF_BUDGET = 300_000  # leaves bounded before the search stops (deterministic budget)
 SPLIT_PER_SLOT = 48  # leaves split per slot and round
 MAX_DP_SLOTS = 120  # longer missions: groups of slots, no box graph
 GROUPS = 120
@@ -219,10 +219,11 @@ def coupled_bound(sc, incumbent_bps_hz=None, target_gap=None, leaf_budget: int =
     cells_j = [lens_cells(d, grid if n < N else 1) for d, n in zip(discs_j, last)]
     Ns = sc.n_sensing
     leaves = Leaves(sc, cells_a, cells_j, discs_a, discs_j, kinds=(0, 1) if Ns else (0,))
+    caps = _decoupled_caps(sc, first, last)
     graph = None if grouped else _Graph(sc, cells_a, cells_j)
     out = CoupledBound(math.inf, grouped=grouped)
     while True:
-        value, through, nodes, lam = _evaluate(leaves, graph, size, Ns)
+        value, through, nodes, lam = _evaluate(leaves, graph, size, Ns, caps)
         value = value / N * (1 + SLACK)
         out.rounds += 1
         out.value_bps_hz = min(out.value_bps_hz, value)
@@ -255,22 +256,41 @@ def _finite(x, f):
     return f(x) if x.size else 0.0
 
 
-def _evaluate(leaves: Leaves, graph, size, Ns: int):
+def _decoupled_caps(sc, first, last):
+    """(SC, SCS) per slot group: the slot-decoupled bounds of :mod:`planner.certificate` (each a valid
+    bound of every slot of the group on its own), which cap the leaves' values."""
+    from .certificate import _mission_slot_bounds, _per_slot
+
+    sc_b, scs_b = _mission_slot_bounds(sc, np.broadcast_to(np.asarray(sc.eve_m, float), (len(_cert_groups(sc)), 2)))
+    sc_b, scs_b = _per_slot(sc_b, sc.n_slots), _per_slot(scs_b, sc.n_slots)
+    # a group's cap: the largest over its slots (every slot of the group is bounded by it)
+    return (np.array([sc_b[a - 1:b].max() for a, b in zip(first, last)]),
+            np.array([np.maximum(scs_b, sc_b)[a - 1:b].max() for a, b in zip(first, last)]))
+
+
+def _cert_groups(sc):
+    from .certificate import _slot_groups
+
+    return _slot_groups(sc.n_slots)
+
+
+def _evaluate(leaves: Leaves, graph, size, Ns: int, caps):
     """(bound of the sum of the slot rates, through-values per cell pair, node values per cell pair,
     lambda); groups: (bound, None, None, 0)."""
     S = leaves.S
+    cap0, cap1 = caps
     if graph is None:  # groups: each slot of a group at the group's largest leaf
-        sc_v = leaves.slot_max(0)
+        sc_v = np.minimum(leaves.slot_max(0), cap0)
         if not Ns:
             return float(np.sum(size * sc_v)), None, None, 0.0
-        gain = np.maximum(leaves.slot_max(1) - sc_v, 0.0)
+        gain = np.maximum(np.minimum(leaves.slot_max(1), cap1) - sc_v, 0.0)
         per_slot = np.repeat(gain, size.astype(int))
         return float(np.sum(size * sc_v) + np.sum(np.sort(per_slot)[::-1][:Ns])), None, None, 0.0
-    v0 = [leaves.cell_values(s, 0) for s in range(S)]
+    v0 = [np.minimum(leaves.cell_values(s, 0), cap0[s]) for s in range(S)]
     if not Ns:
         val, through = graph.solve(v0, through=True)
         return val, through, v0, 0.0
-    v1 = [leaves.cell_values(s, 1) for s in range(S)]
+    v1 = [np.minimum(leaves.cell_values(s, 1), cap1[s]) for s in range(S)]
 
     def nodes(lam):
         return [np.maximum(a, b - lam) for a, b in zip(v0, v1)]

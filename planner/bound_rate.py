@@ -45,7 +45,7 @@ __all__ = ["leaf_bounds", "fejer_min", "delta_range"]
 
 # e-intervals per pair (:func:`_pairs`)
 E_NAT, E_TOP, E_SPLIT = 32, 2, 8  # e-intervals: E_NAT log-spaced, the E_TOP highest split in E_SPLIT
-P_CELLS, PSI_CELLS = 12, 8  # sensing slots: Alice's AN fraction (log-spaced from _P_FLOOR) x her AN angle
+P_CELLS, PSI_CELLS = 8, 6  # sensing slots: Alice's AN fraction (log-spaced from _P_FLOOR) x her AN angle
 TM_ROUNDS, TM_PER_ROUND = 6, 4  # Taylor models per leaf: up to TM_ROUNDS x TM_PER_ROUND cells
 _P_FLOOR = 1e-4
 _E_FLOOR = 1e-3  # the first interval is [0, _E_FLOOR] (Jack's AN at Eve below 1e-3 of the noise)

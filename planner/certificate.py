@@ -19,6 +19,12 @@ Two bounds come with every plan (docs/plan-format.md, "certificate"):
   and Eve channels bounded over boxes of her lens (branch and bound).  In the N_s = K delta_ns sensing slots Alice may spend part p of P_a as AN
   (bounded over intervals of p); the bound adds the N_s largest sensing-slot gains.
 
+With ``solver.certify_gap`` or ``solver.certify_time_s`` set, the mission bound is also computed by
+branch and bound over both UAVs' trajectories (:mod:`planner.bound_mission`: Taylor-model bounds of the
+rate over boxes of both positions, linked across slots by V_max, the dynamics limits' reach and the
+count of sensing slots), and the smaller of the two is reported.  ``certified_gap`` is
+(mission bound - ASR) / ASR; ``mission_bound`` records how the bound was obtained.
+
 With several or uncertain Eves (``Scenario.robust_eve``) both bound the worst case over the
 region: the rate against a region is at most the rate against any of its points, so each slot
 (group) is bounded at the paper's Eve and at the sample Eves a coarse bound ranks lowest, and
@@ -39,7 +45,7 @@ from .model import box_distances_m
 from .optim.fast_beams import (_QUARTERS, BOUND_SLACK, _rate, alice_side, combine, jack_side, keep_and_split,
                                sc_upper_bound, scs_upper_bound)
 
-__all__ = ["slot_upper_bounds", "mission_upper_bound", "certificate", "METHOD"]
+__all__ = ["slot_upper_bounds", "mission_upper_bound", "coupled_mission_bound", "certificate", "METHOD"]
 
 METHOD = ("per slot at the plan's positions: interval bound over Jack's full-power Pareto family (SC slots), "
           "branch and bound over the joint AN frontier and Alice's AN fraction (SCS slots, sensing constraint "
@@ -339,6 +345,46 @@ def mission_upper_bound(sc) -> float:
     return _MISSION_CACHE[key]
 
 
+_COUPLED_CACHE: dict[str, object] = {}  # scenario text -> planner.bound_mission.CoupledBound
+
+
+def coupled_mission_bound(sc, incumbent_bps_hz=None, log=None):
+    """The coupled mission bound of a scenario that asks for it (``Scenario.certify``), computed once:
+    refinement stops at ``solver.certify_gap`` against ``incumbent_bps_hz`` (the best plan's ASR; the
+    first caller's), the leaf budget or ``solver.certify_time_s``."""
+    key = _scenario_key(sc)
+    if key not in _COUPLED_CACHE:
+        from .bound_mission import coupled_bound
+        from .optim.solve import single_threaded_blas
+
+        if len(_COUPLED_CACHE) >= 16:
+            _COUPLED_CACHE.pop(next(iter(_COUPLED_CACHE)))
+        with single_threaded_blas():
+            _COUPLED_CACHE[key] = coupled_bound(sc, incumbent_bps_hz, sc.certify_gap, time_budget_s=sc.certify_time_s,
+                                                log=log)
+    return _COUPLED_CACHE[key]
+
+
+def _mission_record(sc, asr: float, decoupled: float) -> tuple[float, dict]:
+    """(mission bound, the certificate's ``mission_bound`` record)."""
+    rec = {"decoupled_bps_hz": decoupled, "coupled_bps_hz": None, "method": "slot-decoupled"}
+    if not sc.certify:
+        return decoupled, rec
+    from .bound_mission import LEAF_BUDGET
+
+    cb = coupled_mission_bound(sc, asr)
+    rec.update({"coupled_bps_hz": cb.value_bps_hz,
+                "method": "coupled: box graph over both UAVs' slot boxes (V_max, dynamics reach, sensing-slot "
+                          "count as a Lagrange multiplier), Taylor-model bounds of the rate over leaves",
+                "rounds": cb.rounds, "leaves_bounded": int(cb.history[-1][0]), "stopped": cb.stopped,
+                "target_gap": sc.certify_gap, "leaf_budget": LEAF_BUDGET, "grouped": cb.grouped,
+                "history": [[int(n), float(v)] for n, v in cb.history]})
+    if sc.certify_time_s is not None:
+        rec.update({"time_budget_s": sc.certify_time_s, "time_s": cb.time_s,
+                    "reproducible": False})  # a wall-clock budget: the bound depends on the machine
+    return min(decoupled, cb.value_bps_hz), rec
+
+
 def certificate(plan) -> dict:
     """The certificate section of a plan file: both bounds and the plan's gaps to them."""
     from .optim.solve import single_threaded_blas
@@ -351,10 +397,12 @@ def _certificate(plan) -> dict:
     targets = np.asarray(plan.targets)
     ub = slot_upper_bounds(plan.scenario, plan.alice_slots_m, plan.jack_slots_m, targets)
     asr = plan.asr_bps_hz
-    mission = mission_upper_bound(plan.scenario)
+    mission, record = _mission_record(plan.scenario, asr, mission_upper_bound(plan.scenario))
     mean_ub = float(np.mean(ub))
     return {"upper_bound_bps_hz": mean_ub, "gap_bps_hz": mean_ub - asr,
             "mission_upper_bound_bps_hz": mission, "mission_gap_bps_hz": mission - asr,
             "slot_upper_bound_bps_hz": ub.tolist(),
             "method": METHOD + (REGION_METHOD if plan.scenario.robust_eve else ""),
-            "relative_slack": BOUND_SLACK}
+            "relative_slack": BOUND_SLACK,
+            "certified_gap": (mission - asr) / asr if asr > 0 else None,
+            "mission_bound": record}

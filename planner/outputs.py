@@ -81,12 +81,24 @@ def run_schemes(scenario, names, log=None, while_waiting=None) -> list[Plan]:
             plans.append(plan)
             slots.append(entry)
     certificate.seed(slots, missions)
+    if scenario.certify and plans:  # the coupled mission bound, against the best plan of the run
+        import time as _time
+
+        best = max(p.asr_bps_hz for p in plans)
+        t0 = _time.perf_counter()
+        cb = certificate.coupled_mission_bound(scenario, best, log=log)
+        if log:
+            log(f"[certify] mission bound {cb.value_bps_hz:.4f} bps/Hz, certified gap "
+                f"{100 * (min(cb.value_bps_hz, certificate.mission_upper_bound(scenario)) - best) / best:.2f} % "
+                f"against {best:.4f} ({cb.rounds} rounds, {cb.leaves} leaves, stopped: {cb.stopped}; "
+                f"{_time.perf_counter() - t0:.1f} s)")
     return plans
 
 
 def format_summary(plans) -> str:
     """The summary table printed by `plan` (and reused by `run`)."""
-    head = (f"{'scheme':<12} {'ASR [bps/Hz]':>13} {'bound here':>11} {'gap':>7} {'bound any':>10} {'max speed [m/s]':>16} "
+    head = (f"{'scheme':<12} {'ASR [bps/Hz]':>13} {'bound here':>11} {'gap':>7} {'bound any':>10} {'gap any':>8} "
+            f"{'max speed [m/s]':>16} "
             f"{'max accel [m/s^2]':>18} {'max jerk [m/s^3]':>17} {'min 3-D sep [m]':>16} {'min sensing margin [dB]':>24}")
     rows = [head, "-" * len(head)]
     for p in plans:
@@ -96,11 +108,13 @@ def format_summary(plans) -> str:
         jerk = "-" if s["max_jerk_mps3"] is None else f"{s['max_jerk_mps3']:.2f}"
         acc = f"{s['max_accel_mps2']:.2f}" + ("" if p.scenario.has_dynamics_limits else "*")
         c = p.certificate
+        cg = "-" if c["certified_gap"] is None else f"{100 * c['certified_gap']:.2f}%"
         rows.append(f"{p.scheme:<12} {s['asr_bps_hz']:>13.4f} {c['upper_bound_bps_hz']:>11.4f} {c['gap_bps_hz']:>7.4f} "
-                    f"{c['mission_upper_bound_bps_hz']:>10.4f} {s['max_speed_mps']:>16.2f} {acc:>18} {jerk:>17} "
+                    f"{c['mission_upper_bound_bps_hz']:>10.4f} {cg:>8} {s['max_speed_mps']:>16.2f} {acc:>18} {jerk:>17} "
                     f"{sep:>16} {mar:>24}")
     rows.append("bound here: no beams beat it at the plan's positions (gap: bound here - ASR); bound any: no "
-                "feasible design of the mission beats it (docs/plan-format.md, certificate)")
+                "feasible design of the mission beats it, gap any: (bound any - ASR) / ASR, the certified gap "
+                "(docs/plan-format.md, certificate; solver.certify_gap for the coupled bound)")
     from .safety import unsafe_note
 
     for p in plans:
@@ -401,7 +415,7 @@ def write_outputs(plans, out_dir: str | Path) -> list[Path]:
             w = csv.writer(f)
             w.writerow(["scheme", "asr_bps_hz", "upper_bound_bps_hz", "mission_upper_bound_bps_hz", "max_speed_mps",
                         "max_accel_mps2", "max_jerk_mps3", "min_separation_m", "min_sensing_margin_db", "sensing_slots",
-                        "safety"])
+                        "safety", "certified_gap"])
             for p in plans:
                 s, c = p.summary(), p.certificate
                 w.writerow([s["scheme"], f"{s['asr_bps_hz']:.6f}", f"{c['upper_bound_bps_hz']:.6f}",
@@ -409,7 +423,8 @@ def write_outputs(plans, out_dir: str | Path) -> list[Path]:
                             "" if s["max_jerk_mps3"] is None else f"{s['max_jerk_mps3']:.4f}",
                             "" if s["min_separation_m"] is None else f"{s['min_separation_m']:.4f}",
                             "" if s["min_sensing_margin_db"] is None else f"{s['min_sensing_margin_db']:.4f}",
-                            s["sensing_slots"], unsafe_note(p) or "ok"])
+                            s["sensing_slots"], unsafe_note(p) or "ok",
+                            "" if c["certified_gap"] is None else f"{c['certified_gap']:.6f}"])
 
     with FileSet(out, names) as fs:
         def files(_):

@@ -88,6 +88,8 @@ class Scenario:
     trust_radius_m: float
     trust_shrink: float
     beam_warm_start: str
+    certify_gap: float | None  # None: the slot-decoupled mission bound only
+    certify_time_s: float | None
     origin_lat_deg: float
     origin_lon_deg: float
     origin_alt_m: float
@@ -146,6 +148,11 @@ class Scenario:
     def robust_eve(self) -> bool:
         """True when the secrecy rate is a worst case: several Eves or an uncertainty disk (beyond the paper)."""
         return self.eves_m is not None and len(self.eves_m) > 0 or bool(np.any(self.eve_radii_m > 0))
+
+    @property
+    def certify(self) -> bool:
+        """The coupled mission bound is asked for (``solver.certify_gap`` or ``solver.certify_time_s``)."""
+        return self.certify_gap is not None or self.certify_time_s is not None
 
     @property
     def has_dynamics_limits(self) -> bool:

@@ -223,6 +223,14 @@ FIELDS: tuple[Field, ...] = (
           "fhf_bf, whose paths are not optimised; `always` also before every BCD beam block; `never` "
           "(P6 always starts from the incoming beams, full-power MRT at the first BCD iteration).",
           default="fixed_paths", choices=("fixed_paths", "always", "never")),
+    _f("certify_gap", "solver", "Target of the coupled mission bound (beyond the paper; planner.bound_mission): "
+       "refine until (bound - best plan) / best plan is at most this, or the leaf budget (300,000 leaves) ends. "
+       "Absent: the slot-decoupled mission bound only (cheap; docs/plan-format.md, 'Certificate').",
+       Spelling("certify_gap", "", 0.0, 1.0, lo_open=True), optional=True),
+    _f("certify_time_s", "solver", "Wall-clock budget of the coupled mission bound, checked at the end of each "
+       "refinement round (beyond the paper). Set alone, it runs the coupled bound without a target. The plan "
+       "file then records the time it took and that the bound depends on the machine.",
+       Spelling("certify_time_s", "s", 0.0, 86400.0, lo_open=True), optional=True),
     # --- origin --------------------------------------------------------------------
     _f("origin_lat_deg", "origin", "Latitude of the local ENU origin (WGS-84). " + _IN_FILE,
        Spelling("lat_deg", "deg", -90.0, 90.0), default=36.6, required_in_file=True),
