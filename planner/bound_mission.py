@@ -201,7 +201,7 @@ def _golden_min(f, lo: float, hi: float, iters: int = 24):
 
 
 # --- the bound --------------------------------------------------------------------------------------
-def coupled_bound(sc, incumbent_bps_hz=None, target_gap=None, leaf_budget: int = LEAF_BUDGET,
+def coupled_bound(sc, incumbent_bps_hz=None, target_gap=None, leaf_budget: int | None = None,
                   time_budget_s=None, log=None) -> CoupledBound:
     """Upper bound of the ASR of every feasible design of ``sc`` (module docstring), at the paper's Eve.
 
@@ -209,6 +209,7 @@ def coupled_bound(sc, incumbent_bps_hz=None, target_gap=None, leaf_budget: int =
     ``target_gap``, when ``leaf_budget`` leaves have been bounded, or (if set) after ``time_budget_s``
     seconds at the end of a round -- whichever comes first.  ``log(line)`` gets one line per round."""
     t0 = time.perf_counter()
+    leaf_budget = LEAF_BUDGET if leaf_budget is None else leaf_budget
     N = sc.n_slots
     first, last = _groups(N)
     grouped = N > MAX_DP_SLOTS

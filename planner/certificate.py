@@ -370,14 +370,14 @@ def _mission_record(sc, asr: float, decoupled: float) -> tuple[float, dict]:
     rec = {"decoupled_bps_hz": decoupled, "coupled_bps_hz": None, "method": "slot-decoupled"}
     if not sc.certify:
         return decoupled, rec
-    from .bound_mission import LEAF_BUDGET
+    from . import bound_mission
 
     cb = coupled_mission_bound(sc, asr)
     rec.update({"coupled_bps_hz": cb.value_bps_hz,
                 "method": "coupled: box graph over both UAVs' slot boxes (V_max, dynamics reach, sensing-slot "
                           "count as a Lagrange multiplier), Taylor-model bounds of the rate over leaves",
                 "rounds": cb.rounds, "leaves_bounded": int(cb.history[-1][0]), "stopped": cb.stopped,
-                "target_gap": sc.certify_gap, "leaf_budget": LEAF_BUDGET, "grouped": cb.grouped,
+                "target_gap": sc.certify_gap, "leaf_budget": bound_mission.LEAF_BUDGET, "grouped": cb.grouped,
                 "history": [[int(n), float(v)] for n, v in cb.history]})
     if sc.certify_time_s is not None:
         rec.update({"time_budget_s": sc.certify_time_s, "time_s": cb.time_s,
