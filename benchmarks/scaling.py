@@ -9,7 +9,9 @@ cvxpy compilation included, as `a2g-isac plan` pays them) under a wall-clock tim
 the process reports the planning time measured inside it, its peak resident memory, the
 ASR and the certificate's bound at the plan's positions.  Prints one table per scheme
 and, for fast, the ratio of its time at the largest N to its time at the smallest
-(issue target: <= 10 at N = 160 against N = 20).  docs/performance.md records the output.
+(issue target: <= 10 at N = 160 against N = 20); cells add the certificate's time (both bounds).
+``--long``: fast at N = 1,000, 3,600 and 7,200 (issue "Certified near-global optimality": fast plus
+both certificates within 60 s and 2 GB at N = 7,200).  docs/performance.md records the output.
 """
 
 from __future__ import annotations
@@ -36,8 +38,10 @@ def _one(scheme: str, n: int, m: int) -> dict:
     t0 = time.perf_counter()
     plan = get_scheme(scheme).plan(sc)
     planning = time.perf_counter() - t0
-    cert = plan.certificate
-    return {"scheme": scheme, "n": n, "m": m, "time_s": planning, "asr": plan.asr_bps_hz,
+    t1 = time.perf_counter()
+    cert = plan.certificate  # both bounds (the slot bound at the plan's positions and the mission bound)
+    certifying = time.perf_counter() - t1
+    return {"scheme": scheme, "n": n, "m": m, "time_s": planning, "certificate_s": certifying, "asr": plan.asr_bps_hz,
             "bound": cert["upper_bound_bps_hz"], "mission_bound": cert["mission_upper_bound_bps_hz"],
             "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
             "violations": plan.violations()}
@@ -62,7 +66,8 @@ def _cell(r: dict) -> str:
         return f"> {r['timeout']:.0f} s"
     if "error" in r:
         return "error"
-    return f"{r['time_s']:.2f} s, {r['peak_rss_mb']:.0f} MB, {r['asr']:.4f} (<= {r['bound']:.4f})"
+    return (f"{r['time_s']:.2f} s + {r['certificate_s']:.2f} s, {r['peak_rss_mb']:.0f} MB, {r['asr']:.4f} "
+            f"(<= {r['bound']:.4f}, any <= {r['mission_bound']:.4f})")
 
 
 def main() -> None:
@@ -72,8 +77,13 @@ def main() -> None:
     ap.add_argument("--schemes", nargs="+", default=["fast", "proposed"])
     ap.add_argument("--timeout", type=float, default=600.0, help="per point, seconds (default 600)")
     ap.add_argument("--markdown", action="store_true")
+    ap.add_argument("--long", action="store_true",
+                    help="long missions: fast alone, M = 4, N = 1000, 3600, 7200 (an hour of 0.5 s slots); issue target "
+                         "fast + both certificates <= 60 s and <= 2 GB at N = 7200")
     ap.add_argument("--one", nargs=3, help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.long:
+        args.n, args.m, args.schemes = [1000, 3600, 7200], [4], ["fast"]
     if args.one:
         scheme, n, m = args.one[0], int(args.one[1]), int(args.one[2])
         print(json.dumps(_one(scheme, n, m)))
@@ -107,6 +117,12 @@ def main() -> None:
                     ratio = hi["time_s"] / lo["time_s"]
                     print(f"  M={m}: time at N={args.n[-1]} / time at N={args.n[0]} = {ratio:.1f} "
                           f"({'within' if ratio <= 10 else 'ABOVE'} the target of 10)")
+            if args.long:
+                r = results.get((scheme, 7200, 4), {})
+                if "time_s" in r:
+                    tot = r["time_s"] + r["certificate_s"]
+                    print(f"  N=7200: fast + both certificates {tot:.1f} s ({'met' if tot <= 60 else 'NOT met'}: <= 60 s), "
+                          f"peak RSS {r['peak_rss_mb']:.0f} MB ({'met' if r['peak_rss_mb'] <= 2048 else 'NOT met'}: <= 2 GB)")
 
 
 if __name__ == "__main__":

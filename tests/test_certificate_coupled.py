@@ -1,6 +1,7 @@
 """The coupled mission bound (planner.bound_mission): rigorous, never below a design, deterministic, reported."""
 
 import json
+from pathlib import Path
 import math
 
 import numpy as np
@@ -158,3 +159,15 @@ def test_keys_absent_keep_the_slot_decoupled_bound(small):
     assert c["mission_bound"] == {"decoupled_bps_hz": mission_upper_bound(small), "coupled_bps_hz": None,
                                   "method": "slot-decoupled"}
     assert c["mission_upper_bound_bps_hz"] == mission_upper_bound(small)
+
+
+@pytest.mark.parametrize("name", ["case1", "case2", "case1-flyable", "case2-flyable"])
+def test_the_coupled_bound_after_one_round_is_above_fast_on_the_shipped_missions(name, monkeypatch):
+    """One round on a 2 x 2 grid (a second or two): already rigorous, so never below the best known plan."""
+    from planner.scenario import load_scenario
+
+    monkeypatch.setattr(bm, "GRID", 2)
+    sc = load_scenario(Path(__file__).resolve().parents[1] / "missions" / f"{name}.yaml")
+    cb = bm.coupled_bound(sc, leaf_budget=1)
+    assert cb.rounds == 1 and cb.stopped == "budget"
+    assert get_scheme("fast").plan(sc).asr_bps_hz <= cb.value_bps_hz
