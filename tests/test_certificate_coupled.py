@@ -1,8 +1,8 @@
 """The coupled mission bound (planner.bound_mission): rigorous, never below a design, deterministic, reported."""
 
 import json
-from pathlib import Path
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
