@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
 
-__all__ = ["ParamDef", "PARAMS", "ParamServer", "render_markdown"]
+__all__ = ["ParamDef", "PARAMS", "ParamServer", "param_name", "render_markdown"]
 
 log = logging.getLogger(__name__)
 
@@ -48,8 +48,10 @@ class ParamDef:
 
 
 PARAMS: tuple[ParamDef, ...] = (
-    ParamDef("SIM_DYNAMICS", 0, 0, 1, "", "flight model: 0 = ideal point mass (sim.kinematics, the paper's model), "
-             "1 = multirotor (sim.multirotor: jerk-limited navigator, cascaded position controller)", INT32),
+    ParamDef("SIM_DYNAMICS", 0, 0, 2, "", "flight model: 0 = ideal point mass (sim.kinematics, the paper's model), "
+             "1 = multirotor (sim.multirotor: jerk-limited navigator, cascaded position controller), 2 = the "
+             "ArduPilot profile: offboard/GUIDED flight through ArduCopter's position controller and airframe as "
+             "planner.tracking.ARDUCOPTER_SITL models them (calibrated on ArduCopter SITL), else as 1", INT32),
     ParamDef("MPC_XY_VEL_MAX", 20.0, 0.5, 100.0, "m/s", "speed limit: commanded speeds are clamped to it; offboard "
              "velocity demand limit (PX4 default 12)"),
     ParamDef("MPC_XY_CRUISE", 5.0, 0.5, 100.0, "m/s", "ground speed before any DO_CHANGE_SPEED, and after speed -2"),
@@ -169,10 +171,10 @@ class ParamServer:
                 if msg.param_index < len(self._order):
                     return [self._value_msg(self._order[msg.param_index])]
                 return []
-            name = _name(msg.param_id)
+            name = param_name(msg.param_id)
             return [self._value_msg(name)] if name in self._defs else []
         if t == "PARAM_SET":
-            name = _name(msg.param_id)
+            name = param_name(msg.param_id)
             d = self._defs.get(name)
             if d is None:
                 log.info("PARAM_SET of unknown parameter %r ignored", name)
@@ -186,7 +188,8 @@ class ParamServer:
         return []
 
 
-def _name(pid) -> str:
+def param_name(pid) -> str:
+    """A PARAM_* message's param_id as text (bytes or str, NUL-padded)."""
     if isinstance(pid, bytes):
         pid = pid.decode("ascii", "replace")
     return str(pid).split("\x00", 1)[0].strip()

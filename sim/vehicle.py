@@ -34,15 +34,17 @@ the PX4 stream rule and the loss failsafes are in :mod:`sim.vehicle_offboard`.
 time since boot, ns) and ts1 echoed, so a ground station aligns its reference time with the
 clock that ``time_boot_ms`` and the flight use.
 
-**Onboard log** (:mod:`sim.flightlog`, served by
-:class:`mavlink_bridge.log_server.LogServer` on LOG_REQUEST_LIST/DATA/END, wall-clock
-pacing like the other servers): log 1 from boot, then a new log at every arming (PX4's
-SDLOG_MODE "from arming", ArduPilot's per-arm logs; the last :data:`LOGS_KEPT` are
-offered, the newest has the highest id), each with the *true* state at every
+**Onboard log** (:mod:`sim.flightlog`: a DataFlash ``.BIN`` log, the format ArduPilot
+writes, served by :class:`mavlink_bridge.log_server.LogServer` on LOG_REQUEST_LIST/DATA/END,
+wall-clock pacing like the other servers): log 1 from boot, then a new log at every arming
+(PX4's SDLOG_MODE "from arming", ArduPilot's per-arm logs; the last :data:`LOGS_KEPT` are
+offered, the newest has the highest id), each with the state at every
 :data:`LOG_PERIOD_S` grid point of simulated time (the flight is stepped exactly to each
-grid point): position, velocity, mode code (:data:`sim.modes.LOG_MODE_CODES`; 3 =
-failsafe hold, 4 = geofence hold), current mission seq, beam-table slot in use and the
-armed, crashed and outside-the-geofence flags.  The
+grid point): true position and velocity (SIM2), the estimate (POS; today the truth),
+the behaviour code (:data:`sim.modes.LOG_MODE_CODES`; 3 = failsafe hold, 4 = geofence
+hold), current mission seq, beam-table slot in use and the crashed and
+outside-the-geofence flags (A2GV), MODE and ARM where they change, the parameters at the
+start and PARM where one is set (docs/flight-log.md).  The
 slot in use is n (1..N, the table's slot numbers) while the time since the *slot clock
 start* lies in ((n-1) dt, n dt] (dt = the table's slot length; so at t0 + n dt it is n, the
 instant the verifier samples slot n), -1 outside or without a table.  The slot clock
@@ -73,12 +75,15 @@ import numpy as np
 from . import multirotor as mr
 from .kinematics import FlightState, Limits, Route, fast_replace, step
 from .local_frame import LocalFrame
-from .modes import CONVENTIONS, HOLD, LOG_FAILSAFE_HOLD, LOG_FENCE_HOLD, LOG_MODE_CODES, MISSION, OFFBOARD
-from .params import ParamServer
+from .modes import (CONVENTIONS, HOLD, LOG_FAILSAFE_HOLD, LOG_FENCE_HOLD, LOG_MODE_CODES, MISSION, OFFBOARD,
+                    dataflash_mode)
+from .params import ParamServer, param_name
 from .vehicle_commands import ARM_FORCE_MAGIC, CommandsMixin
 from .vehicle_messages import STREAMABLE, MessagesMixin, TelemetryBudget, _Stream, clamp_interval
 from .vehicle_offboard import OFFBOARD_STREAM_MAX_GAP_S, OFFBOARD_STREAM_MIN_S, OffboardMixin
 from .vehicle_safety import SafetyMixin
+
+PAYLOAD_COMPID = 191  # MAV_COMP_ID_ONBOARD_COMPUTER (mavlink_bridge.uploader.PAYLOAD_COMPID)
 
 __all__ = ["VehicleConfig", "Vehicle", "STREAMABLE", "ARM_FORCE_MAGIC", "OFFBOARD_STREAM_MIN_S",
            "OFFBOARD_STREAM_MAX_GAP_S", "LOG_PERIOD_S", "LOG_ID", "LOGS_KEPT", "MAX_SIM_EVENTS_PER_CALL"]
@@ -162,11 +167,21 @@ class Vehicle(OffboardMixin, CommandsMixin, SafetyMixin, MessagesMixin):
         self.reached: list[tuple[int, float]] = []  # (seq, simulated time) of every waypoint reached
         # the bridge's vehicle-side bundle (missions, beam tables, onboard logs); tests may inject machines
         self.protocols = VehicleProtocols(config.sysid, config.compid, home_at_seq0=config.home_at_seq0,
-                                          log_provider=self.logs)
+                                          log_provider=self.logs, table_compid=PAYLOAD_COMPID)
         self.protocols.mission.set_home(self.origin.lat_e7, self.origin.lon_e7, self.origin.alt_m)
         self.mission_server = self.protocols.mission if mission_server is None else mission_server
-        self.table_server = self.protocols.table if table_server is None else table_server
-        if hasattr(self.table_server, "pair_with"):  # a mission and its beam table become current together
+        # the payload component (191: the beam table, its slot schedule, its beam log) is the bridge's PayloadCore on
+        # this vehicle's own clock: this process plays both components, the GCS addresses them apart
+        from mavlink_bridge.payload import PayloadCore
+
+        self._clock_pair = (wall_now, sim_now)
+        self.payload = PayloadCore(config.sysid, PAYLOAD_COMPID, autopilot_clock=self._sim_at, clock_rate=config.speedup,
+                                   streams={}, heartbeat_to_autopilot=False,
+                                   label=f"a2g-isac emulated payload sysid {config.sysid}")
+        if table_server is not None:  # tests inject machines
+            self.payload.tables = table_server
+        self.table_server = self.payload.tables
+        if hasattr(self.table_server, "pair_with"):  # in one process, a mission and its table become current together
             self.table_server.pair_with(self.mission_server)
         self.current_seq = 0
         self.tables: tuple = ()
@@ -182,7 +197,7 @@ class Vehicle(OffboardMixin, CommandsMixin, SafetyMixin, MessagesMixin):
         self._failsafe_hold = False
         self._slot_t0: float | None = None  # beam-slot clock start (module docstring)
         # onboard log
-        self.flightlog = _default_recorder(config)
+        self.flightlog = self._new_recorder()
         self.log_id = LOG_ID
         self._old_logs: list[tuple[int, bytes]] = []  # finished logs (id, bytes), oldest first
         self.log_server = self.protocols.log
@@ -228,8 +243,8 @@ class Vehicle(OffboardMixin, CommandsMixin, SafetyMixin, MessagesMixin):
 
     @property
     def dynamics(self) -> str:
-        """The flight model in use: "ideal" (SIM_DYNAMICS 0) or "multirotor" (1)."""
-        return "ideal" if self._dynamics == 0 else "multirotor"
+        """The flight model in use: "ideal" (SIM_DYNAMICS 0), "multirotor" (1) or "arducopter" (2)."""
+        return {0: "ideal", 1: "multirotor"}.get(self._dynamics, "arducopter")
 
     @property
     def log_mode_code(self) -> int:
@@ -240,8 +255,17 @@ class Vehicle(OffboardMixin, CommandsMixin, SafetyMixin, MessagesMixin):
             return LOG_FENCE_HOLD
         return LOG_MODE_CODES[self.mode.behaviour]
 
+    def _sim_at(self, wall: float) -> float:
+        """The vehicle's simulated time at wall time ``wall`` (the payload's autopilot clock)."""
+        w0, s0 = self._clock_pair
+        return s0 + (wall - w0) * self.cfg.speedup
+
     def beam_slot_at(self, t_s: float) -> int:
-        """The beam-table slot in use at simulated time ``t_s`` (module docstring), -1 for none."""
+        """The beam-table slot in use at simulated time ``t_s`` (module docstring), -1 for none: the payload's
+        schedule (A2G_BEAM_SCHEDULE) when it has one, else the slot clock of SIM_START_T / the mission / OFFBOARD."""
+        sched = self.payload.schedule
+        if sched is not None:
+            return int(sched.slot_at(int(round(t_s * 1e6))))
         n_slots, slot_s = self._table_slots
         if self._slot_t0 is None or n_slots <= 0 or slot_s <= 0:
             return -1
@@ -260,7 +284,8 @@ class Vehicle(OffboardMixin, CommandsMixin, SafetyMixin, MessagesMixin):
         return min(times)
 
     def next_wall_event(self) -> float:
-        return min(min(self._next_wall.values()), self.next_server_deadline())
+        d = self.payload.deadline
+        return min(min(self._next_wall.values()), self.next_server_deadline(), math.inf if d is None else d)
 
     def tick(self, sim_now: float, wall_now: float) -> list:
         """Advance to ``sim_now``: fly, emit the telemetry that fell due, run the periodic wall-clock messages.
@@ -281,7 +306,8 @@ class Vehicle(OffboardMixin, CommandsMixin, SafetyMixin, MessagesMixin):
             out.append(self._home_position())
         out += flown
         for srv in self._servers():
-            out += self._server_output(srv.tick(wall_now))
+            out += self._server_output(srv.tick(wall_now), srv)
+        out += self._payload_out(self.payload.tick(wall_now))
         return out
 
     def advance(self, sim_now: float, wall_now: float) -> list:
@@ -298,6 +324,7 @@ class Vehicle(OffboardMixin, CommandsMixin, SafetyMixin, MessagesMixin):
         lags (:attr:`behind`) and catches up over the next calls (flight and onboard log stay exact).
         """
         self._sim_target = max(self._sim_target, sim_now)
+        self._clock_pair = (wall_now, sim_now)
         self._drop_missed_telemetry(sim_now)
         for _ in range(MAX_SIM_EVENTS_PER_CALL):
             t = self.next_sim_event()
@@ -324,9 +351,20 @@ class Vehicle(OffboardMixin, CommandsMixin, SafetyMixin, MessagesMixin):
         self._advance_to(sim_now, out)
 
     def _servers(self):
-        return [srv for srv in (self.mission_server, self.table_server, self.log_server) if srv is not None]
+        return [srv for srv in (self.mission_server, self.log_server) if srv is not None]
 
-    def _server_output(self, res) -> list:
+    def _payload_out(self, res) -> list:
+        """The payload component's output: its messages leave as component 191 (:func:`dialect.from_component`);
+        its table events update what the vehicle flies with."""
+        from mavlink_bridge.dialect import from_component
+
+        self._server_output(type(res)(events=res.events), None)
+        return [from_component(m, self.payload.compid) for m in res.send]
+
+    def _for_payload(self, msg) -> bool:
+        return getattr(msg, "target_component", None) == self.payload.compid or msg.get_type().startswith("A2G_")
+
+    def _server_output(self, res, srv=None) -> list:
         """Apply a bridge machine's events; its MISSION_CURRENT is replaced by ours (with the mission state)."""
         from mavlink_bridge.mission_protocol import Cleared, CurrentSet, Stored
 
@@ -385,6 +423,12 @@ class Vehicle(OffboardMixin, CommandsMixin, SafetyMixin, MessagesMixin):
                 fl = replace(fl, active=self.flight.active)
         elif running:
             fl, events = mr.mission_step(self.flight, dt, self.route, self._mrp)
+        elif offboard and self._dynamics == 2:
+            from planner.tracking import ARDUCOPTER_SITL
+
+            from .position_control import arducopter_offboard_step
+
+            fl = arducopter_offboard_step(self.flight, dt, self.setpoint, ARDUCOPTER_SITL, self._mrp)
         elif offboard:
             fl = mr.offboard_step(self.flight, dt, self.setpoint, self._mrp)
         else:
@@ -413,7 +457,17 @@ class Vehicle(OffboardMixin, CommandsMixin, SafetyMixin, MessagesMixin):
     def _record(self, t: float) -> None:
         self.flightlog.record(t, self.flight.pos_m, self.flight.vel_mps, self.log_mode_code,
                               max(0, min(int(self.current_seq), 65535)), self.beam_slot_at(t), self.armed,
-                              self.crashed, self._fence_out)
+                              self.crashed, self._fence_out, dataflash_mode=dataflash_mode(self.conv, self.mode))
+
+    def _new_recorder(self):
+        """An onboard log recorder with the vehicle's home, parameters and mode convention."""
+        from .flightlog import FlightLogRecorder
+
+        cfg, p = self.cfg, self.params
+        params = [(n, p[n], float(p.definition(n).default)) for n in p.names()]
+        return FlightLogRecorder(LOG_PERIOD_S, sysid=cfg.sysid, compid=cfg.compid, home_lat_deg=cfg.home_lat_deg,
+                                 home_lon_deg=cfg.home_lon_deg, home_alt_m=cfg.home_alt_m,
+                                 label=f"sysid {cfg.sysid}", params=params, convention=cfg.autopilot)
 
     def logs(self) -> list:
         """What the log server offers: [(id, time_utc_s, bytes)], the finished logs and the current one (0 = no UTC)."""
@@ -427,7 +481,7 @@ class Vehicle(OffboardMixin, CommandsMixin, SafetyMixin, MessagesMixin):
             return
         self._old_logs = (self._old_logs + [(self.log_id, self.flightlog.to_bytes())])[-LOGS_KEPT:]
         self.log_id += 1
-        self.flightlog = _default_recorder(self.cfg)
+        self.flightlog = self._new_recorder()
         self._log_start_s = math.ceil(self._sim_now / LOG_PERIOD_S - 1e-9) * LOG_PERIOD_S
 
     # ------------------------------------------------------------------ receive
@@ -454,6 +508,8 @@ class Vehicle(OffboardMixin, CommandsMixin, SafetyMixin, MessagesMixin):
             self.stats["bad"] += 1
             return []
         src = (msg.get_srcSystem(), msg.get_srcComponent())
+        if self._for_payload(msg):
+            return self._payload_out(self.payload.receive(msg, wall_now, "gcs"))
         if t == "HEARTBEAT":
             if msg.type == self.m.MAV_TYPE_GCS:
                 self._gcs = src
@@ -461,7 +517,7 @@ class Vehicle(OffboardMixin, CommandsMixin, SafetyMixin, MessagesMixin):
         for srv in self._servers():
             res = srv.receive(msg, wall_now)
             if res.handled or res.send or res.events:
-                return self._server_output(res)
+                return self._server_output(res, srv)
         if not self._for_us(msg):
             return []
         if t in ("SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT"):
@@ -471,9 +527,13 @@ class Vehicle(OffboardMixin, CommandsMixin, SafetyMixin, MessagesMixin):
         if t in ("COMMAND_LONG", "COMMAND_INT"):
             return self._command(msg, src)
         if t.startswith("PARAM_"):
+            name = param_name(msg.param_id) if t == "PARAM_SET" else ""
+            before = self.params[name] if name in self.params.names() else None
             out = self.params.handle(msg)
             if t == "PARAM_SET":
                 self._params_changed()
+                if self.flightlog is not None and before is not None and self.params[name] != before:
+                    self.flightlog.param(self._sim_now, name, self.params[name], self.params.definition(name).default)
             return out
         if t == "SET_MODE":
             mode = self.conv.from_custom_mode(int(msg.custom_mode))
@@ -487,13 +547,3 @@ class Vehicle(OffboardMixin, CommandsMixin, SafetyMixin, MessagesMixin):
             return [self.m.MAVLink_timesync_message(int(round(self._sim_now * 1e9)), msg.ts1)]
         self.stats["ignored"] += 1
         return []
-
-
-def _default_recorder(config: VehicleConfig):
-    """The onboard log recorder (its log is served by the bridge's LogServer in ``Vehicle.protocols``)."""
-    from .flightlog import FlightLogRecorder
-
-    return FlightLogRecorder(LOG_PERIOD_S, sysid=config.sysid, compid=config.compid, home_lat_deg=config.home_lat_deg,
-                             home_lon_deg=config.home_lon_deg, home_alt_m=config.home_alt_m,
-                             label=f"a2g-isac sysid {config.sysid}")
-

@@ -17,7 +17,7 @@ import numpy as np
 
 from planner.plan import Plan
 
-__all__ = ["FlownTrack", "FlownBeams", "Tolerances", "Check", "VerificationReport", "Flight"]
+__all__ = ["FlownTrack", "FlownBeams", "Tolerances", "Check", "VerificationReport", "Flight", "ARDUPILOT_TOLERANCES"]
 
 
 @dataclass(frozen=True)
@@ -100,6 +100,13 @@ class Tolerances:
     # uncertain Eves (ground.eve_uncertainty_m): seed of the hidden "true" Eve positions drawn uniformly
     # in their disks after the flight (planner.eve_region.draw_true_eves)
     true_eve_seed: int = 0
+
+
+#: offboard flights on ArduCopter (docs/ardupilot.md): every slot within 1 m of its planned point (3-D), on time
+#: within 100 ms (0.2 dt at dt = 0.5 s), the ASR within 0.5 %, speeds within 3 % of V_max (its position
+#: controller overshoots a reference that flies at V_max by ~2 %; the plan itself keeps V_max, the gate checks
+#: that) -- a real autopilot on a draggy airframe, not our emulator (0.5 m, 0.05 dt, 1 %)
+ARDUPILOT_TOLERANCES = Tolerances(position_m=1.0, asr_rel=0.005, timing_frac_dt=0.2, altitude_m=1.0, speed_rel=0.03)
 
 
 @dataclass(frozen=True)
@@ -226,7 +233,7 @@ class Flight:
     "lockstep").  ``tables``: uav -> beam table read back.  ``complete``: uav -> mission
     reported COMPLETE (mission control).  ``telemetry``: uav -> the live telemetry track
     (secondary: informational gap statistic).  ``logs``: uav -> :class:`sim.flightlog.FlightLog`
-    (shifted like the tracks) or None.  ``streams`` / ``timesync``: uav -> dicts from the
+    (shifted like the tracks, with the payload's beam log in ``beams`` where there is one) or None.  ``streams`` / ``timesync``: uav -> dicts from the
     offboard streamer and TIMESYNC.  ``offboard_mode``: the log's mode code of the offboard
     mode (None: unknown, then the failsafe is judged from the heartbeats the streamer saw).
     ``checks``: extra checks made while flying (read-back, clock alignment).

@@ -43,9 +43,15 @@ class Wire:
             self.t += dt
             self._deliver(self.v.tick(self.t, self.t))
 
-    def take(self, type_):
-        out = [x for x in self.inbox if x.get_type() == type_]
-        self.inbox = [x for x in self.inbox if x.get_type() != type_]
+    def take(self, type_, component=None):
+        """Messages of ``type_`` from the autopilot (component 1; the vehicle's payload component is 191), or from
+        ``component``; A2G_* messages from any component."""
+        comp = component if component is not None else (None if type_.startswith("A2G_") else 1)
+
+        def match(x):
+            return x.get_type() == type_ and (comp is None or x.get_srcComponent() == comp)
+        out = [x for x in self.inbox if match(x)]
+        self.inbox = [x for x in self.inbox if not match(x)]
         return out
 
     def command(self, cmd, *params):
@@ -171,8 +177,8 @@ def test_uploaded_mission_and_table_fly_on_time_with_telemetry_and_item_reached(
     down = w.run_op(TransferClient.download(MISSION, (1, 1)))
     assert down.ok and len(down.items) == len(items)
     table = table_from_plan(plan, "alice")
-    assert w.run_op(table_upload_op(table, (1, 1))).ok
-    tdown = w.run_op(table_download_op((1, 1)))
+    assert w.run_op(table_upload_op(table, (1, 191))).ok
+    tdown = w.run_op(table_download_op((1, 191)))
     assert tdown.ok and tuple(tdown.items) == table.entries
     assert w.command(m.MAV_CMD_COMPONENT_ARM_DISARM, 1) == m.MAV_RESULT_ACCEPTED
     w.send(m.MAVLink_param_set_message(1, 1, b"SIM_START_T", 20.0, m.MAV_PARAM_TYPE_REAL32))
