@@ -24,23 +24,33 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-DEFAULT = ["case1", "case2", "case1-flyable", "case2-flyable", "trajectories_case1_ula3d", "trajectories_case2_ula3d"]
+# other geometries: a shipped mission with overrides (the ula3d arrays of missions/figures/trajectories_*_ula3d.yaml;
+# Eve moved to the second Eve of benchmarks/robust_speed.py)
+OTHER = {
+    "case1-ula3d": ("case1", {"radio.array_model": "ula3d", "radio.alice_array_axis_deg": 90, "radio.jack_array_axis_deg": 0}),
+    "case2-ula3d": ("case2", {"radio.array_model": "ula3d", "radio.alice_array_axis_deg": 90, "radio.jack_array_axis_deg": 0}),
+    "case1-eve-80-20": ("case1", {"ground.eve_m": [80, 20]}),
+}
+DEFAULT = ["case1", "case2", "case1-flyable", "case2-flyable", "case1-ula3d", "case2-ula3d", "case1-eve-80-20"]
 
 
-def _path(name: str) -> Path:
-    for p in (Path(name), ROOT / "missions" / f"{name}.yaml", ROOT / "missions" / "figures" / f"{name}.yaml"):
+def _scenario(name: str):
+    from planner.scenario import load_scenario
+
+    base, over = OTHER.get(name, (name, {}))
+    for p in (Path(base), ROOT / "missions" / f"{base}.yaml"):
         if p.is_file():
-            return p
+            sc = load_scenario(p)
+            return sc.with_overrides(over) if over else sc
     raise SystemExit(f"{name}: no such mission")
 
 
 def _one(name: str, target: float) -> dict:
     from planner.bound_mission import coupled_bound
     from planner.certificate import mission_upper_bound
-    from planner.scenario import load_scenario
     from planner.schemes import get_scheme
 
-    sc = load_scenario(_path(name))
+    sc = _scenario(name)
     plan = get_scheme("fast").plan(sc)
     asr = plan.asr_bps_hz
     t0 = time.perf_counter()
@@ -57,18 +67,39 @@ def _one(name: str, target: float) -> dict:
             "stopped": cb.stopped, "history": hist}
 
 
+def _read_previous(out_dir: Path) -> dict:
+    """The rows of OUT/certified_gap.csv and their histories, as _one returns them (for --append)."""
+    rows = {}
+    if not (out_dir / "certified_gap.csv").is_file():
+        return rows
+    with (out_dir / "certified_gap.csv").open() as f:
+        for r in csv.DictReader(f):
+            rows[r["mission"]] = {"mission": r["mission"], "n_slots": int(r["n_slots"]), "fast_asr": float(r["fast_asr_bps_hz"]),
+                                  "decoupled": float(r["decoupled_bound_bps_hz"]), "coupled": float(r["coupled_bound_bps_hz"]),
+                                  "bound": float(r["bound_bps_hz"]), "time_s": float(r["time_s"]), "rounds": int(r["rounds"]),
+                                  "leaves": int(r["leaves"]), "stopped": r["stopped"], "history": []}
+    if (out_dir / "certified_gap_history.csv").is_file():
+        with (out_dir / "certified_gap_history.csv").open() as f:
+            for r in csv.DictReader(f):
+                if r["mission"] in rows:
+                    rows[r["mission"]]["history"].append((int(r["leaves"]), float(r["time_s"]), float(r["bound_bps_hz"])))
+    return rows
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--missions", nargs="+", default=DEFAULT)
     ap.add_argument("--target", type=float, default=0.005)
     ap.add_argument("--out", default=str(ROOT / "docs"))
     ap.add_argument("--markdown", action="store_true")
+    ap.add_argument("--append", action="store_true", help="keep the other missions of OUT/certified_gap*.csv")
     ap.add_argument("--one", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.one:
         print(json.dumps(_one(args.one, args.target)))
         return
     rows = []
+    previous = _read_previous(Path(args.out)) if args.append else {}
     for name in args.missions:
         out = subprocess.run([sys.executable, __file__, "--one", name, "--target", str(args.target)],
                              capture_output=True, text=True, cwd=ROOT)
@@ -77,9 +108,11 @@ def main() -> None:
             continue
         rows.append(json.loads(out.stdout.strip().splitlines()[-1]))
         r = rows[-1]
+        previous[name] = r
         print(f"{name}: fast {r['fast_asr']:.4f}, bound {r['bound']:.4f}, gap {100 * (r['bound'] - r['fast_asr']) / r['fast_asr']:.2f} %"
               f" ({r['time_s']:.0f} s)", file=sys.stderr, flush=True)
     out_dir = Path(args.out)
+    rows = [previous[k] for k in previous]  # every mission measured (--append: with the earlier runs' others)
     with (out_dir / "certified_gap.csv").open("w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["mission", "n_slots", "fast_asr_bps_hz", "decoupled_bound_bps_hz", "coupled_bound_bps_hz",

@@ -14,13 +14,15 @@ N_s = K delta_ns sensing slots -- has a higher ASR than :func:`coupled_bound`.  
 3. **The box graph.**  A path takes one cell pair per slot; consecutive cells of a UAV must be within D
    of each other (their nearest points), the first within D of the start.  Every feasible trajectory
    pair runs through such a path, slot by slot inside its cell pairs, so the best path value bounds the
-   sum of the slot rates (dynamic programming, Alice's and Jack's moves maximised one after the other).
+   sum of the slot rates (dynamic programming over sparse move lists, Alice's and Jack's moves maximised
+   one after the other).
 4. **Sensing slots** (Lagrange multiplier lambda >= 0 on their number): a slot is worth
    max(SC value, SCS value - lambda), plus lambda N_s once; SCS values drop the sensing constraint
    (54b) and allow a sensing covariance as Alice's AN, so they are at least the SC values and "at most
    N_s sensing slots" is the same bound as "exactly N_s".  Every lambda gives a bound; the least over a
    golden-section search is kept.
-5. **Refinement** (anytime): the leaves with the highest bounds on the best paths are split in sixteen;
+5. **Refinement** (anytime): the leaves with the highest bounds on the best paths are split in four (the
+   wider of the two UAV boxes);
    the bound after every round is valid, and the least is reported.
 
 A mission of more than :data:`MAX_DP_SLOTS` slots is bounded over groups of consecutive slots (each
@@ -44,7 +46,7 @@ from .bound_slot import Leaves, lens_cells
 __all__ = ["coupled_bound", "CoupledBound", "reach_radii", "GRID", "LEAF_BUDGET", "MAX_DP_SLOTS"]
 
 GRID = 5  # starting cells per lens side
-LEAF_BUDGET = 300_000  # leaves bounded before the search stops (deterministic budget)
+LEAF_BUDGET = 170_000  # leaves bounded before the search stops (deterministic budget; about 110 s on case 1, 2 cores)
 SPLIT_PER_SLOT = 48  # leaves split per slot and round
 MAX_DP_SLOTS = 120  # longer missions: groups of slots, no box graph
 GROUPS = 120
@@ -151,31 +153,93 @@ def _maxplus(F, E):
     return np.max(F[:, None, :] + E[:, :, None], axis=0)
 
 
+class _Edges:
+    """The moves of one UAV from the cells of one slot to those of the next (nearest points at most D
+    apart), as sparse lists sorted by target cell and by source cell."""
+
+    def __init__(self, lo0, hi0, lo1, hi1, D: float):
+        src, dst = [], []
+        step = max(1, 4_000_000 // max(1, len(lo1)))
+        for a in range(0, len(lo0), step):
+            ok = _adjacency(lo0[a:a + step], hi0[a:a + step], lo1, hi1, D) == 0.0
+            i, j = np.nonzero(ok)
+            src.append(i + a), dst.append(j)
+        src, dst = np.concatenate(src), np.concatenate(dst)
+        self.m0, self.m1 = len(lo0), len(lo1)
+        o = np.lexsort((src, dst))
+        self.fwd = (src[o], *_segments(dst[o], self.m1))
+        o = np.lexsort((dst, src))
+        self.bwd = (dst[o], *_segments(src[o], self.m0))
+
+
+def _segments(keys, m):
+    """(segment starts, the keys that have a segment) of sorted ``keys`` in 0..m-1."""
+    if not len(keys):
+        return np.zeros(0, int), np.zeros(0, int)
+    starts = np.flatnonzero(np.r_[True, keys[1:] != keys[:-1]])
+    return starts, keys[starts]
+
+
+def _gather_max(F, move, axis: int, m_out: int):
+    """out[.., b, ..] = max over moves (a -> b) of F[.., a, ..] along ``axis`` (-inf where b has none)."""
+    src, starts, have = move
+    shape = list(F.shape)
+    shape[axis] = m_out
+    out = np.full(shape, -np.inf)
+    if not len(src):
+        return out
+    G = np.take(F, src, axis=axis)
+    red = np.maximum.reduceat(G, starts, axis=axis)
+    if axis == 0:
+        out[have] = red
+    else:
+        out[:, have] = red
+    return out
+
+
 class _Graph:
+    """The box graph over the cells of every slot (module docstring, 3): per slot and UAV the moves
+    from the previous slot's cells (the start point before slot 1); rebuilt for the slots whose cells
+    were cut."""
+
     def __init__(self, sc, cells_a, cells_j):
-        D = sc.v_max_mps * sc.dt_s
-        sa = np.asarray(sc.alice_start_m, float)[None]
-        sj = np.asarray(sc.jack_start_m, float)[None]
-        self.Ea = [_adjacency(sa, sa, *cells_a[0], D)] + [_adjacency(*cells_a[i - 1], *cells_a[i], D)
-                                                          for i in range(1, len(cells_a))]
-        self.Ej = [_adjacency(sj, sj, *cells_j[0], D)] + [_adjacency(*cells_j[i - 1], *cells_j[i], D)
-                                                          for i in range(1, len(cells_j))]
+        self.D = sc.v_max_mps * sc.dt_s
+        self.cells_a, self.cells_j = cells_a, cells_j
+        self.sa = np.asarray(sc.alice_start_m, float)[None]
+        self.sj = np.asarray(sc.jack_start_m, float)[None]
+        self.Ea = [None] * len(cells_a)
+        self.Ej = [None] * len(cells_j)
+        self.update(range(len(cells_a)))
+
+    def update(self, slots) -> None:
+        """Rebuild the moves into and out of ``slots`` (their cells changed)."""
+        steps = set()
+        for s in slots:
+            steps.add(s)
+            if s + 1 < len(self.cells_a):
+                steps.add(s + 1)
+        for i in sorted(steps):
+            pa = (self.sa, self.sa) if i == 0 else self.cells_a[i - 1]
+            pj = (self.sj, self.sj) if i == 0 else self.cells_j[i - 1]
+            self.Ea[i] = _Edges(*pa, *self.cells_a[i], self.D)
+            self.Ej[i] = _Edges(*pj, *self.cells_j[i], self.D)
 
     def solve(self, nodes, through: bool = False):
         N = len(nodes)
         F = [None] * N
-        F[0] = nodes[0] + self.Ea[0][0][:, None] + self.Ej[0][0][None, :]
+        F[0] = nodes[0] + _gather_max(_gather_max(np.zeros((1, 1)), self.Ej[0].fwd, 1, nodes[0].shape[1]),
+                                      self.Ea[0].fwd, 0, nodes[0].shape[0])
         for i in range(1, N):
-            G = _maxplus(F[i - 1].T, self.Ej[i]).T  # max over Jack's cell at slot i - 1
-            F[i] = nodes[i] + _maxplus(G, self.Ea[i])
+            G = _gather_max(F[i - 1], self.Ej[i].fwd, 1, nodes[i].shape[1])  # Jack's move
+            F[i] = nodes[i] + _gather_max(G, self.Ea[i].fwd, 0, nodes[i].shape[0])  # then Alice's
         best = float(np.max(F[N - 1]))
         if not through:
             return best, None
         B = [None] * N
         B[N - 1] = nodes[N - 1]
         for i in range(N - 2, -1, -1):
-            G = _maxplus(B[i + 1].T, self.Ej[i + 1].T).T
-            B[i] = nodes[i] + _maxplus(G, self.Ea[i + 1].T)
+            G = _gather_max(B[i + 1], self.Ea[i + 1].bwd, 0, nodes[i].shape[0])
+            B[i] = nodes[i] + _gather_max(G, self.Ej[i + 1].bwd, 1, nodes[i].shape[1])
         return best, [F[i] + B[i] - nodes[i] for i in range(N)]
 
 

@@ -25,8 +25,9 @@ which is the larger root of the quadratic of :mod:`planner.optim.fast_beams` wit
 Each e-interval is bounded twice and the smaller kept: by the Taylor model in all five variables, and
 by the Taylor model in Alice's position with Jack's side at its worst (the least x_b and the largest
 x_e over the box and the interval: the rate falls with x_b and rises with x_e), which stays finite
-where the first is void (e near 0 or J_e).  The e-intervals are refined where the bound is highest
-(branch and bound with a fixed number of intervals per pair).  An optional linear tilt
+where the first is void (e near 0 or J_e).  The cells (e-intervals; in sensing slots times Alice's AN
+fraction and angle) are refined where the bound is highest: a branch and bound with a fixed number of
+rounds per pair, each cell halved along the parameter estimated to move the rate most (:func:`_cut`).  An optional linear tilt
 ``-c_a . a - c_j . j`` (the mission bound's Lagrange multipliers, :mod:`planner.bound_mission`) is
 added to the model exactly.
 
@@ -47,6 +48,7 @@ __all__ = ["leaf_bounds", "fejer_min", "delta_range"]
 E_NAT, E_TOP, E_SPLIT = 32, 2, 8  # e-intervals: E_NAT log-spaced, the E_TOP highest split in E_SPLIT
 P_CELLS, PSI_CELLS = 8, 6  # sensing slots: Alice's AN fraction (log-spaced from _P_FLOOR) x her AN angle
 TM_ROUNDS, TM_PER_ROUND = 6, 4  # Taylor models per leaf: up to TM_ROUNDS x TM_PER_ROUND cells
+B_ROUNDS, B_ROUNDS_SCS, B_KEEP = 4, 4, 16  # branch and bound on the cells: rounds (SC, SCS leaves), cells cut per round
 _P_FLOOR = 1e-4
 _E_FLOOR = 1e-3  # the first interval is [0, _E_FLOOR] (Jack's AN at Eve below 1e-3 of the noise)
 _CHUNK = 200_000  # (pair, interval) elements per vectorised batch
@@ -285,38 +287,68 @@ def leaf_bounds(sc, a_lo, a_hi, j_lo, j_hi, eve=None, sensing: bool = False) -> 
     return np.maximum(out, 0.0)  # the secrecy rate is [.]^+
 
 
+def _cut(c: dict, y_e) -> list:
+    """The two children of cells ``c`` (dict of arrays), halved along the parameter that moves the rate most:
+    estimated in bits, log2 of the ratio of the ends' noise at Eve (Jack's AN at Eve e; Alice's AN fraction
+    p and angle psi, her AN at Eve at most p y_e sin^2 psi) or of the signal share 1 - p.  Midpoints are
+    geometric away from 0 (and for p from 1)."""
+    e_lo, e_hi, p_lo, p_hi, s_lo, s_hi = (c[k] for k in ("e_lo", "e_hi", "p_lo", "p_hi", "psi_lo", "psi_hi"))
+    an = p_hi * y_e * np.sin(s_hi) ** 2
+    w_e = np.log2((1 + e_hi + an) / (1 + e_lo + an))
+    w_p = np.log2((1 + e_lo + an) / (1 + e_lo + p_lo * y_e * np.sin(s_hi) ** 2)) + \
+        np.log2(np.maximum(1 - p_lo, 1e-300) / np.maximum(1 - p_hi, 1e-300))
+    w_s = np.log2((1 + e_lo + an) / (1 + e_lo + p_hi * y_e * np.sin(s_lo) ** 2))
+    w_p = np.where(p_hi > 0, w_p, -1.0)
+    w_s = np.where(p_hi > 0, w_s, -1.0)
+    dim = np.argmax(np.stack([w_e, w_p, w_s]), axis=0)
+    e_mid = np.where(e_lo > 0, np.sqrt(np.maximum(e_lo, 1e-300) * e_hi), (e_lo + e_hi) / 2)
+    p_mid = np.where(p_lo >= 0.5, 1 - np.sqrt(np.maximum(1 - p_lo, 0) * np.maximum(1 - p_hi, 0)),
+                     np.where(p_lo > 0, np.sqrt(p_lo * p_hi), (p_lo + p_hi) / 2))
+    p_mid = np.where((p_mid > p_lo) & (p_mid < p_hi), p_mid, (p_lo + p_hi) / 2)
+    s_mid = np.where(s_lo > 0, np.sqrt(s_lo * np.maximum(s_hi, 1e-300)), (s_lo + s_hi) / 2)
+    out = []
+    for upper in (False, True):
+        k = dict(c)
+        for d, (lo_k, hi_k, mid) in enumerate((("e_lo", "e_hi", e_mid), ("p_lo", "p_hi", p_mid), ("psi_lo", "psi_hi", s_mid))):
+            m = dim == d
+            if upper:
+                k[lo_k] = np.where(m, mid, c[lo_k])
+            else:
+                k[hi_k] = np.where(m, mid, c[hi_k])
+        out.append(k)
+    return out
+
+
 def _leaves(sc, al, geo, a_h, j_h, an) -> np.ndarray:
-    """Bounds of P leaves: natural bounds over every cell (Jack's AN at Eve: E_NAT intervals, the E_TOP
-    highest split in E_SPLIT; times Alice's AN cells), then Taylor models on the cells that could still
-    hold the maximum (bound above the best Taylor-model bound found so far), TM_PER_ROUND per leaf,
-    TM_ROUNDS times.  A leaf's bound is the largest over its cells of the best bound each has."""
+    """Bounds of P leaves: natural bounds over every cell (Jack's AN at Eve: E_NAT intervals; times Alice's AN
+    cells), a branch and bound on them (B_ROUNDS times the B_KEEP highest cells of each leaf cut in two along
+    Jack's AN at Eve and, where Alice sends AN, in two along her AN fraction and angle), then Taylor models on
+    the cells that could still hold the maximum (bound above the best Taylor-model bound found so far),
+    TM_PER_ROUND per leaf, TM_ROUNDS times.  A leaf's bound is the largest over its cells of the best bound
+    each has."""
     P = len(a_h)
     rows = np.arange(P)[:, None]
-    nat_al = {k: v for k, v in al.items() if not isinstance(v, T.TM) and np.ndim(v) == 1}
-    nat_geo = {k: v for k, v in geo.items() if not isinstance(v, T.TM) and np.ndim(v) == 1}
-
+    nat_al = {k: v[:, None] for k, v in al.items() if not isinstance(v, T.TM) and np.ndim(v) == 1}
+    nat_geo = {k: v[:, None] for k, v in geo.items() if not isinstance(v, T.TM) and np.ndim(v) == 1}
     A = an.shape[1]
-
-    def natural(e_lo, e_hi):  # (P, E) e-intervals x the AN cells -> (P, E * A)
-        E = e_lo.shape[1]
-        c = {"e_lo": np.repeat(e_lo, A, axis=1), "e_hi": np.repeat(e_hi, A, axis=1)}
-        for k, name in enumerate(("p_lo", "p_hi", "psi_lo", "psi_hi")):
-            c[name] = np.tile(an[:, :, k], (1, E))
-        return _natural(sc, {k: v[:, None] for k, v in nat_al.items()}, {k: v[:, None] for k, v in nat_geo.items()}, c)
+    sensing = bool(np.any(an[..., 1] > 0))
 
     lo, hi = _e_grid(geo["je_max"], E_NAT)
-    val = natural(lo, hi).reshape(P, E_NAT, A)
-    order = np.argsort(-val.max(axis=2), axis=1, kind="stable")
-    top, rest = order[:, :E_TOP], order[:, E_TOP:]
-    f = np.arange(E_SPLIT + 1) / E_SPLIT
-    k_lo, k_hi = lo[rows, top], hi[rows, top]
-    edges = k_lo[..., None] + (k_hi - k_lo)[..., None] * f
-    s_lo, s_hi = edges[..., :-1].reshape(P, -1), edges[..., 1:].reshape(P, -1)
-    e_lo = np.concatenate([lo[rows, rest], s_lo], axis=1)
-    e_hi = np.concatenate([hi[rows, rest], s_hi], axis=1)
-    val = np.concatenate([val[rows, rest], natural(s_lo, s_hi).reshape(P, -1, A)], axis=1).reshape(P, -1)
-    cell_e = np.repeat(np.arange(e_lo.shape[1]), A)  # column -> (e-interval, AN cell)
-    cell_a = np.tile(np.arange(A), e_lo.shape[1])
+    c = {"e_lo": np.repeat(lo, A, axis=1), "e_hi": np.repeat(hi, A, axis=1)}
+    for k, name in enumerate(("p_lo", "p_hi", "psi_lo", "psi_hi")):
+        c[name] = np.tile(an[:, :, k], (1, E_NAT))
+    val = _natural(sc, nat_al, nat_geo, c)
+    n_b = B_ROUNDS_SCS if sensing else B_ROUNDS
+    for _ in range(n_b):
+        top = np.argsort(-val, axis=1, kind="stable")[:, :B_KEEP]
+        par = {k: v[rows, top] for k, v in c.items()}
+        kids = _cut(par, sc.phi_re * nat_al["beta_hi"])
+        kv = [_natural(sc, nat_al, nat_geo, k) for k in kids]
+        for k in c:  # the first child takes its parent's place, the others are appended
+            c[k][rows, top] = kids[0][k]
+            c[k] = np.concatenate([c[k]] + [kd[k] for kd in kids[1:]], axis=1)
+        val[rows, top] = kv[0]
+        val = np.concatenate([val] + kv[1:], axis=1)
     done = np.zeros(val.shape, bool)
     for _ in range(TM_ROUNDS):
         best = np.max(np.where(done, val, -np.inf), axis=1)
@@ -326,13 +358,11 @@ def _leaves(sc, al, geo, a_h, j_h, an) -> np.ndarray:
         if not len(pp):
             break
         col = pick[pp, kk]
-        ce, ca = cell_e[col], cell_a[col]
-        c = {"e_lo": e_lo[pp, ce], "e_hi": e_hi[pp, ce], "p_lo": an[pp, ca, 0], "p_hi": an[pp, ca, 1],
-             "psi_lo": an[pp, ca, 2], "psi_hi": an[pp, ca, 3]}
+        cc = {k: v[pp, col] for k, v in c.items()}
         h = np.zeros((len(pp), _K))
-        h[:, 0:2], h[:, 2:4], h[:, 4] = a_h[pp], j_h[pp], (c["e_hi"] - c["e_lo"]) / 2
-        h[:, 5], h[:, 6] = (c["psi_hi"] - c["psi_lo"]) / 2, (c["p_hi"] - c["p_lo"]) / 2
-        tm = _taylor(sc, _take(al, pp, h), _take(geo, pp, h), c, h)
+        h[:, 0:2], h[:, 2:4], h[:, 4] = a_h[pp], j_h[pp], (cc["e_hi"] - cc["e_lo"]) / 2
+        h[:, 5], h[:, 6] = (cc["psi_hi"] - cc["psi_lo"]) / 2, (cc["p_hi"] - cc["p_lo"]) / 2
+        tm = _taylor(sc, _take(al, pp, h), _take(geo, pp, h), cc, h)
         val[pp, col] = np.minimum(val[pp, col], tm)
         done[pp, col] = True
     return val.max(axis=1)

@@ -7,7 +7,7 @@ Alice's AN), a partition of X_n into *leaves*: an Alice box times a Jack box, ea
 bound of the slot's best rate over it (:func:`planner.bound_rate.leaf_bounds`).  Every leaf lies in
 one *cell pair*: the slot's starting grid cut each UAV's lens into cells, and leaves are refinements of
 (Alice cell, Jack cell) pairs, so the box graph of :mod:`planner.bound_mission` can link cells of
-consecutive slots.  :meth:`Leaves.split` replaces leaves by their sixteen children (each box in four);
+consecutive slots.  :meth:`Leaves.split` replaces leaves by their four children (the wider UAV box cut in four);
 a child's bound is at most its parent's.  Vectorised over all leaves of all slots.
 """
 
@@ -20,6 +20,7 @@ from .bound_rate import leaf_bounds
 __all__ = ["Leaves", "lens_cells", "meets_disc"]
 
 _REL = 1e-9
+SPLIT_BOTH = False  # True: a split cuts both UAVs' boxes (sixteen children), else the wider one (four)
 
 
 def meets_disc(lo, hi, centre, radius):
@@ -108,24 +109,36 @@ class Leaves:
         return out
 
     def split(self, idx) -> None:
-        """Replace the leaves ``idx`` by their children (boxes in four; a degenerate box -- an end point --
-        stays one); a child's bound is the smaller of its own and its parent's."""
+        """Replace the leaves ``idx`` by their children: the UAV box of the larger width cut in four
+        (SPLIT_BOTH: both boxes, sixteen children; a degenerate box -- an end point -- stays one); a
+        child's bound is the smaller of its own and its parent's."""
         idx = np.unique(np.asarray(idx, int))
         if not len(idx):
             return
         d = self.d
         par = {k: v[idx] for k, v in d.items()}
+        wa = np.max(par["ahi"] - par["alo"], axis=1)
+        wj = np.max(par["jhi"] - par["jlo"], axis=1)
+        if SPLIT_BOTH:
+            cut_a = cut_j = np.ones(len(idx), bool)
+        else:
+            cut_a = wa >= wj
+            cut_j = ~cut_a
         qa = _quarters(par["alo"], par["ahi"])
         qj = _quarters(par["jlo"], par["jhi"])
         kids = {k: [] for k in d}
-        for alo, ahi in qa:
-            for jlo, jhi in qj:
+        for ta, (alo, ahi) in enumerate(qa):
+            for tj, (jlo, jhi) in enumerate(qj):
+                # a box not cut: its own bounds in every child (the duplicates go below)
+                alo_, ahi_ = np.where(cut_a[:, None], alo, par["alo"]), np.where(cut_a[:, None], ahi, par["ahi"])
+                jlo_, jhi_ = np.where(cut_j[:, None], jlo, par["jlo"]), np.where(cut_j[:, None], jhi, par["jhi"])
                 for k in ("slot", "kind", "ca", "cj", "bound"):
                     kids[k].append(par[k])
-                kids["alo"].append(alo), kids["ahi"].append(ahi), kids["jlo"].append(jlo), kids["jhi"].append(jhi)
+                kids["alo"].append(alo_), kids["ahi"].append(ahi_), kids["jlo"].append(jlo_), kids["jhi"].append(jhi_)
         kids = {k: np.concatenate(v) for k, v in kids.items()}
-        key = np.column_stack([kids["slot"], kids["kind"], kids["alo"], kids["ahi"], kids["jlo"], kids["jhi"]])
-        _, first = np.unique(key, axis=0, return_index=True)  # degenerate boxes give equal children
+        parent = np.tile(idx, 16)
+        key = np.column_stack([parent, kids["alo"], kids["ahi"], kids["jlo"], kids["jhi"]])
+        _, first = np.unique(key, axis=0, return_index=True)  # uncut or degenerate boxes give equal children
         first = np.sort(first)
         kids = {k: v[first] for k, v in kids.items()}
         kids = {k: v[self._feasible(kids)] for k, v in kids.items()}

@@ -224,7 +224,7 @@ FIELDS: tuple[Field, ...] = (
           "(P6 always starts from the incoming beams, full-power MRT at the first BCD iteration).",
           default="fixed_paths", choices=("fixed_paths", "always", "never")),
     _f("certify_gap", "solver", "Target of the coupled mission bound (beyond the paper; planner.bound_mission): "
-       "refine until (bound - best plan) / best plan is at most this, or the leaf budget (300,000 leaves) ends. "
+       "refine until (bound - best plan) / best plan is at most this, or the leaf budget (170,000 leaves) ends. "
        "Absent: the slot-decoupled mission bound only (cheap; docs/plan-format.md, 'Certificate').",
        Spelling("certify_gap", "", 0.0, 1.0, lo_open=True), optional=True),
     _f("certify_time_s", "solver", "Wall-clock budget of the coupled mission bound, checked at the end of each "

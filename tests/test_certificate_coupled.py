@@ -17,7 +17,7 @@ from planner.schemes import get_scheme
 
 @pytest.fixture()
 def cheap(monkeypatch):
-    """A small search: a coarse grid and a budget of a few thousand leaves (the shipped one is 300,000)."""
+    """A small search: a coarse grid and a budget of a few thousand leaves (the shipped one is 170,000)."""
     monkeypatch.setattr(bm, "GRID", 3)
     monkeypatch.setattr(bm, "LEAF_BUDGET", 4000)
     _COUPLED_CACHE.clear()
@@ -161,7 +161,7 @@ def test_keys_absent_keep_the_slot_decoupled_bound(small):
     assert c["mission_upper_bound_bps_hz"] == mission_upper_bound(small)
 
 
-@pytest.mark.parametrize("name", ["case1", "case2", "case1-flyable", "case2-flyable"])
+@pytest.mark.parametrize("name", ["case1", "case2", "case1-flyable", "case2-flyable", "case1-ardupilot", "case2-ardupilot"])
 def test_the_coupled_bound_after_one_round_is_above_fast_on_the_shipped_missions(name, monkeypatch):
     """One round on a 2 x 2 grid (a second or two): already rigorous, so never below the best known plan."""
     from planner.scenario import load_scenario
