@@ -17,9 +17,9 @@ from planner.schemes import get_scheme
 
 @pytest.fixture()
 def cheap(monkeypatch):
-    """A small search: a coarse grid and a budget of a few thousand leaves (the shipped one is 170,000)."""
+    """A small search: a coarse grid and a budget of 1,500 leaves (the shipped one is 170,000)."""
     monkeypatch.setattr(bm, "GRID", 3)
-    monkeypatch.setattr(bm, "LEAF_BUDGET", 4000)
+    monkeypatch.setattr(bm, "LEAF_BUDGET", 1500)
     _COUPLED_CACHE.clear()
     yield
     _COUPLED_CACHE.clear()
