@@ -11,7 +11,9 @@ reference needs), then `a2g-isac run MISSION --dynamics arducopter` on our emula
 scheme (the emulator flies planner.tracking's model of ArduCopter, the GCS streams the same compensated
 reference).  Columns: flown vs planned ASR, the largest per-slot distance of the flown point at
 t0 + n dt from the planned one and the timing error (SITL), the peak horizontal thrust the plan needs
-against the airframe's (the envelope), and the largest per-slot distance emulator vs SITL.
+against what the airframe gives in hover with altitude held (the envelope; less at speed, where the rotors'
+inflow costs thrust), and the largest per-slot distance emulator vs SITL.  ``--reuse`` rebuilds the table and the
+figure from the flights already in ``--out``.
 """
 
 from __future__ import annotations
@@ -30,7 +32,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 
-def _run(args, out: Path, extra) -> dict:
+def _run(args, out: Path, extra, reuse: bool = False) -> dict:
+    if reuse and (out / "report.json").exists():  # a flight already flown: its report says how it ended
+        rep = json.loads((out / "report.json").read_text())
+        return {"exit": 0 if rep.get("passed") else 1, "report": rep, "stderr": ""}
     cmd = [sys.executable, "-m", "sim.cli", "run", f"missions/{args}.yaml", "-o", str(out), "--no-other-mode-cost",
            "--quiet", *extra]
     r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=1800)
@@ -67,6 +72,7 @@ def main(argv=None) -> int:
     ap.add_argument("--sitl", default=os.environ.get("A2G_ARDUPILOT_SITL"))
     ap.add_argument("--out", default="out/ardupilot-flights")
     ap.add_argument("--csv", default=None, help="also write the table here")
+    ap.add_argument("--reuse", action="store_true", help="read the flights already in --out instead of flying them again")
     ap.add_argument("--png", default=None, help="also plot every slot's horizontal error here (SITL and emulator)")
     args = ap.parse_args(argv)
     if not args.sitl:
@@ -80,8 +86,8 @@ def main(argv=None) -> int:
         control = control or "offboard"
         base = Path(args.out) / entry.replace("@", "-")
         sitl = _run(mission, base / "sitl", ["--autopilot", "ardupilot", "--sitl", args.sitl, "--speedup",
-                                              f"{args.speedup:g}", "--control", control])
-        emu = _run(mission, base / "emulator", ["--dynamics", "arducopter"]) if control == "offboard" else None
+                                              f"{args.speedup:g}", "--control", control], args.reuse)
+        emu = _run(mission, base / "emulator", ["--dynamics", "arducopter"], args.reuse) if control == "offboard" else None
         rs, re_ = sitl["report"], (emu or {}).get("report")
         if not rs or (emu is not None and not re_):
             print(f"{entry}: a run produced no report: {sitl['stderr'] or emu['stderr']}", file=sys.stderr)
@@ -107,13 +113,13 @@ def main(argv=None) -> int:
                      "max_timing_error_ms": 1e3 * p["max_slot_timing_error_s"],
                      "emulator_max_slot_error_m": pe["max_slot_position_error_m"],
                      "emulator_vs_sitl_max_m": diff, "thrust_needed_mps2": need,
-                     "airframe_accel_max_mps2": ARDUCOPTER_SITL.accel_max_mps2,
+                     "airframe_accel_max_mps2": ARDUCOPTER_SITL.althold_accel_max_mps2,
                      "failed": ";".join(rs.get("failed") or [])})
         r = rows[-1]
         print(f"{entry}: exit {r['exit']}, ASR {r['planned_asr']:.4f} -> {r['flown_asr']:.4f} "
               f"({r['asr_change_pct']:+.3f} %), slots <= {r['max_slot_error_m']:.2f} m, timing <= "
               f"{r['max_timing_error_ms']:.0f} ms; emulator vs SITL <= {r['emulator_vs_sitl_max_m']:.2f} m; "
-              f"needs {need:.1f} of {ARDUCOPTER_SITL.accel_max_mps2:.1f} m/s^2", flush=True)
+              f"needs {need:.1f} of {ARDUCOPTER_SITL.althold_accel_max_mps2:.1f} m/s^2", flush=True)
     print()
     print("| mission | control | exit | planned ASR | flown ASR | change | max slot error | max timing error | emulator vs SITL | "
           "thrust needed / airframe |")

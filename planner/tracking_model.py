@@ -104,6 +104,17 @@ class Airframe:
         return GRAVITY * math.tan(math.radians(self.lean_max_deg))
 
     @property
+    def althold_accel_max_mps2(self) -> float:
+        """The horizontal acceleration ArduCopter allows in hover with altitude held: g tan of the smaller of
+        ANGLE_MAX and acos(ThI / 0.8) (get_althold_lean_angle_max_cd keeps 20 % of the thrust for attitude
+        control) at the hover throttle; lower at speed, where the rotors' inflow costs thrust and the throttle
+        rises.  ANGLE_MAX's alone (:attr:`accel_max_mps2`) without a hover throttle."""
+        lean = math.radians(self.lean_max_deg)
+        if self.hover_throttle > 0:
+            lean = min(lean, math.acos(self.hover_throttle / _LEAN_THROTTLE_MAX))
+        return GRAVITY * math.tan(lean)
+
+    @property
     def shaper_jerk_mps3(self) -> float:
         """The jerk GUIDED's shaper uses: min(PSC_JERK_XY, 0.5 sqrt(WPNAV_ACCEL ATC_ACCEL_P_MAX g)) (AC_PosControl)."""
         snap = math.radians(self.angle_accel_max_dps2) * GRAVITY
