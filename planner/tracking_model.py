@@ -1,7 +1,7 @@
 """ArduCopter's closed loop in GUIDED (position + velocity + acceleration stream) as the ground station models it.
 
-One loop step of ``h`` (400 Hz, ArduCopter's main loop; see docs/tracking-model.md and
-/work/shared/research/ardupilot-tracking-model.md for the sources):
+One loop step of ``h`` (400 Hz, ArduCopter's main loop; see docs/tracking-model.md for the sources in
+ArduPilot's code: AC_PosControl, AP_Math/control.cpp, AC_AttitudeControl, mode_guided.cpp, SITL's SIM_Frame):
 
 1. the command (p_c, v_c, a_c) is integrated forward with its own velocity and acceleration between messages;
 2. the shaped target (AC_PosControl::input_pos_vel_accel_xy) p_t, v_t, a_t advances by its own acceleration --
