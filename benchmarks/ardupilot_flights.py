@@ -146,16 +146,18 @@ def _plot(curves: dict, path: str, speedup: float) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(curves), figsize=(3.6 * len(curves), 3.0), sharey=True, squeeze=False)
+    fig, axes = plt.subplots(1, len(curves), figsize=(3.6 * len(curves), 3.2), squeeze=False)
     for ax, (entry, lines) in zip(axes[0], curves.items()):
         for name, err in lines.items():
-            ax.plot(np.arange(len(err)), err, ("-" if "SITL" in name else ":"), label=name, lw=1.2)
-        ax.axhline(1.0, color="k", lw=0.6, ls="--")
-        ax.set_title(entry, fontsize=9)
+            ax.plot(np.arange(len(err)), err, "-" if "SITL" in name else ":", label=name, lw=1.3,
+                    color="tab:blue" if name.startswith("alice") else "tab:orange")
+        ax.axhline(1.0, color="k", lw=0.7, ls="--", label="1.0 m (acceptance)")
+        ax.set_title(entry.replace("@mission", " (mission mode)"), fontsize=9)
         ax.set_xlabel("slot n")
+        ax.set_ylim(bottom=0.0)
         ax.grid(alpha=0.3)
+        ax.legend(fontsize=6.5)
     axes[0][0].set_ylabel("|flown - planned| at t0 + n dt (m)")
-    axes[0][-1].legend(fontsize=7)
     fig.suptitle(f"ArduCopter 4.5.7 SITL (x{speedup:g}) and our emulator's ArduPilot profile", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
