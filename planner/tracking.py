@@ -38,15 +38,16 @@ __all__ = ["Airframe", "ARDUCOPTER_SITL", "AIRFRAMES", "LoopState", "step", "tra
 #: ArduCopter 4.5.7 SITL's default quad (``--model +``) under copter.parm's controller and the limits the GCS sets
 #: (docs/tracking-model.md): the controller's true gains and filters, SITL's frame drag, inflow and attitude
 #: shaping; fitted where marked by benchmarks/ardupilot_calibrate.py.
-ARDUCOPTER_SITL = Airframe("arducopter-sitl", drag_per_m=0.0421, momentum_drag_per_s=0.2468, thrust_lag_s=0.1583,
-                           lean_max_deg=70.0, pos_p=1.3542, vel_p=1.7667, vel_i=0.8, vel_d=0.4125, vel_imax_mps2=10.0,
+ARDUCOPTER_SITL = Airframe("arducopter-sitl", drag_per_m=0.0305, momentum_drag_per_s=0.282, thrust_lag_s=0.1616,
+                           lean_max_deg=70.0, pos_p=1.217, vel_p=1.7283, vel_i=0.8399, vel_d=0.4374, vel_imax_mps2=10.0,
                            vel_filter_hz=5.0, d_filter_hz=5.0, shaper_accel_mps2=10.0, jerk_max_mps3=40.0,
-                           angle_accel_max_dps2=1100.0, hover_throttle=0.3735, lean_limit_tc_s=1.0,
-                           inflow_per_m=GRAVITY / 580.0, estimate_lag_s=0.0309,
+                           angle_accel_max_dps2=1100.0, hover_throttle=0.345, lean_limit_tc_s=1.0,
+                           inflow_per_m=GRAVITY / 580.0, estimate_lag_s=0.0327,
                            source="ArduCopter's structure and SITL's frame (research note); drag, momentum drag, "
                                   "attitude lag, estimate lag and effective PSC gains fitted by "
-                                  "benchmarks/ardupilot_calibrate.py to 1x SITL flights of case2-ardupilot (x1-run) and "
-                                  "case1-ardupilot (bench1), both copters (the vehicle's PSC_POSXY_P 1, PSC_VELXY_P 2, "
+                                  "benchmarks/ardupilot_calibrate.py to 1x SITL flights of case2-ardupilot (x1-run), "
+                                  "case1/2-ardupilot and case1/2-flyable (bench2, 20 m/s, at the lean limit), both copters; "
+                                  "hover ThI 0.345 (CTUN, every flight) (the vehicle's PSC_POSXY_P 1, PSC_VELXY_P 2, "
                                   "I 1, D 0.5: the effective gains still absorb missing structure); limits per flight "
                                   "from its PARM records")
 #: No drag, no lag: what the ideal point mass and our PX4-like emulator fly (no compensation needed).

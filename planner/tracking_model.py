@@ -197,15 +197,11 @@ def _run(c, x, P, V, A, sub, out):
                 ptx, pty, vtx, vty, atx, aty = x[PTX], x[PTY], x[VTX], x[VTY], x[ATX], x[ATY]
                 dpx, dpy = vtx * h + 0.5 * atx * h * h, vty * h + 0.5 * aty * h * h
                 dvx, dvy = atx * h, aty * h
-                ln = hypot(lx, ly)
-                if ln > 0:
-                    ux, uy = lx / ln, ly / ln
-                    s = dpx * ux + dpy * uy
-                    if s > 0 and (ptx - px) * ux + (pty - py) * uy > 0:
-                        dpx, dpy = dpx - s * ux, dpy - s * uy
-                    s = dvx * ux + dvy * uy
-                    if s > 0 and x[EX] * ux + x[EY] * uy > 0:
-                        dvx, dvy = dvx - s * ux, dvy - s * uy
+                if lx != 0.0 or ly != 0.0:  # update_pos_vel_accel_xy: the whole step is dropped, not its part along the limit
+                    if dpx * lx + dpy * ly > 0 and (ptx - px) * lx + (pty - py) * ly > 0:
+                        dpx = dpy = 0.0
+                    if dvx * lx + dvy * ly > 0 and x[EX] * lx + x[EY] * ly > 0:
+                        dvx = dvy = 0.0
                 ptx, pty, vtx, vty = ptx + dpx, pty + dpy, vtx + dvx, vty + dvy
                 cx, cy = _sqrtc(pcx - ptx, pcy - pty, KPv, 0.5 * Ash, ih)
                 gx, gy = vcx + cx, vcy + cy

@@ -250,14 +250,15 @@ def test_a_window_is_framed_at_a_message_and_learns_formats_written_on_the_way()
 
 
 def test_the_althold_lean_limit_of_the_sitl_quad_is_acos_of_its_hover_throttle_over_0_8():
-    """ArduCopter keeps 20 % of the thrust for attitude: at ThI 0.3735 the lean limit is acos(0.3735 / 0.8) =
-    62.17 deg, g tan(62.17 deg) = 18.58 m/s^2 (ANGLE_MAX 70 deg alone would allow 26.94)."""
+    """ArduCopter keeps 20 % of the thrust for attitude: at ThI 0.345 (the hover ThI of every
+    SITL flight's CTUN) the lean limit is acos(0.345 / 0.8) = 64.45 deg, g tan(64.45 deg) = 20.52 m/s^2 (ANGLE_MAX 70 deg
+    alone would allow 26.94)."""
     from dataclasses import replace
 
     from planner.tracking import ARDUCOPTER_SITL
 
-    assert ARDUCOPTER_SITL.hover_throttle == 0.3735 and ARDUCOPTER_SITL.lean_max_deg == 70.0
-    assert abs(ARDUCOPTER_SITL.althold_accel_max_mps2 - 18.575) < 0.01
+    assert ARDUCOPTER_SITL.hover_throttle == 0.345 and ARDUCOPTER_SITL.lean_max_deg == 70.0
+    assert abs(ARDUCOPTER_SITL.althold_accel_max_mps2 - 20.517) < 0.01
     assert abs(ARDUCOPTER_SITL.accel_max_mps2 - 26.94) < 0.01
     assert replace(ARDUCOPTER_SITL, lean_max_deg=45.0).althold_accel_max_mps2 == replace(
         ARDUCOPTER_SITL, lean_max_deg=45.0).accel_max_mps2  # ANGLE_MAX below the althold limit wins
