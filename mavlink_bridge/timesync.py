@@ -28,7 +28,9 @@ replies.  Each sample bounds the true offset to ``offset +- rate x rtt / 2``, a 
 widens by ``drift`` (clock-rate tolerance, s/s) per second of the sample's age; the best is
 the sample with the tightest bound now (NTP's rule with its dispersion: the smallest round
 trip, unless it is old).  A sample whose bound does not meet the current best's (plus
-``slack_s``) means the peer's clock jumped (it rebooted), and the window starts again from it.
+``slack_s``) means the peer's clock jumped, and the window starts again from it: a reset (``stats["resets"]``)
+when it went back or ahead (it rebooted), a stall (``stats["stalls"]``) when it only fell behind (a simulator
+starved of CPU, which never catches up: the same clock, re-anchored).
 """
 
 from __future__ import annotations
@@ -210,7 +212,7 @@ class ClockTracker:
         self.next_request_s = -math.inf
         self.samples: list[TimesyncSample] = []  # the window, oldest first
         self.best: TimesyncSample | None = None
-        self.stats = {"requests": 0, "replies": 0, "resets": 0, "expired": 0}
+        self.stats = {"requests": 0, "replies": 0, "resets": 0, "stalls": 0, "expired": 0}
         self._sent: dict[int, float] = {}  # ts1 ns -> local send time s
         self._m = dialect.load()
 
@@ -255,8 +257,11 @@ class ClockTracker:
         if best is not None:
             allowed = self.rate * (best.rtt_s + sample.rtt_s) / 2.0 + self.drift * abs(sample.received_s - best.received_s)
             if abs(sample.offset_s - best.offset_s) > allowed + self.slack_s:  # the two bounds do not meet: a jump
+                # back in time or ahead of any rate: a new clock (the peer rebooted); only behind while still
+                # counting forward: the same clock that lost time (a simulator starved of CPU does not catch up)
+                rebooted = sample.vehicle_s + self.slack_s < self.samples[-1].vehicle_s if self.samples else True
+                self.stats["resets" if rebooted or sample.offset_s > best.offset_s else "stalls"] += 1
                 self.samples = []
-                self.stats["resets"] += 1
         self.samples = (self.samples + [sample])[-self.window:]
         self.best = min(self.samples, key=lambda s: self.error_bound_s(s, sample.received_s))
 

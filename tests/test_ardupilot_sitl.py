@@ -64,7 +64,11 @@ def ardupilot_run(tmp_path_factory):
 #: other promise exactly and the tracking only grossly; the acceptance figures (1.0 m, 100 ms, 0.5 %) are
 #: flown in real time by benchmarks/ardupilot_flights.py (docs/ardupilot.md, "Measured")
 TRACKING = ("slot_position_error_", "slot_timing_error_", "max_speed_", "asr_flown_vs_planned")
-GROSS = {"max_slot_position_error_m": 5.0, "max_slot_timing_error_s": 0.5}
+#: a SITL at 4x that falls behind its rate (starved of CPU: it never catches up) flies setpoints meant for up to
+#: ~0.45 s later (the stream's 0.2 s TIMESYNC resync plus half a slot) before the GCS re-anchors its clock: at
+#: case1-ardupilot's 15 m/s that is 6.75 m on top of the 1.0 m tracking (4.39 m measured on an idle 2-core
+#: machine).  A wrong frame, t0 or take-off is tens of metres off
+GROSS = {"max_slot_position_error_m": 15.0 * 0.45 + 1.0, "max_slot_timing_error_s": 0.5}
 
 
 def _judge_flight(rc: int, out: Path, report: Path, log: str) -> dict:

@@ -361,6 +361,29 @@ def test_the_tracker_starts_again_when_the_autopilot_reboots():
     assert tr.clock.offset_s == pytest.approx(3.0, abs=1e-9) and tr.stats["resets"] == 1 and len(tr.samples) == 1
 
 
+def test_a_peer_that_falls_behind_is_re_anchored_not_reset():
+    """A SITL starved of CPU loses a second but keeps counting: the window starts again from the new offset (a
+    stall), and only a clock that went back (a reboot) counts as a reset."""
+    tr = ClockTracker((SYS, 1), window=4, rate=4.0, drift=0.04, slack_s=0.5)
+    codec, rx = dialect.codec(SYS, 1), dialect.codec(0, 0)
+
+    def reply(t, clock_s):
+        msg = M.MAVLink_timesync_message(int(round(clock_s * 1e9)), tr.request(t).ts1)
+        (wire,) = dialect.parse(rx, dialect.pack(codec, msg))
+        return tr.receive(wire, t + 0.002)
+
+    for k in range(6):
+        t = tr.next_request_s if k else 0.0
+        reply(t, 500.0 + 4.0 * (t + 0.001))
+    t = tr.next_request_s
+    reply(t, 499.0 + 4.0 * (t + 0.001))  # one second of its clock lost, still ahead of its last reply
+    assert tr.stats["stalls"] == 1 and tr.stats["resets"] == 0 and len(tr.samples) == 1
+    assert tr.clock.offset_s == pytest.approx(499.0, abs=1e-6)
+    t = tr.next_request_s
+    reply(t, 3.0)  # booted again
+    assert tr.stats["resets"] == 1 and tr.stats["stalls"] == 1
+
+
 def test_requests_go_fast_until_the_window_is_full_then_every_second():
     tr = ClockTracker((SYS, 1), window=3)
     times = []
